@@ -1,0 +1,7 @@
+"""``python -m dls_can`` runs the command line."""
+
+import sys
+
+from dls_can.cli import main
+
+sys.exit(main())

@@ -1,0 +1,53 @@
+"""The ``dls-can`` command line: one parser, one module per subcommand.
+
+Each subcommand ``dls-can foo-bar`` lives in ``dls_can/cli/foo_bar.py``, listed in
+:data:`COMMAND_MODULES`, and exposes ``register(subparsers)``, which adds its parser and sets
+``func`` to a callable taking the parsed namespace and returning an exit code.
+Modules are imported only when the CLI starts, so ``import dls_can`` stays light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from dls_can import __version__
+from dls_can.errors import DlsCanError
+
+#: Subcommand modules, in the order ``--help`` lists them.
+COMMAND_MODULES: tuple[str, ...] = ()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="dls-can",
+        description="Driving-load torque estimation from CAN bus signals.",
+    )
+    parser.add_argument("--version", action="version", version=f"dls-can {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"dls_can.cli.{name}").register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dls-can`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except DlsCanError as exc:
+        print(f"dls-can {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""Bus options shared by every subcommand that opens a CAN bus.
+
+These are python-can's own (``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``,
+``--bus-kwargs key=value ...``) from :mod:`can.cli`, so a user who knows ``can.logger`` or
+``can.player`` already knows them.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import can
+import can.cli
+
+from dls_can.errors import BusError
+
+
+def add_bus_options(parser: argparse.ArgumentParser, *, prefix: str | None = None) -> None:
+    """Add python-can's bus arguments (optionally ``--PREFIX-channel`` style) to ``parser``."""
+    can.cli.add_bus_arguments(parser, prefix=prefix)
+
+
+def open_bus(args: argparse.Namespace, *, prefix: str | None = None, **kwargs: Any) -> can.BusABC:
+    """Open the bus the options name; a failure raises :class:`BusError` saying which bus."""
+    try:
+        return can.cli.create_bus_from_namespace(args, prefix=prefix, **kwargs)
+    except (argparse.ArgumentError, can.CanError, OSError, ValueError) as exc:
+        cause = exc.__cause__ or exc
+        described = {k: v for k, v in vars(args).items() if k in _BUS_KEYS}
+        raise BusError(f"Cannot open CAN bus {described}: {cause}") from exc
+
+
+_BUS_KEYS = ("interface", "channel", "bitrate", "bus_kwargs")

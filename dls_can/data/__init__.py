@@ -1,0 +1,1 @@
+"""Parameter files and the trained default turbine-torque model shipped with dls-can."""

@@ -1,0 +1,45 @@
+"""The one exception hierarchy of dls-can.
+
+Every error raised on purpose derives from :class:`DlsCanError`, and also from the builtin that
+fits, so callers can catch either. Messages follow one style: they name the file, frame, signal
+or key, then say what was expected and what was seen, e.g.
+``Expected signal "EngineSpeed" value <= 16383.75, but got 17000.0``.
+"""
+
+from __future__ import annotations
+
+
+class DlsCanError(Exception):
+    """Root of every error dls-can raises on purpose."""
+
+
+class ConfigError(DlsCanError, ValueError):
+    """A configuration file, parameter or signal mapping is missing or out of range."""
+
+
+class DbcError(DlsCanError, ValueError):
+    """A DBC file cannot be loaded, or lacks a message, signal or attribute that is needed."""
+
+
+class DecodeError(DlsCanError, ValueError):
+    """A frame could not be decoded (outside the running loop, where rejects are only counted)."""
+
+
+class EncodeError(DlsCanError, ValueError):
+    """A value could not be encoded into a frame."""
+
+
+class LogFormatError(DlsCanError, ValueError):
+    """A recorded log is corrupt, truncated or of an unknown format; names file and position."""
+
+
+class SignalTimeout(DlsCanError, TimeoutError):
+    """An input message has not arrived within its timeout."""
+
+
+class ModelError(DlsCanError, ValueError):
+    """A torque model file is missing, modified or does not match its manifest."""
+
+
+class BusError(DlsCanError, OSError):
+    """The CAN bus could not be opened or has gone away."""

@@ -1,0 +1,33 @@
+"""Estimator status and fault-reason bits, as carried by the DLS estimate frame.
+
+The numeric values are the raw values of the ``DLS_Status`` and ``DLS_FaultReason`` signals in
+``dbc/powertrain.dbc``; they are defined once here and the DBC's value tables must agree (a test
+checks this).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum, IntFlag
+
+
+class EstimatorStatus(IntEnum):
+    """Overall health of the estimate, worst wins."""
+
+    INIT = 0  # inputs not yet valid, or the observer has not converged since start
+    OK = 1
+    DEGRADED = 2  # an input timed out or failed E2E checks, or a model input is clamped
+    FAULT = 3  # the bus is gone or the estimate cannot be trusted at all
+
+
+class FaultReason(IntFlag):
+    """Why the status is not OK; several bits may be set at once."""
+
+    NONE = 0
+    INPUT_TIMEOUT = 1 << 0  # a required input message timed out
+    E2E_ERROR = 1 << 1  # CRC or alive-counter errors beyond the tolerated rate
+    SIGNAL_INVALID = 1 << 2  # an input was out of its DBC range or "not available"
+    SHIFT_IN_PROGRESS = 1 << 3  # no fixed ratio holds; the observer holds T_L
+    MODEL_CLAMPED = 1 << 4  # the torque model's input was outside its valid range
+    GEAR_UNSUPPORTED = 1 << 5  # neutral, park, reverse or an unknown gear
+    BUS_OFF = 1 << 6  # the CAN interface is gone
+    DEADLINE_MISSED = 1 << 7  # the previous tick was late

@@ -1,0 +1,1 @@
+"""Virtual bench: nonlinear powertrain simulator, dynamometer on CAN, scenarios, HIL harness."""

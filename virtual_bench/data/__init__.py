@@ -1,0 +1,1 @@
+"""Recorded drive cycles used by the bench (see NOTICE.md for their licence)."""

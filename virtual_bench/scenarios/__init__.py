@@ -1,0 +1,1 @@
+"""The built-in bench scenarios, one TOML file each."""
