@@ -1,1 +1,1 @@
-"""Nonlinear powertrain plant models: engine, torque converter, transmission, driveline, road load."""
+"""Nonlinear powertrain plant: engine, torque converter, transmission, driveline, road load."""
