@@ -1,0 +1,118 @@
+"""Recording CAN frames to python-can log files that survive a stop or a crash.
+
+python-can's writers buffer: the BLF writer keeps up to 128 KiB in memory before it compresses a
+container, and text writers sit behind a file buffer. A crash would lose all of that. The
+:class:`FrameRecorder` wraps the writers python-can picks by suffix (``.blf``, ``.log`` for
+candump, ``.asc``, ``.csv``, ``.trc``) and pushes everything to the operating system at least
+every ``flush_interval`` seconds, so a crash loses at most that much; the files read back with
+python-can's own readers (a BLF file whose header was never rewritten still iterates, since
+python-can's reader walks the objects to end of file). With ``max_bytes`` the files rotate
+(python-can's :class:`can.SizedRotatingLogger`), as a daemon that runs for days needs.
+
+SQLite is not offered: python-can's ``SqliteWriter`` was seen to drop frames still queued at stop.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from types import TracebackType
+
+import can
+
+from dls_can.errors import ConfigError
+
+#: Log formats a recorder may write, by suffix.
+RECORDABLE_SUFFIXES = (".blf", ".log", ".asc", ".csv", ".trc")
+
+
+class FrameRecorder:
+    """Write frames to one or more log files, flushed at least every ``flush_interval`` s."""
+
+    def __init__(
+        self,
+        paths: Iterable[Path | str],
+        *,
+        flush_interval: float = 1.0,
+        max_bytes: int = 0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.paths = [Path(p) for p in paths]
+        if not self.paths:
+            raise ConfigError("Expected at least one log file to record to, but got none")
+        for path in self.paths:
+            if path.suffix.lower() not in RECORDABLE_SUFFIXES:
+                raise ConfigError(
+                    f'Expected log file "{path}" to end in one of {", ".join(RECORDABLE_SUFFIXES)}'
+                    f', but got "{path.suffix}"'
+                )
+            path.parent.mkdir(parents=True, exist_ok=True)
+        self._writers: list[can.Listener] = [
+            can.SizedRotatingLogger(str(p), max_bytes=max_bytes) if max_bytes else can.Logger(p)
+            for p in self.paths
+        ]
+        self._flush_interval = flush_interval
+        self._clock = clock
+        self._last_flush = clock()
+        self.frames_written = 0
+        self._closed = False
+
+    def write(self, msg: can.Message) -> None:
+        """Record one frame; flushes to the OS when ``flush_interval`` has passed."""
+        for writer in self._writers:
+            writer.on_message_received(msg)
+        self.frames_written += 1
+        if self._clock() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def write_many(self, msgs: Iterable[can.Message]) -> None:
+        """Record several frames (then at most one flush)."""
+        for msg in msgs:
+            for writer in self._writers:
+                writer.on_message_received(msg)
+            self.frames_written += 1
+        if self._clock() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def flush(self, *, sync: bool = False) -> None:
+        """Push buffered frames to the OS (and to disk with ``sync``) without closing."""
+        for writer in self._writers:
+            _flush_writer(writer, sync=sync)
+        self._last_flush = self._clock()
+
+    def close(self) -> None:
+        """Flush and close every file (BLF headers rewritten with the final counts)."""
+        if self._closed:
+            return
+        self._closed = True
+        for writer in self._writers:
+            writer.stop()
+
+    def __enter__(self) -> FrameRecorder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def _flush_writer(writer: can.Listener, *, sync: bool) -> None:
+    """Flush one python-can writer, unwrapping a rotating logger to its current file."""
+    if isinstance(writer, can.io.BaseRotatingLogger):
+        writer = writer.writer
+    blf_flush = getattr(writer, "_flush", None)
+    if isinstance(writer, can.BLFWriter) and blf_flush is not None:
+        # BLFWriter only writes a container when 128 KiB are buffered or at stop(); its
+        # _flush() writes the buffered frames as one (smaller) container, which readers accept.
+        blf_flush()
+    file = getattr(writer, "file", None)
+    if file is not None and not file.closed:
+        file.flush()
+        if sync:
+            os.fsync(file.fileno())
