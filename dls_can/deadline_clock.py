@@ -1,0 +1,148 @@
+"""Absolute-deadline periodic wake-ups for the 10 ms loop.
+
+Tick ``k`` is due at ``t0 + k * period`` on ``CLOCK_MONOTONIC``; the loop sleeps with
+``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, deadline)`` (through ctypes: the standard
+library has no absolute sleep), so a late wake-up never shifts the ticks after it and the loop
+does not drift. The timer slack of the thread is set to 1 ns with ``prctl(PR_SET_TIMERSLACK)``
+(the default 50 us would be added to every wake-up), and ``SCHED_FIFO`` is requested when the
+process may use it (root or ``CAP_SYS_NICE``); without it the loop still runs, only with more
+jitter. Where ctypes or libc lack these calls, it falls back to ``time.sleep`` on the remaining
+time, which on Python 3.11 is itself a ``clock_nanosleep`` with a relative delay.
+
+A tick that wakes more than ``late_threshold`` after its deadline is *late*: it is counted and
+reported. Ticks whose deadline passed while the previous tick was still running are run back to
+back (the estimator is a fixed-step discrete-time system, so each tick stands for one period);
+only when more than ``max_catch_up`` are due at once does the clock skip ahead, and it reports how
+many it skipped.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import time
+from dataclasses import dataclass
+
+CLOCK_MONOTONIC = 1
+TIMER_ABSTIME = 1
+PR_SET_TIMERSLACK = 29
+EINTR = 4
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def _load_libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
+
+
+_LIBC = _load_libc()
+
+
+def set_timer_slack(nanoseconds: int = 1) -> bool:
+    """Set this thread's timer slack; True if the kernel accepted it."""
+    if _LIBC is None or not hasattr(_LIBC, "prctl"):
+        return False
+    return int(_LIBC.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(nanoseconds), 0, 0, 0)) == 0
+
+
+def try_realtime_priority(priority: int = 50) -> bool:
+    """Switch this process to SCHED_FIFO at ``priority``; False where not permitted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, PermissionError, OSError):
+        return False
+    return True
+
+
+def sleep_until_ns(deadline_ns: int) -> None:
+    """Sleep until ``CLOCK_MONOTONIC`` reaches ``deadline_ns``; returns early on a signal."""
+    if _LIBC is not None and hasattr(_LIBC, "clock_nanosleep"):
+        ts = _Timespec(deadline_ns // 1_000_000_000, deadline_ns % 1_000_000_000)
+        # Returns EINTR when a signal handler ran: the caller re-checks its stop flag.
+        _LIBC.clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ctypes.byref(ts), None)
+        return
+    remaining = deadline_ns - time.monotonic_ns()
+    if remaining > 0:
+        time.sleep(remaining / 1e9)
+
+
+@dataclass(slots=True)
+class TickTiming:
+    """When tick ``index`` was due and when the loop actually started it."""
+
+    index: int
+    deadline_ns: int
+    started_ns: int
+    late: bool
+    skipped_before: int  # ticks given up just before this one (more than max_catch_up were due)
+
+    @property
+    def lateness_ns(self) -> int:
+        """How long after its deadline the tick started."""
+        return self.started_ns - self.deadline_ns
+
+
+class DeadlineClock:
+    """Periodic absolute deadlines; :meth:`wait` returns the next tick's timing."""
+
+    def __init__(
+        self,
+        period_s: float = 0.01,
+        *,
+        late_threshold_s: float = 0.002,
+        max_catch_up: int = 10,
+    ) -> None:
+        self.period_ns = round(period_s * 1e9)
+        self.late_threshold_ns = round(late_threshold_s * 1e9)
+        self.max_catch_up = max_catch_up
+        self._t0_ns: int | None = None
+        self._next_index = 0
+        self.late_ticks = 0
+        self.skipped_ticks = 0
+
+    def start(self, t0_ns: int | None = None) -> None:
+        """Anchor tick 0 at ``t0_ns`` (default: one period from now)."""
+        self._t0_ns = (time.monotonic_ns() + self.period_ns) if t0_ns is None else t0_ns
+        self._next_index = 0
+
+    def deadline_ns(self, index: int) -> int:
+        """The absolute monotonic time tick ``index`` is due."""
+        if self._t0_ns is None:
+            raise RuntimeError("DeadlineClock.start() was not called")
+        return self._t0_ns + index * self.period_ns
+
+    def wait(self) -> TickTiming | None:
+        """Sleep until the next deadline (not at all if it has passed) and describe the tick.
+
+        Returns None when a signal interrupted the sleep before the deadline, so the caller can
+        look at its stop flag; calling again resumes the wait for the same tick.
+        """
+        if self._t0_ns is None:
+            self.start()
+        deadline = self.deadline_ns(self._next_index)
+        now = time.monotonic_ns()
+        if now < deadline:
+            sleep_until_ns(deadline)
+            now = time.monotonic_ns()
+            if now < deadline:
+                return None
+        skipped = 0
+        due = (now - deadline) // self.period_ns  # further ticks already due after this one
+        if due > self.max_catch_up:
+            skipped = int(due)
+            self.skipped_ticks += skipped
+            self._next_index += skipped
+            deadline = self.deadline_ns(self._next_index)
+        late = now - deadline > self.late_threshold_ns
+        if late:
+            self.late_ticks += 1
+        timing = TickTiming(self._next_index, deadline, now, late, skipped)
+        self._next_index += 1
+        return timing

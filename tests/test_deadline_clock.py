@@ -1,0 +1,75 @@
+"""DeadlineClock: absolute deadlines that do not drift, late ticks counted, catch-up bounded."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+from dls_can.deadline_clock import DeadlineClock, set_timer_slack, sleep_until_ns
+
+
+def test_deadlines_are_absolute_and_do_not_drift() -> None:
+    clock = DeadlineClock(0.002)
+    clock.start()
+    timings = []
+    for _ in range(50):
+        timing = clock.wait()
+        assert timing is not None
+        timings.append(timing)
+        time.sleep(0.0005)  # work inside the tick does not shift the next deadline
+    deadlines = [t.deadline_ns for t in timings]
+    assert all(b - a == 2_000_000 for a, b in zip(deadlines, deadlines[1:], strict=False))
+    assert all(t.started_ns >= t.deadline_ns for t in timings)
+    assert [t.index for t in timings] == list(range(50))
+
+
+def test_overrun_ticks_run_back_to_back_and_are_counted_late() -> None:
+    clock = DeadlineClock(0.001, late_threshold_s=0.0005, max_catch_up=100)
+    clock.start()
+    first = clock.wait()
+    assert first is not None
+    time.sleep(0.0105)  # the loop stalls for ~10 periods
+    caught_up = [clock.wait() for _ in range(5)]
+    assert all(t is not None and t.late for t in caught_up)
+    assert [t.index for t in caught_up if t] == [1, 2, 3, 4, 5]
+    assert clock.late_ticks >= 5
+    assert clock.skipped_ticks == 0
+
+
+def test_a_long_stall_skips_ahead_and_reports_how_many() -> None:
+    clock = DeadlineClock(0.001, max_catch_up=3)
+    clock.start()
+    assert clock.wait() is not None
+    time.sleep(0.02)
+    timing = clock.wait()
+    assert timing is not None
+    assert timing.skipped_before >= 15
+    assert clock.skipped_ticks == timing.skipped_before
+    assert timing.index == 1 + timing.skipped_before
+
+
+def test_a_signal_interrupts_the_sleep() -> None:
+    received: list[int] = []
+    previous = signal.signal(signal.SIGUSR1, lambda signum, frame: received.append(signum))
+    try:
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGUSR1)).start()
+        clock = DeadlineClock(5.0)
+        clock.start()
+        begun = time.monotonic()
+        assert clock.wait() is None
+        assert time.monotonic() - begun < 2.0
+        assert received == [signal.SIGUSR1]
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+
+
+def test_sleep_until_past_deadline_returns_at_once() -> None:
+    begun = time.monotonic_ns()
+    sleep_until_ns(begun - 1_000_000)
+    assert time.monotonic_ns() - begun < 50_000_000
+
+
+def test_timer_slack_is_accepted_on_linux() -> None:
+    assert set_timer_slack(1)
