@@ -1,0 +1,64 @@
+"""Bench accuracy metrics on synthetic runs whose answers are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from virtual_bench.metrics import MetricSettings, accuracy_metrics, find_steps
+
+DT = 0.01
+
+
+def _run(duration: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(0.0, duration, DT)
+    tl_true = np.where(t < 10.0, 100.0, 276.0)  # a 176 N m step at 10 s
+    return t, tl_true
+
+
+def test_perfect_estimate_has_zero_error_and_instant_settling() -> None:
+    t, tl_true = _run()
+    m = accuracy_metrics(t, tl_true, tl_true.copy(), np.zeros(t.size, bool))
+    assert m.tl_rms_error_nm == 0.0
+    assert m.tl_steady_error_pct == 0.0
+    assert m.settling_time_s == 0.0
+    assert len(m.steps) == 1 and m.steps[0].size_nm == pytest.approx(176.0)
+
+
+def test_constant_bias_gives_its_percentage() -> None:
+    t, tl_true = _run()
+    m = accuracy_metrics(t, tl_true, tl_true + 10.0, np.zeros(t.size, bool))
+    # 10 N m bias on windows of 100 N m (8 s) and 276 N m (8.5 s): weighted by window length.
+    w1 = np.count_nonzero((t >= 2.0) & (t < 10.0))
+    w2 = np.count_nonzero(t >= 10.0 + 1.5) + 0
+    expected = 100 * 10 * (w1 + w2) / (100 * w1 + 276 * w2)
+    assert m.tl_steady_error_pct == pytest.approx(expected, rel=0.02)
+    assert m.tl_steady_bias_nm == pytest.approx(10.0)
+    assert m.tl_rms_error_nm == pytest.approx(10.0)
+
+
+def test_first_order_lag_settling_time_matches_theory() -> None:
+    t, tl_true = _run()
+    tau = 0.1
+    est = np.where(t < 10.0, 100.0, 276.0 - 176.0 * np.exp(-(t - 10.0) / tau))
+    m = accuracy_metrics(t, tl_true, est, np.zeros(t.size, bool))
+    # |error| = 176 exp(-s/tau) <= 0.05 * 176  <=>  s >= tau ln 20 = 0.2996 s
+    assert m.settling_time_s == pytest.approx(tau * np.log(20.0), abs=2 * DT)
+
+
+def test_shift_windows_are_not_steady() -> None:
+    t, tl_true = _run()
+    shift = (t > 5.0) & (t < 5.5)
+    est = tl_true.copy()
+    est[shift] += 500.0  # a big error during the shift only
+    m = accuracy_metrics(t, tl_true, est, shift)
+    assert m.tl_steady_error_pct == 0.0
+    assert m.tl_max_abs_error_nm == pytest.approx(500.0)
+
+
+def test_no_step_gives_no_settling_time() -> None:
+    t = np.arange(0.0, 10.0, DT)
+    flat = np.full(t.size, 50.0)
+    m = accuracy_metrics(t, flat, flat + 1.0, np.zeros(t.size, bool))
+    assert m.settling_time_s is None
+    assert find_steps(t, flat, MetricSettings()) == []
