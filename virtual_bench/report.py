@@ -1,0 +1,130 @@
+"""Plots like the paper's figures, and an index.html that shows them with the metrics table.
+
+Each run gets one PNG of four panels sharing the time axis: true and estimated driving load
+T_L (paper Figs. 7-11, 15), the estimation error with the +-5 % band of the load, the turbine
+torque the observer used against the true one (Fig. 14), and the inputs (vehicle speed,
+throttle, gear, grade). Rendering uses matplotlib's non-interactive Agg backend, so it works on a
+machine without a display.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+
+Columns = Mapping[str, npt.NDArray[Any]]
+
+#: Metrics shown in the HTML table, in this order, with their headings.
+TABLE_FIELDS = (
+    ("scenario", "scenario"),
+    ("torque_model", "torque model"),
+    ("duration_s", "duration [s]"),
+    ("tl_rms_error_nm", "T_L RMS error [N m]"),
+    ("tl_max_abs_error_nm", "T_L max |error| [N m]"),
+    ("tl_steady_error_pct", "steady error [%]"),
+    ("settling_time_s", "settling [s]"),
+    ("ticks", "ticks"),
+    ("late_ticks", "late ticks"),
+    ("rejected_frames", "rejected frames"),
+)
+
+
+def plot_run(columns: Columns, title: str, path: Path) -> Path:
+    """Write the four-panel figure of one run to ``path`` (PNG)."""
+    t = columns["t"]
+    fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True, constrained_layout=True)
+    ax_load, ax_err, ax_tt, ax_in = axes
+
+    ax_load.plot(t, columns["tl_true"], color="black", lw=1.4, label="true $T_L$")
+    ax_load.plot(t, columns["tl_est"], color="tab:red", lw=1.0, label="estimated $\\hat T_L$")
+    ax_load.set_ylabel("driving load [N m]")
+    ax_load.set_title(title)
+    ax_load.legend(loc="best")
+
+    error = columns["tl_est"] - columns["tl_true"]
+    band = 0.05 * np.abs(columns["tl_true"])
+    ax_err.fill_between(t, -band, band, color="tab:green", alpha=0.15, label="$\\pm$5 % of $T_L$")
+    ax_err.plot(t, error, color="tab:red", lw=0.8, label="$\\hat T_L - T_L$")
+    ax_err.axhline(0.0, color="black", lw=0.5)
+    ax_err.set_ylabel("error [N m]")
+    ax_err.legend(loc="best")
+
+    ax_tt.plot(t, columns["tt_true"], color="black", lw=1.2, label="true $T_t$")
+    ax_tt.plot(t, columns["tt_est"], color="tab:blue", lw=0.9, label="$T_t$ used by the observer")
+    ax_tt.set_ylabel("turbine torque [N m]")
+    ax_tt.legend(loc="best")
+
+    ax_in.plot(t, columns["vehicle_speed"] * 3.6, color="tab:purple", lw=1.0, label="speed [km/h]")
+    ax_in.plot(t, columns["throttle"], color="tab:orange", lw=0.8, label="throttle [%]")
+    ax_in.plot(t, 100.0 * columns["grade"], color="tab:brown", lw=0.8, label="grade [%]")
+    ax_in.set_ylabel("inputs")
+    ax_in.set_xlabel("time [s]")
+    ax_gear = ax_in.twinx()
+    ax_gear.step(t, columns["gear"], where="post", color="tab:gray", lw=0.8, label="gear")
+    ax_gear.set_ylabel("gear")
+    ax_gear.set_ylim(-1.5, 5.5)
+    lines = ax_in.get_legend_handles_labels()
+    gear_lines = ax_gear.get_legend_handles_labels()
+    ax_in.legend(lines[0] + gear_lines[0], lines[1] + gear_lines[1], loc="best")
+
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_index(rows: Sequence[Mapping[str, Any]], images: Sequence[Path], out_dir: Path) -> Path:
+    """Write ``index.html``: the metrics table, then every plot; also ``metrics.json``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    head = "".join(f"<th>{html.escape(label)}</th>" for _, label in TABLE_FIELDS)
+    body = "\n".join(
+        "<tr>" + "".join(f"<td>{_cell(row.get(key))}</td>" for key, _ in TABLE_FIELDS) + "</tr>"
+        for row in rows
+    )
+    figures = "\n".join(
+        f'<figure><img src="{html.escape(img.name)}" alt="{html.escape(img.stem)}">'
+        f"<figcaption>{html.escape(img.stem)}</figcaption></figure>"
+        for img in images
+    )
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>dls-can bench report</title>
+<style>
+body {{ font-family: sans-serif; margin: 2em; }}
+table {{ border-collapse: collapse; }}
+td, th {{ border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: right; }}
+td:first-child, td:nth-child(2) {{ text-align: left; }}
+img {{ max-width: 100%; }}
+</style></head><body>
+<h1>dls-can bench report</h1>
+<p>Metric definitions: see <code>docs/bench.md</code>.
+Raw numbers: <a href="metrics.json">metrics.json</a>.</p>
+<table><thead><tr>{head}</tr></thead><tbody>
+{body}
+</tbody></table>
+{figures}
+</body></html>
+"""
+    (out_dir / "metrics.json").write_text(json.dumps(list(rows), indent=2) + "\n")
+    index = out_dir / "index.html"
+    index.write_text(page)
+    return index
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "&ndash;"
+    if isinstance(value, float):
+        return f"{value:.3g}" if abs(value) < 1e4 else f"{value:.0f}"
+    return html.escape(str(value))
