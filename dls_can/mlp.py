@@ -1,0 +1,233 @@
+"""The paper's feed-forward network (section 4.2): 3 inputs, tanh hidden layers, linear output.
+
+Inputs (engine speed, turbine speed [rad/s], ATF temperature [degC]) are mapped linearly to
+[-1, 1] from the training data's ranges, the output is fitted in the same normalised space and
+mapped back to N m. :func:`forward` and :func:`jacobian` work on the flattened parameter vector
+(the Jacobian is analytic, by back-propagation, for the Gauss-Newton fit); :class:`Mlp` is the
+trained network; :class:`PlainMlp` evaluates it one sample at a time in plain Python, the
+reference for the runtime benchmark and for what an ECU would run without a table.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from dls_can.errors import ModelError
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Network input order; the ONNX input columns and the manifest follow it.
+INPUT_NAMES: tuple[str, ...] = ("engine_speed", "turbine_speed", "atf_temperature")
+INPUT_UNITS: tuple[str, ...] = ("rad/s", "rad/s", "degC")
+#: The paper's hidden layer sizes.
+PAPER_HIDDEN: tuple[int, ...] = (8, 2)
+
+
+def layer_sizes(n_inputs: int, hidden: Sequence[int]) -> tuple[int, ...]:
+    """All layer widths, input to output, e.g. (3, 8, 2, 1)."""
+    return (n_inputs, *hidden, 1)
+
+
+def parameter_count(sizes: Sequence[int]) -> int:
+    """Number of weights and biases of a network with these layer widths."""
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def unpack(theta: FloatArray, sizes: Sequence[int]) -> list[tuple[FloatArray, FloatArray]]:
+    """Split the flat parameter vector into per-layer (W [in, out], b [out]) views.
+
+    Layout: for each layer in order, W row-major then b.
+    """
+    if theta.shape != (parameter_count(sizes),):
+        raise ModelError(
+            f"Expected {parameter_count(sizes)} parameters for layers {tuple(sizes)}, "
+            f"but got shape {theta.shape}"
+        )
+    layers = []
+    at = 0
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        weight = theta[at : at + n_in * n_out].reshape(n_in, n_out)
+        at += n_in * n_out
+        bias = theta[at : at + n_out]
+        at += n_out
+        layers.append((weight, bias))
+    return layers
+
+
+def pack(layers: Sequence[tuple[FloatArray, FloatArray]]) -> FloatArray:
+    """Inverse of :func:`unpack`."""
+    return np.concatenate([np.concatenate([w.ravel(), b.ravel()]) for w, b in layers])
+
+
+def forward(theta: FloatArray, x_norm: FloatArray, sizes: Sequence[int]) -> FloatArray:
+    """Normalised network output, shape [N], for normalised inputs ``x_norm`` [N, n_in]."""
+    layers = unpack(theta, sizes)
+    activation = x_norm
+    for weight, bias in layers[:-1]:
+        activation = np.tanh(activation @ weight + bias)
+    weight, bias = layers[-1]
+    return (activation @ weight + bias)[:, 0]
+
+
+def jacobian(theta: FloatArray, x_norm: FloatArray, sizes: Sequence[int]) -> FloatArray:
+    """d(normalised output)/d(theta), shape [N, n_params], by back-propagation."""
+    layers = unpack(theta, sizes)
+    activations = [x_norm]
+    for weight, bias in layers[:-1]:
+        activations.append(np.tanh(activations[-1] @ weight + bias))
+    n = x_norm.shape[0]
+    blocks: list[FloatArray] = []
+    delta = np.ones((n, 1))  # d output / d pre-activation of the current layer
+    for index in range(len(layers) - 1, -1, -1):
+        weight, _ = layers[index]
+        inputs = activations[index]
+        d_weight = (inputs[:, :, None] * delta[:, None, :]).reshape(n, -1)
+        blocks.append(delta)
+        blocks.append(d_weight)
+        if index:
+            delta = (delta @ weight.T) * (1.0 - inputs**2)
+    return np.concatenate(blocks[::-1], axis=1)
+
+
+@dataclass(frozen=True)
+class Normalisation:
+    """Linear maps of inputs and output to [-1, 1] from the training data's ranges.
+
+    ``input_low``/``input_high`` per input (in :data:`INPUT_NAMES` order), ``output_low``/
+    ``output_high`` of the turbine torque [N m]. x_n = x * input_scale + input_offset;
+    y = y_n * output_scale + output_offset.
+    """
+
+    input_low: tuple[float, ...]
+    input_high: tuple[float, ...]
+    output_low: float
+    output_high: float
+
+    @classmethod
+    def from_data(cls, inputs: FloatArray, output: FloatArray) -> Normalisation:
+        """Ranges taken from the data; a constant column is refused (nothing to learn)."""
+        low = inputs.min(axis=0)
+        high = inputs.max(axis=0)
+        for name, lo, hi in zip(INPUT_NAMES, low, high, strict=False):
+            if not hi > lo:
+                raise ModelError(
+                    f'Expected input "{name}" to vary in the training data, but it is constant '
+                    f"at {lo:g}"
+                )
+        if not output.max() > output.min():
+            raise ModelError(
+                "Expected the turbine torque to vary in the training data, but it is constant"
+            )
+        return cls(
+            tuple(float(v) for v in low),
+            tuple(float(v) for v in high),
+            float(output.min()),
+            float(output.max()),
+        )
+
+    @property
+    def input_scale(self) -> FloatArray:
+        """Per-input factor of the [-1, 1] map."""
+        return 2.0 / (np.asarray(self.input_high) - np.asarray(self.input_low))
+
+    @property
+    def input_offset(self) -> FloatArray:
+        """Per-input offset of the [-1, 1] map."""
+        return -1.0 - np.asarray(self.input_low) * self.input_scale
+
+    @property
+    def output_scale(self) -> float:
+        """Factor from normalised output to N m."""
+        return 0.5 * (self.output_high - self.output_low)
+
+    @property
+    def output_offset(self) -> float:
+        """Offset from normalised output to N m."""
+        return 0.5 * (self.output_high + self.output_low)
+
+    def normalise_inputs(self, inputs: FloatArray) -> FloatArray:
+        """SI inputs [N, 3] to normalised inputs."""
+        return inputs * self.input_scale + self.input_offset
+
+    def normalise_output(self, output: FloatArray) -> FloatArray:
+        """Torque [N m] to the normalised output space."""
+        return (output - self.output_offset) / self.output_scale
+
+
+@dataclass(frozen=True)
+class Mlp:
+    """A trained network: layer widths, flat parameters and the normalisation."""
+
+    sizes: tuple[int, ...]
+    theta: FloatArray
+    normalisation: Normalisation
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        """Hidden layer widths, e.g. (8, 2)."""
+        return self.sizes[1:-1]
+
+    def layers(self) -> list[tuple[FloatArray, FloatArray]]:
+        """Per-layer (W [in, out], b [out])."""
+        return unpack(self.theta, self.sizes)
+
+    def predict(self, inputs: FloatArray) -> FloatArray:
+        """Turbine torque [N m], shape [N], for SI inputs [N, 3]; no range clamping."""
+        norm = self.normalisation
+        y_norm = forward(self.theta, norm.normalise_inputs(np.asarray(inputs, float)), self.sizes)
+        return y_norm * norm.output_scale + norm.output_offset
+
+
+class PlainMlp:
+    """Per-sample evaluation of an :class:`Mlp` in plain Python floats (no numpy per call).
+
+    Normalisation is folded into the first layer's weights and the output's scale, so one call
+    is a few dozen multiply-adds and tanh calls.
+    """
+
+    def __init__(self, mlp: Mlp) -> None:
+        """Fold the normalisation in and convert weights to nested Python lists."""
+        norm = mlp.normalisation
+        layers = mlp.layers()
+        first_w, first_b = layers[0]
+        scale, offset = norm.input_scale, norm.input_offset
+        folded_w = first_w * scale[:, None]
+        folded_b = first_b + offset @ first_w
+        last_w, last_b = layers[-1]
+        out_w = last_w * norm.output_scale
+        out_b = last_b * norm.output_scale + norm.output_offset
+        mats = [folded_w, *(w for w, _ in layers[1:-1]), out_w]
+        vecs = [folded_b, *(b for _, b in layers[1:-1]), out_b]
+        # Per neuron: (bias, its input weights); the first layer unpacked to three weights, as
+        # there are always three inputs, which saves a loop per neuron on the hot path.
+        self._first: list[tuple[float, float, float, float]] = [
+            (float(b), float(w_e), float(w_t), float(w_o))
+            for b, (w_e, w_t, w_o) in zip(folded_b, folded_w.T, strict=True)
+        ]
+        self._hidden: list[list[tuple[float, list[float]]]] = [
+            [(float(b[j]), [float(v) for v in w[:, j]]) for j in range(w.shape[1])]
+            for w, b in zip(mats[1:-1], vecs[1:-1], strict=True)
+        ]
+        self._out_bias = float(out_b[0])
+        self._out_weights = [float(v) for v in out_w[:, 0]]
+
+    def __call__(self, engine_speed: float, turbine_speed: float, atf_temperature: float) -> float:
+        """Turbine torque [N m] for one sample; no clamping."""
+        tanh = math.tanh
+        activation = [
+            tanh(bias + w_e * engine_speed + w_t * turbine_speed + w_o * atf_temperature)
+            for bias, w_e, w_t, w_o in self._first
+        ]
+        for layer in self._hidden:
+            activation = [
+                tanh(bias + sum([w * a for w, a in zip(weights, activation)]))  # noqa: B905
+                for bias, weights in layer
+            ]
+        return self._out_bias + sum(
+            [w * a for w, a in zip(self._out_weights, activation)]  # noqa: B905
+        )
