@@ -1,0 +1,103 @@
+"""CAN-side units to SI: the only place rpm, km/h, degF and friends are converted.
+
+Each logical signal has a *kind* (shaft speed, wheel speed, temperature, percentage, torque or a
+plain enumeration). A unit string from the DBC or the config maps to a linear conversion
+``si = physical * scale + offset``. Wheel speeds given as vehicle speed (km/h, m/s, mph) are
+turned into wheel rad/s with the tire radius. Temperatures stay in degC (the estimator's
+oil-temperature input is defined in degC), throttle stays in percent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from dls_can.errors import ConfigError
+
+
+class SignalKind(Enum):
+    """What a logical signal measures, which fixes its SI unit and the units accepted for it."""
+
+    SHAFT_SPEED = "rad/s"
+    WHEEL_SPEED = "rad/s (wheel)"
+    TEMPERATURE = "degC"
+    PERCENT = "%"
+    TORQUE = "N m"
+    ENUM = ""
+
+    @property
+    def si_unit(self) -> str:
+        """The unit values of this kind carry inside dls-can."""
+        return "rad/s" if self is SignalKind.WHEEL_SPEED else self.value
+
+
+@dataclass(frozen=True, slots=True)
+class UnitConversion:
+    """A linear map from a CAN-side unit to SI: ``si = value * scale + offset``."""
+
+    unit: str
+    scale: float
+    offset: float
+
+    def to_si(self, value: float) -> float:
+        """Convert a CAN-side physical value to SI."""
+        return value * self.scale + self.offset
+
+    def from_si(self, value: float) -> float:
+        """Convert an SI value back to the CAN-side unit."""
+        return (value - self.offset) / self.scale
+
+
+_RPM = 2.0 * math.pi / 60.0
+_SHAFT = {"rpm": _RPM, "1/min": _RPM, "rad/s": 1.0, "rps": 2.0 * math.pi, "1/s": 2.0 * math.pi,
+          "hz": 2.0 * math.pi, "deg/s": math.pi / 180.0}
+_VEHICLE_SPEED_MPS = {"km/h": 1.0 / 3.6, "kph": 1.0 / 3.6, "m/s": 1.0, "mph": 0.44704}
+_TEMPERATURE = {"degc": (1.0, 0.0), "°c": (1.0, 0.0), "c": (1.0, 0.0), "deg c": (1.0, 0.0),
+                "k": (1.0, -273.15), "degf": (5.0 / 9.0, -32.0 * 5.0 / 9.0),
+                "°f": (5.0 / 9.0, -32.0 * 5.0 / 9.0), "f": (5.0 / 9.0, -32.0 * 5.0 / 9.0)}
+_PERCENT = {"%": 1.0, "pct": 1.0, "percent": 1.0, "ratio": 100.0, "1": 100.0}
+_TORQUE = {"n m": 1.0, "nm": 1.0, "n.m": 1.0, "n*m": 1.0, "knm": 1000.0,
+           "lb ft": 1.3558179483314004, "lbf ft": 1.3558179483314004, "ft lb": 1.3558179483314004}
+
+
+def accepted_units(kind: SignalKind) -> list[str]:
+    """The unit strings accepted for ``kind`` (for error messages and docs)."""
+    if kind is SignalKind.SHAFT_SPEED:
+        return list(_SHAFT)
+    if kind is SignalKind.WHEEL_SPEED:
+        return list(_SHAFT) + list(_VEHICLE_SPEED_MPS)
+    if kind is SignalKind.TEMPERATURE:
+        return ["degC", "K", "degF"]
+    if kind is SignalKind.PERCENT:
+        return list(_PERCENT)
+    if kind is SignalKind.TORQUE:
+        return ["N m", "Nm", "kNm", "lb ft"]
+    return ["(any)"]
+
+
+def conversion_for(
+    unit: str, kind: SignalKind, *, tire_radius_m: float, what: str
+) -> UnitConversion:
+    """The conversion of ``unit`` for a signal of ``kind``; ConfigError names ``what`` if unknown.
+
+    ``what`` describes the signal for the message, e.g. ``logical signal "wheel_speed_fl"``.
+    """
+    key = " ".join(unit.strip().lower().split())
+    if kind is SignalKind.ENUM:
+        return UnitConversion(unit, 1.0, 0.0)
+    if kind in (SignalKind.SHAFT_SPEED, SignalKind.WHEEL_SPEED) and key in _SHAFT:
+        return UnitConversion(unit, _SHAFT[key], 0.0)
+    if kind is SignalKind.WHEEL_SPEED and key in _VEHICLE_SPEED_MPS:
+        return UnitConversion(unit, _VEHICLE_SPEED_MPS[key] / tire_radius_m, 0.0)
+    if kind is SignalKind.TEMPERATURE and key in _TEMPERATURE:
+        scale, offset = _TEMPERATURE[key]
+        return UnitConversion(unit, scale, offset)
+    if kind is SignalKind.PERCENT and key in _PERCENT:
+        return UnitConversion(unit, _PERCENT[key], 0.0)
+    if kind is SignalKind.TORQUE and key in _TORQUE:
+        return UnitConversion(unit, _TORQUE[key], 0.0)
+    raise ConfigError(
+        f"{what}: expected a unit of {kind.name.lower().replace('_', ' ')}, one of "
+        f"{accepted_units(kind)}, but got {unit!r} (set `unit` in the config to override the DBC)"
+    )
