@@ -1,0 +1,449 @@
+"""Typed estimator parameters (vehicle, driveline, converter, prefilter, observer) from TOML.
+
+The defaults ship as ``dls_can/data/estimator.toml`` (DESIGN.md section 4, paper Table 1). Gear
+and final-drive ratios are written the way data sheets write them, input over output (2.921:1 is
+``ratio_input_over_output = 2.921``), and converted once here to the paper's speed ratios
+R_i = output/input < 1 for reductions (:attr:`GearParameters.speed_ratio`). Every value is
+checked; a bad one raises :class:`~dls_can.errors.ConfigError` naming the key, the value and the
+expected range, and an unknown key is refused with the closest known spelling.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from dls_can.errors import ConfigError
+
+DEFAULT_RESOURCE = "estimator.toml"
+
+#: Keys that people commonly use for a ratio, each with why it is refused.
+_AMBIGUOUS_RATIO_KEYS = {
+    "ratio": "it does not say whether input/output or output/input is meant",
+    "gear_ratio": "it does not say whether input/output or output/input is meant",
+    "speed_ratio": "write the data-sheet ratio (e.g. 2.921 for 2.921:1) instead",
+    "reduction_ratio": "it does not say whether input/output or output/input is meant",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleParameters:
+    """Vehicle body and axle (paper Table 1): masses in kg, inertias in kg m^2, SI throughout."""
+
+    mass: float
+    wheel_inertia: float
+    shaft_stiffness: float
+    aero_drag_coefficient: float
+    tire_radius: float
+
+
+@dataclass(frozen=True, slots=True)
+class GearParameters:
+    """One fixed gear: data-sheet ratio (input/output) and the inertias that move with it."""
+
+    ratio_input_over_output: float
+    turbine_speed_inertia: float
+    carrier_speed_inertia: float
+
+    @property
+    def speed_ratio(self) -> float:
+        """R_i = output speed / input speed, the paper's convention (below 1 for reductions)."""
+        return 1.0 / self.ratio_input_over_output
+
+
+@dataclass(frozen=True, slots=True)
+class DrivelineParameters:
+    """Transmission and final drive: inertias in kg m^2, gears keyed 1..N."""
+
+    carrier_inertia: float
+    turbine_inertia: float
+    final_drive_ratio_input_over_output: float
+    gears: dict[int, GearParameters]
+
+    @property
+    def final_drive_speed_ratio(self) -> float:
+        """R_d = wheel speed / carrier speed (1/3.33 for a 3.33:1 final drive)."""
+        return 1.0 / self.final_drive_ratio_input_over_output
+
+    def carrier_inertia_in_gear(self, gear: int) -> float:
+        """I_cr,i = I_cr + (I_t + turbine-speed members) / R_i^2 + carrier-referred members."""
+        g = self.gears[gear]
+        r = g.speed_ratio
+        return (
+            self.carrier_inertia
+            + (self.turbine_inertia + g.turbine_speed_inertia) / (r * r)
+            + g.carrier_speed_inertia
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class ConverterParameters:
+    """Static torque-converter curves of paper eq. 20 (rad/s, N m) and their validity limits."""
+
+    capacity_factor_coefficients: tuple[float, float, float]
+    torque_ratio_slope: float
+    torque_ratio_intercept: float
+    torque_ratio_coupling_point: float
+    coupling_blend_start: float
+    min_engine_speed: float
+    max_engine_speed: float
+
+
+@dataclass(frozen=True, slots=True)
+class SpeedFilterParameters:
+    """Tuning of one speed's constant-acceleration Kalman prefilter."""
+
+    measurement_noise_std: float
+    acceleration_noise: float
+
+
+@dataclass(frozen=True, slots=True)
+class PrefilterParameters:
+    """Prefilter tuning for each measured speed (paper Fig. 2)."""
+
+    engine_speed: SpeedFilterParameters
+    turbine_speed: SpeedFilterParameters
+    output_speed: SpeedFilterParameters
+    wheel_speed: SpeedFilterParameters
+
+
+@dataclass(frozen=True, slots=True)
+class ObserverParameters:
+    """Loop period, gain design choice, Kalman noise settings and status thresholds."""
+
+    dt: float
+    gain_design: str
+    load_torque_noise: float
+    shaft_torque_noise: float
+    turbine_torque_noise: float
+    output_speed_noise_std: float
+    wheel_speed_noise_std: float
+    placement_poles: tuple[float, ...]
+    convergence_tolerance: float
+    max_hold_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorParameters:
+    """Everything the estimator needs, validated."""
+
+    vehicle: VehicleParameters
+    driveline: DrivelineParameters
+    converter: ConverterParameters
+    prefilter: PrefilterParameters
+    observer: ObserverParameters
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (JSON-ready, the TOML's key names; gear keys as strings)."""
+        return _to_plain(self)
+
+
+def _to_plain(obj: Any) -> Any:
+    if hasattr(obj, "__dataclass_fields__"):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): _to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, tuple):
+        return [_to_plain(v) for v in obj]
+    return obj
+
+
+class _Table:
+    """A TOML table being read: tracks which keys were used so leftovers can be refused."""
+
+    def __init__(self, data: Any, path: str, source: str) -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(f'{source}: expected "{path}" to be a table, but got {data!r}')
+        self.data: dict[str, Any] = data
+        self.path = path
+        self.source = source
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def get(self, name: str) -> Any:
+        self.used.add(name)
+        if name not in self.data:
+            raise ConfigError(f'{self.source}: missing key "{self.key(name)}"')
+        return self.data[name]
+
+    def table(self, name: str) -> _Table:
+        return _Table(self.get(name), self.key(name), self.source)
+
+    def number(
+        self,
+        name: str,
+        *,
+        low: float | None = None,
+        high: float | None = None,
+        low_open: bool = False,
+        high_open: bool = False,
+        hint: str = "",
+    ) -> float:
+        value = self.get(name)
+        return _check_number(
+            value, self.key(name), self.source, low, high, low_open, high_open, hint
+        )
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        for name in unknown:
+            if name in _AMBIGUOUS_RATIO_KEYS:
+                raise ConfigError(
+                    f'{self.source}: key "{self.key(name)}" is refused: '
+                    f"{_AMBIGUOUS_RATIO_KEYS[name]}; use "
+                    f'"{self.key("ratio_input_over_output")}" (2.921 for 2.921:1)'
+                )
+            close = difflib.get_close_matches(name, sorted(self.used), n=1)
+            hint = f'; did you mean "{self.key(close[0])}"?' if close else ""
+            known = ", ".join(sorted(self.used))
+            raise ConfigError(
+                f'{self.source}: unknown key "{self.key(name)}"{hint} (known: {known})'
+            )
+
+
+def _check_number(
+    value: Any,
+    key: str,
+    source: str,
+    low: float | None,
+    high: float | None,
+    low_open: bool,
+    high_open: bool,
+    hint: str,
+) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f'{source}: expected "{key}" to be a number, but got {value!r}')
+    x = float(value)
+    suffix = f" ({hint})" if hint else ""
+    if not math.isfinite(x):
+        raise ConfigError(f'{source}: expected "{key}" to be finite, but got {x}{suffix}')
+    if low is not None and (x <= low if low_open else x < low):
+        op = ">" if low_open else ">="
+        raise ConfigError(f'{source}: expected "{key}" value {op} {low}, but got {x}{suffix}')
+    if high is not None and (x >= high if high_open else x > high):
+        op = "<" if high_open else "<="
+        raise ConfigError(f'{source}: expected "{key}" value {op} {high}, but got {x}{suffix}')
+    return x
+
+
+def _vehicle(t: _Table) -> VehicleParameters:
+    v = VehicleParameters(
+        mass=t.number("mass", low=0.0, low_open=True),
+        wheel_inertia=t.number("wheel_inertia", low=0.0, low_open=True),
+        shaft_stiffness=t.number("shaft_stiffness", low=0.0, low_open=True),
+        aero_drag_coefficient=t.number("aero_drag_coefficient", low=0.0),
+        tire_radius=t.number("tire_radius", low=0.0, low_open=True),
+    )
+    t.finish()
+    return v
+
+
+def _gear(t: _Table, gear: int) -> GearParameters:
+    # The first gear is always a reduction; a value below 1 there is an output/input speed ratio
+    # written into the input/output key.
+    low = 1.0 if gear == 1 else 0.0
+    g = GearParameters(
+        ratio_input_over_output=t.number(
+            "ratio_input_over_output",
+            low=low,
+            low_open=True,
+            hint="input/output as on a data sheet, 2.921 for 2.921:1, not the speed ratio R_i",
+        ),
+        turbine_speed_inertia=t.number("turbine_speed_inertia", low=0.0),
+        carrier_speed_inertia=t.number("carrier_speed_inertia", low=0.0),
+    )
+    t.finish()
+    return g
+
+
+def _gears(t: _Table) -> dict[int, GearParameters]:
+    numbers: dict[int, str] = {}
+    for name in t.data:
+        t.used.add(name)
+        if not name.isdigit() or int(name) < 1:
+            raise ConfigError(
+                f'{t.source}: expected gear keys 1, 2, ... under "{t.path}", but got "{name}"'
+            )
+        numbers[int(name)] = name
+    if not numbers:
+        raise ConfigError(f'{t.source}: expected at least one gear under "{t.path}", but got none')
+    for n in range(1, max(numbers) + 1):
+        if n not in numbers:
+            raise ConfigError(
+                f'{t.source}: missing gear "{t.path}.{n}": gears must be numbered 1..'
+                f"{max(numbers)} without gaps, but got {sorted(numbers)}"
+            )
+    gears = {n: _gear(t.table(numbers[n]), n) for n in sorted(numbers)}
+    for n in range(2, len(gears) + 1):
+        lower, upper = gears[n - 1].ratio_input_over_output, gears[n].ratio_input_over_output
+        if upper >= lower:
+            raise ConfigError(
+                f'{t.source}: expected "{t.path}.{n}.ratio_input_over_output" value < {lower} '
+                f"(gear {n - 1}'s ratio: higher gears have smaller input/output ratios), "
+                f"but got {upper}"
+            )
+    return gears
+
+
+def _driveline(t: _Table) -> DrivelineParameters:
+    fd = t.table("final_drive")
+    d = DrivelineParameters(
+        carrier_inertia=t.number("carrier_inertia", low=0.0, low_open=True),
+        turbine_inertia=t.number("turbine_inertia", low=0.0),
+        final_drive_ratio_input_over_output=fd.number(
+            "ratio_input_over_output",
+            low=1.0,
+            low_open=True,
+            hint="a reduction written input/output, 3.33 for 3.33:1, not the speed ratio R_d",
+        ),
+        gears=_gears(t.table("gears")),
+    )
+    fd.finish()
+    t.finish()
+    return d
+
+
+def _converter(t: _Table) -> ConverterParameters:
+    key = t.key("capacity_factor_coefficients")
+    raw = t.get("capacity_factor_coefficients")
+    if not isinstance(raw, list) or len(raw) != 3:
+        raise ConfigError(
+            f'{t.source}: expected "{key}" to be a list of 3 numbers [c2, c1, c0], but got {raw!r}'
+        )
+    coeffs = tuple(
+        _check_number(c, f"{key}[{i}]", t.source, None, None, False, False, "")
+        for i, c in enumerate(raw)
+    )
+    c2, c1, c0 = coeffs
+    if c0 <= 0.0:
+        raise ConfigError(f'{t.source}: expected "{key}[2]" (C_p at stall) value > 0, but got {c0}')
+    coupling = t.number("torque_ratio_coupling_point", low=0.0, high=1.0, low_open=True)
+    blend = t.number("coupling_blend_start", low=0.0, high=1.0, low_open=True, high_open=True)
+    for i in range(11):
+        r = blend * i / 10.0
+        if c2 * r * r + c1 * r + c0 <= 0.0:
+            raise ConfigError(
+                f'{t.source}: expected C_p(r) from "{key}" > 0 for 0 <= r <= '
+                f'"coupling_blend_start" {blend}, but got {c2 * r * r + c1 * r + c0} at r = {r}'
+            )
+    min_we = t.number("min_engine_speed", low=0.0, low_open=True)
+    c = ConverterParameters(
+        capacity_factor_coefficients=(c2, c1, c0),
+        torque_ratio_slope=t.number("torque_ratio_slope"),
+        torque_ratio_intercept=t.number("torque_ratio_intercept", low=0.0, low_open=True),
+        torque_ratio_coupling_point=coupling,
+        coupling_blend_start=blend,
+        min_engine_speed=min_we,
+        max_engine_speed=t.number("max_engine_speed", low=min_we, low_open=True),
+    )
+    t.finish()
+    return c
+
+
+def _speed_filter(t: _Table) -> SpeedFilterParameters:
+    s = SpeedFilterParameters(
+        measurement_noise_std=t.number("measurement_noise_std", low=0.0, low_open=True),
+        acceleration_noise=t.number("acceleration_noise", low=0.0, low_open=True),
+    )
+    t.finish()
+    return s
+
+
+def _prefilter(t: _Table) -> PrefilterParameters:
+    p = PrefilterParameters(
+        engine_speed=_speed_filter(t.table("engine_speed")),
+        turbine_speed=_speed_filter(t.table("turbine_speed")),
+        output_speed=_speed_filter(t.table("output_speed")),
+        wheel_speed=_speed_filter(t.table("wheel_speed")),
+    )
+    t.finish()
+    return p
+
+
+def _observer(t: _Table) -> ObserverParameters:
+    design = t.get("gain_design")
+    if design not in ("kalman", "poles"):
+        raise ConfigError(
+            f'{t.source}: expected "{t.key("gain_design")}" to be "kalman" or "poles", '
+            f"but got {design!r}"
+        )
+    key = t.key("placement_poles")
+    raw = t.get("placement_poles")
+    if not isinstance(raw, list) or len(raw) != 4:
+        raise ConfigError(
+            f'{t.source}: expected "{key}" to be a list of 4 numbers, but got {raw!r}'
+        )
+    poles = tuple(
+        _check_number(p, f"{key}[{i}]", t.source, None, 0.0, False, True, "stable poles, 1/s")
+        for i, p in enumerate(raw)
+    )
+    dt = t.number("dt", low=0.0, high=0.1, low_open=True)
+    o = ObserverParameters(
+        dt=dt,
+        gain_design=design,
+        load_torque_noise=t.number("load_torque_noise", low=0.0, low_open=True),
+        shaft_torque_noise=t.number("shaft_torque_noise", low=0.0),
+        turbine_torque_noise=t.number("turbine_torque_noise", low=0.0),
+        output_speed_noise_std=t.number("output_speed_noise_std", low=0.0, low_open=True),
+        wheel_speed_noise_std=t.number("wheel_speed_noise_std", low=0.0, low_open=True),
+        placement_poles=poles,
+        convergence_tolerance=t.number(
+            "convergence_tolerance", low=0.0, high=1.0, low_open=True, high_open=True
+        ),
+        max_hold_time=t.number("max_hold_time", low=dt),
+    )
+    t.finish()
+    return o
+
+
+def parse_parameters(data: dict[str, Any], source: str = "<parameters>") -> EstimatorParameters:
+    """Validate a complete parameter mapping (as read from TOML); ``source`` names it in errors."""
+    root = _Table(data, "", source)
+    params = EstimatorParameters(
+        vehicle=_vehicle(root.table("vehicle")),
+        driveline=_driveline(root.table("driveline")),
+        converter=_converter(root.table("converter")),
+        prefilter=_prefilter(root.table("prefilter")),
+        observer=_observer(root.table("observer")),
+    )
+    root.finish()
+    return params
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in override.items():
+        if key == "gears" or not (isinstance(value, dict) and isinstance(base.get(key), dict)):
+            merged[key] = value
+        else:
+            merged[key] = _merge(base[key], value)
+    return merged
+
+
+def default_parameter_data() -> dict[str, Any]:
+    """The shipped defaults as a raw mapping (read from package data)."""
+    text = resources.files("dls_can.data").joinpath(DEFAULT_RESOURCE).read_text(encoding="utf-8")
+    return tomllib.loads(text)
+
+
+def load_parameters(path: Path | None = None) -> EstimatorParameters:
+    """Defaults, overridden key by key by the TOML file at ``path`` if given, validated."""
+    data = default_parameter_data()
+    source = f"dls_can/data/{DEFAULT_RESOURCE}"
+    if path is not None:
+        source = str(path)
+        try:
+            user = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read parameter file: {exc.strerror}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        data = _merge(data, user)
+    return parse_parameters(data, source)

@@ -1,0 +1,113 @@
+"""The static torque-converter model of paper eq. 20, with its validity limits handled.
+
+``T_p = C_p(r) w_e^2`` and ``T_t = T_r(r) T_p`` with r = w_t / w_e and speeds in rad/s (read in
+rpm the regression would give absurd torques). Three places where eq. 20 cannot be used as is:
+
+* Coupling region: C_p(1) = 0.47e-3 != 0, so eq. 20 would transmit torque at zero slip. Above
+  ``coupling_blend_start`` r_c the pump torque is multiplied by a C1 smoothstep that falls from 1
+  at r_c to 0 at r = 1 (a fluid coupling transmits nothing without slip). This is a fix of the
+  model, inside its speed range, so it is not flagged.
+* Overrun, r > 1 (coasting, the wheels drive the engine): the turbine acts as the pump. The same
+  curves are used with the roles swapped, ``T_t = -C_p(1/r) s(1/r) w_t^2``, T_r = 1. Eq. 20 was not
+  fitted there, so the result is flagged clamped.
+* w_e near 0 or outside [min_engine_speed, max_engine_speed], negative or non-finite speeds:
+  speeds are clamped into range (no division by zero, no NaN) and the result is flagged.
+
+The ATF temperature is accepted and ignored: the static curves have no temperature term, which is
+exactly the error the neural model corrects (paper section 4.2).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dls_can.parameters import ConverterParameters
+from dls_can.torque_model import BoolArray, FloatArray
+
+#: Below this engine speed [rad/s] the speed ratio is meaningless; torque is 0.
+_STOPPED = 1e-3
+
+
+class StaticConverterModel:
+    """Paper eq. 20 as a :class:`~dls_can.torque_model.TorqueModel` (name ``static``)."""
+
+    name = "static"
+
+    def __init__(self, params: ConverterParameters) -> None:
+        self.params = params
+        self._c2, self._c1, self._c0 = params.capacity_factor_coefficients
+        self._slope = params.torque_ratio_slope
+        self._intercept = params.torque_ratio_intercept
+        self._r_tr = params.torque_ratio_coupling_point
+        self._r_c = params.coupling_blend_start
+        self._span = 1.0 - params.coupling_blend_start
+        self._we_min = params.min_engine_speed
+        self._we_max = params.max_engine_speed
+
+    def capacity(self, r: float) -> float:
+        """Effective capacity factor C_p(r) s(r) for 0 <= r <= 1 [N m s^2/rad^2]."""
+        cp = (self._c2 * r + self._c1) * r + self._c0
+        if r <= self._r_c:
+            return cp
+        x = (r - self._r_c) / self._span
+        if x >= 1.0:
+            return 0.0
+        return cp * (1.0 - x * x * (3.0 - 2.0 * x))
+
+    def torque_ratio(self, r: float) -> float:
+        """T_r(r) of eq. 20: linear below the coupling point, 1 above."""
+        return self._slope * r + self._intercept if r < self._r_tr else 1.0
+
+    def turbine_torque(
+        self, engine_speed: float, turbine_speed: float, atf_temperature: float
+    ) -> tuple[float, bool]:
+        """(T_t [N m], clamped) from engine and turbine speed [rad/s]; no numpy."""
+        we, wt = engine_speed, turbine_speed
+        if not (math.isfinite(we) and math.isfinite(wt)):
+            return 0.0, True
+        clamped = False
+        if we > self._we_max:
+            we, clamped = self._we_max, True
+        elif we < self._we_min:
+            clamped = True
+            if we < _STOPPED:
+                return 0.0, True
+        if wt < 0.0:
+            wt, clamped = 0.0, True
+        if wt <= we:
+            r = wt / we
+            return self.torque_ratio(r) * self.capacity(r) * (we * we), clamped
+        return -self.capacity(we / wt) * (wt * wt), True
+
+    def turbine_torque_batch(
+        self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
+    ) -> tuple[FloatArray, BoolArray]:
+        """Vectorised :meth:`turbine_torque`: the same operations, element by element."""
+        we_in = np.asarray(engine_speed, dtype=float)
+        wt_in = np.asarray(turbine_speed, dtype=float)
+        finite = np.isfinite(we_in) & np.isfinite(wt_in)
+        we = np.where(finite, we_in, 1.0)
+        wt = np.where(finite, wt_in, 0.0)
+        clamped = ~finite | (we > self._we_max) | (we < self._we_min) | (wt < 0.0)
+        we = np.minimum(we, self._we_max)
+        stopped = we < _STOPPED
+        we = np.where(stopped, 1.0, we)
+        wt = np.maximum(wt, 0.0)
+        overrun = wt > we
+        safe_wt = np.where(overrun, wt, 1.0)
+        r = np.where(overrun, we / safe_wt, wt / we)
+        cap = self._capacity_array(r)
+        tr = np.where(r < self._r_tr, self._slope * r + self._intercept, 1.0)
+        drive = tr * cap * (we * we)
+        coast = -cap * (wt * wt)
+        torque = np.where(overrun, coast, drive)
+        torque = np.where(stopped | ~finite, 0.0, torque)
+        return torque, clamped | overrun | stopped
+
+    def _capacity_array(self, r: FloatArray) -> FloatArray:
+        cp = (self._c2 * r + self._c1) * r + self._c0
+        x = (r - self._r_c) / self._span
+        blend = np.where(x >= 1.0, 0.0, cp * (1.0 - x * x * (3.0 - 2.0 * x)))
+        return np.where(r <= self._r_c, cp, blend)
