@@ -1,0 +1,103 @@
+"""``dls-can train`` end to end: figures printed, model directory written, bad input refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from synthetic_dyno import synthetic_dyno
+
+from dls_can.cli import main
+from dls_can.dyno_data import file_sha256, write_dyno_csv
+from dls_can.model_bundle import load_bundle
+
+
+@pytest.fixture(scope="module")
+def dyno_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    data = synthetic_dyno(samples=250, seed=6)
+    path = tmp_path_factory.mktemp("dyno") / "sweep.csv"
+    return write_dyno_csv(
+        path, data.engine_speed, data.turbine_speed, data.atf_temperature, data.turbine_torque
+    )
+
+
+def test_train_writes_model_and_prints_figures(
+    dyno_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "model"
+    argv = ["train", "--data", str(dyno_csv), "--out", str(out), "--restarts", "2", "--seed", "3"]
+    assert main([*argv, "--lut-shape", "13,13,6"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.count("restart ") == 2
+    lines = {line.split("  ")[0]: line for line in captured.out.splitlines()}
+    assert "held-out" in lines and "static eq. 20 held-out" in lines
+    assert "LUT 13x13x6 vs ONNX: max |deviation|" in captured.out
+    bundle = load_bundle(out)
+    manifest = bundle.manifest
+    assert manifest["data"] == {
+        "file": "sweep.csv",
+        "sha256": file_sha256(dyno_csv),
+        "samples": 250,
+    }
+    assert manifest["training"]["seed"] == 3 and manifest["training"]["restarts"] == 2
+    assert manifest["training"]["heldout"]["relative_error_pct"] < 3.0
+    assert manifest["lut"]["shape"] == [13, 13, 6]
+    static = manifest["comparison"]["static_eq20_heldout"]
+    assert static["samples"] == manifest["training"]["heldout"]["samples"]
+    # The synthetic converter loses torque with cold oil; eq. 20 does not know that.
+    assert static["relative_error_pct"] > 2 * manifest["training"]["heldout"]["relative_error_pct"]
+    assert "--seed 3" in manifest["training"]["command"]
+    # Same seed, same data: the same network, byte for byte.
+    again = tmp_path / "again"
+    argv2 = [
+        "train",
+        "--data",
+        str(dyno_csv),
+        "--out",
+        str(again),
+        "--restarts",
+        "2",
+        "--seed",
+        "3",
+    ]
+    assert main([*argv2, "--lut-shape", "13,13,6"]) == 0
+    first = json.loads((out / "manifest.json").read_text())
+    second = json.loads((again / "manifest.json").read_text())
+    assert first["onnx"]["sha256"] == second["onnx"]["sha256"]
+    assert first["lut"]["sha256"] == second["lut"]["sha256"]
+
+
+def test_bad_csv_exits_1_naming_row_and_column(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.csv"
+    rows = [f"{1000 + 50 * i},{20 * i},60,{100 - i}" for i in range(12)]
+    rows[5] = "1250,100,sixty,95"
+    bad.write_text("engine_speed_rpm,turbine_speed_rpm,atf_temperature_degc,turbine_torque_nm\n"
+                   + "\n".join(rows) + "\n")  # fmt: skip
+    assert main(["train", "--data", str(bad), "--out", str(tmp_path / "m")]) == 1
+    err = capsys.readouterr().err
+    assert "dls-can train: error:" in err
+    assert 'row 7: Expected column "atf_temperature_degc" to hold a number' in err
+    assert not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize(
+    ("option", "value"), [("--lut-shape", "25,25"), ("--lut-shape", "25,1,11"), ("--hidden", "8,x")]
+)
+def test_bad_options_are_usage_errors(
+    dyno_csv: Path, tmp_path: Path, option: str, value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--data", str(dyno_csv), "--out", str(tmp_path), option, value])
+    assert exc.value.code == 2
+    assert "Expected" in capsys.readouterr().err
+
+
+def test_bad_training_setting_is_reported(
+    dyno_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["train", "--data", str(dyno_csv), "--out", str(tmp_path / "m"), "--restarts", "0"]
+    assert main(argv) == 1
+    assert "Expected restarts >= 1, but got 0" in capsys.readouterr().err
