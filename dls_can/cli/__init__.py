@@ -17,7 +17,7 @@ from dls_can import __version__
 from dls_can.errors import DlsCanError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("train", "model")
+COMMAND_MODULES: tuple[str, ...] = ("signals", "decode", "train", "model")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,108 @@
+"""``dls-can decode``: decode recorded CAN logs through the signal layer into CSV.
+
+One row per accepted input frame: timestamp [s], frame ID, message, and the logical signals
+that frame carries, in SI units (empty where the frame does not carry a signal, ``nan`` where an
+optional signal was "not available" or out of range). ``--stats-json`` writes ``frames``,
+``accepted`` and ``rejected`` (counts by reason) in total and per file. A damaged log is decoded
+up to the damage, the CSV and stats are still written, and the command fails naming the file
+and position.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dls_can.batch_decoder import BatchDecoder, BatchResult
+from dls_can.cli.signals import load_signal_map
+from dls_can.errors import ConfigError, LogFormatError
+from dls_can.log_reader import read_log_columns
+from dls_can.signal_map import SignalMap
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``decode`` subcommand."""
+    parser = subparsers.add_parser(
+        "decode", help="decode CAN logs to CSV", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("logs", nargs="+", metavar="LOG",
+                        help="python-can log files (.blf, .asc, .log, .csv, .trc)")
+    parser.add_argument("--config", metavar="F", help="signal-map TOML (default: powertrain.dbc)")
+    parser.add_argument("--out", metavar="F.csv", required=True, help="CSV file to write")
+    parser.add_argument("--stats-json", metavar="F", help="write frame/accept/reject counts here")
+    parser.set_defaults(func=run)
+
+
+def _columns(signal_map: SignalMap) -> list[str]:
+    return list(signal_map.inputs)
+
+
+def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
+    """Write one CSV row per accepted frame of ``result``; returns the number of rows."""
+    names = _columns(signal_map)
+    accepted = np.flatnonzero(result.accepted)
+    position = np.full(result.reason.shape[0], -1, dtype=np.int64)
+    position[accepted] = np.arange(accepted.size)
+    cells = np.full((accepted.size, len(names)), "", dtype=object)
+    for column, name in enumerate(names):
+        rows = result.index.get(name)
+        if rows is None or rows.size == 0:
+            continue
+        cells[position[rows], column] = [repr(float(v)) if v == v else "nan"
+                                         for v in result.values[name].tolist()]
+    message_names = {fid: spec.name for fid, spec in signal_map.input_messages.items()}
+    times = result.timestamps[accepted].tolist()
+    ids = result.ids[accepted].tolist()
+    for k, (t, fid) in enumerate(zip(times, ids, strict=True)):
+        writer.writerow([f"{t:.6f}", f"0x{fid:03X}", message_names[fid], *cells[k]])
+    return int(accepted.size)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Decode every log, write the CSV (and stats), then report the first damaged log."""
+    signal_map = load_signal_map(args.config)
+    decoder = BatchDecoder(signal_map)
+    out = Path(args.out)
+    totals: Counter[str] = Counter()
+    frames = accepted = 0
+    files: list[dict[str, Any]] = []
+    failures: list[LogFormatError] = []
+    header = ["timestamp[s]", "frame_id", "message"] + [
+        f"{name}[{signal_map.inputs[name].si_unit}]" if signal_map.inputs[name].si_unit
+        else name for name in _columns(signal_map)]
+    try:
+        handle = out.open("w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"Cannot write --out {out}: {exc.strerror or exc}") from exc
+    with handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        for log in args.logs:
+            columns = read_log_columns(log)
+            result = decoder.decode(columns.timestamps, columns.ids, columns.payloads,
+                                    columns.dlcs, error_frames=columns.error_frames,
+                                    remote_frames=columns.remote_frames)
+            count = write_rows(writer, result, signal_map)
+            rejected = result.rejected_counts()
+            frames += len(columns)
+            accepted += count
+            totals.update(rejected)
+            files.append({"path": str(log), "frames": len(columns), "accepted": count,
+                          "rejected": dict(sorted(rejected.items())),
+                          "error": None if columns.error is None else str(columns.error)})
+            if columns.error is not None:
+                failures.append(columns.error)
+    if args.stats_json:
+        stats = {"frames": frames, "accepted": accepted, "rejected": dict(sorted(totals.items())),
+                 "files": files}
+        Path(args.stats_json).write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
+    if failures:
+        more = f" (and {len(failures) - 1} more damaged log(s))" if len(failures) > 1 else ""
+        raise LogFormatError(f"{failures[0]}{more}")
+    return 0
