@@ -138,11 +138,13 @@ class GearScheduledObserver:
         if not self.initialised:
             self.initialise(output_speed, wheel_speed)
         a00, a01, a10, a11, b00, b01, b10, b11, l0, l1 = self._shift
+        # The carrier speed over the period: the mean of its ends (first-order hold), which
+        # halves the lag a zero-order hold of the last sample would put into T_s.
         z0, z1, held, w_cr = (
             self.wheel_speed,
             self.shaft_torque,
             self.load_torque,
-            self._prev_output_speed,
+            0.5 * (self._prev_output_speed + output_speed),
         )
         p0 = a00 * z0 + a01 * z1 + b00 * w_cr + b01 * held
         p1 = a10 * z0 + a11 * z1 + b10 * w_cr + b11 * held

@@ -1,0 +1,85 @@
+"""The constant-acceleration speed prefilter: gains, lag-free ramps, noise reduction, outages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dls_can.parameters import SpeedFilterParameters, load_parameters
+from dls_can.prefilter import SpeedFilterDesign, SpeedPrefilter
+
+DT = 0.01
+TUNING = load_parameters().prefilter
+
+
+def _riccati_gain(tuning: SpeedFilterParameters, steps: int = 5000) -> tuple[float, float]:
+    """The time-varying Kalman recursion, iterated until it stops changing (independent of DARE)."""
+    F = np.array([[1.0, DT], [0.0, 1.0]])
+    H = np.array([[1.0, 0.0]])
+    q2 = tuning.acceleration_noise**2
+    Q = q2 * np.array([[DT**3 / 3, DT**2 / 2], [DT**2 / 2, DT]])
+    R = tuning.measurement_noise_std**2
+    P = np.eye(2) * 1e3
+    K = np.zeros((2, 1))
+    for _ in range(steps):
+        P = F @ P @ F.T + Q
+        K = P @ H.T / (H @ P @ H.T + R)
+        P = (np.eye(2) - K @ H) @ P
+    return float(K[0, 0]), float(K[1, 0])
+
+
+@pytest.mark.parametrize("name", ["engine_speed", "turbine_speed", "output_speed", "wheel_speed"])
+def test_gain_is_the_steady_state_kalman_gain(name: str) -> None:
+    tuning = getattr(TUNING, name)
+    design = SpeedFilterDesign(tuning, DT)
+    k1, k2 = _riccati_gain(tuning)
+    assert design.gain_speed == pytest.approx(k1, rel=1e-9)
+    assert design.gain_acceleration == pytest.approx(k2, rel=1e-9)
+    assert design.speed_std < tuning.measurement_noise_std
+
+
+def test_first_sample_initialises_and_constant_is_exact() -> None:
+    f = SpeedPrefilter(SpeedFilterDesign(TUNING.output_speed, DT))
+    assert f.update(123.0) == 123.0
+    for _ in range(50):
+        assert f.update(123.0) == pytest.approx(123.0, abs=1e-12)
+
+
+def test_constant_acceleration_is_tracked_without_lag() -> None:
+    f = SpeedPrefilter(SpeedFilterDesign(TUNING.wheel_speed, DT))
+    accel = 3.5  # rad/s^2, 1 m/s^2 at the wheel
+    for k in range(500):
+        out = f.update(10.0 + accel * k * DT)
+    assert out == pytest.approx(10.0 + accel * 499 * DT, abs=1e-9)
+    assert f.acceleration == pytest.approx(accel, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["output_speed", "wheel_speed"])
+def test_white_noise_is_reduced_as_designed(name: str) -> None:
+    tuning = getattr(TUNING, name)
+    design = SpeedFilterDesign(tuning, DT)
+    # Noise gain of the filter: sum of its squared impulse response from measurement to output.
+    k1, k2 = design.gain_speed, design.gain_acceleration
+    M = np.array([[1 - k1, (1 - k1) * DT], [-k2, 1 - k2 * DT]])
+    x, gain2 = np.array([k1, k2]), 0.0
+    for _ in range(2000):
+        gain2 += x[0] ** 2
+        x = M @ x
+    rng = np.random.default_rng(11)
+    sigma = tuning.measurement_noise_std
+    f = SpeedPrefilter(design)
+    f.update(50.0)
+    out = np.array([f.update(50.0 + sigma * rng.normal()) for _ in range(40000)])
+    measured = out[1000:].std()
+    assert measured == pytest.approx(sigma * np.sqrt(gain2), rel=0.05)
+    assert measured < 0.9 * sigma
+
+
+def test_predict_extrapolates_when_input_is_stale() -> None:
+    f = SpeedPrefilter(SpeedFilterDesign(TUNING.wheel_speed, DT))
+    for k in range(300):
+        f.update(5.0 + 2.0 * k * DT)
+    before = f.speed
+    assert f.predict() == pytest.approx(before + 2.0 * DT, rel=1e-9)
+    f.reset()
+    assert not f.initialised and f.predict() == 0.0
