@@ -3,8 +3,9 @@
 One single-threaded :class:`onnxruntime.InferenceSession` (intra- and inter-op threads 1, so a
 10 ms loop does not compete with a thread pool and results do not depend on the host's cores).
 Per tick, the inputs are written into a preallocated ``[1, 3]`` buffer; in batch (replay) the
-whole log goes through one ``run``. Inputs outside the training range (the manifest's box in
-engine speed, speed ratio and ATF temperature) are clamped to it and flagged.
+whole log goes through ``run`` in chunks of :data:`BATCH_CHUNK` rows. Inputs outside the
+training range (the manifest's box in engine speed, speed ratio and ATF temperature) are
+clamped to it and flagged.
 """
 
 from __future__ import annotations
@@ -21,6 +22,10 @@ from dls_can.onnx_export import INPUT_NAME, OUTPUT_NAME
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+
+#: Rows per onnxruntime call in batch: bounds the intermediate buffers for long replays (a whole
+#: log at once allocates 8 doubles per sample per layer) at no cost in throughput.
+BATCH_CHUNK = 65536
 
 
 def onnx_session(path: Path) -> ort.InferenceSession:
@@ -85,5 +90,10 @@ class OnnxTorqueModel:
         if w_e.size == 0:
             return np.zeros(0), np.zeros(0, dtype=bool)
         inputs = np.ascontiguousarray(np.column_stack([w_e, w_t, temp]), dtype=np.float64)
-        torque = self._session.run(self._outputs, {INPUT_NAME: inputs})[0][:, 0]
-        return np.asarray(torque, dtype=np.float64), clamped
+        torque = np.empty(inputs.shape[0], dtype=np.float64)
+        for start in range(0, inputs.shape[0], BATCH_CHUNK):
+            chunk = inputs[start : start + BATCH_CHUNK]
+            torque[start : start + BATCH_CHUNK] = self._session.run(
+                self._outputs, {INPUT_NAME: chunk}
+            )[0][:, 0]
+        return torque, clamped
