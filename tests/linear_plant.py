@@ -62,3 +62,15 @@ class LinearPlant:
         self.output_speed = wheel_speed / r_d
         self.shaft_torque = load
         return d.gears[self.gear].speed_ratio * r_d * load
+
+    def settle_accelerating(self, load: float, u: float, wheel_speed: float) -> None:
+        """Put the plant in its constant-acceleration equilibrium under ``u`` and ``load``: the
+        shaft untwisted and carrier and wheel accelerating together, so nothing oscillates."""
+        d, v = self.params.driveline, self.params.vehicle
+        r_i, r_d = d.gears[self.gear].speed_ratio, d.final_drive_speed_ratio
+        i_cr = d.carrier_inertia_in_gear(self.gear)
+        self.wheel_speed = wheel_speed
+        self.output_speed = wheel_speed / r_d
+        self.shaft_torque = (r_d * u / (r_i * i_cr) + load / v.wheel_inertia) / (
+            r_d * r_d / i_cr + 1.0 / v.wheel_inertia
+        )

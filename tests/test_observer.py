@@ -113,7 +113,7 @@ def test_turbine_torque_error_gives_the_predicted_bias() -> None:
     """
     gear, u, error = 2, 150.0, 0.10
     plant = LinearPlant(PARAMS, gear)
-    plant.settle(300.0, wheel_speed=10.0)
+    plant.settle_accelerating(300.0, u, wheel_speed=10.0)
     observer = GearScheduledObserver(DESIGNS, SHIFT)
     observer.initialise(plant.output_speed, plant.wheel_speed, 300.0)
     run = _simulate(
