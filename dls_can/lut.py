@@ -16,6 +16,7 @@ File format (``.npz``, written byte-for-byte reproducibly): ``format_version`` (
 from __future__ import annotations
 
 import io
+import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,9 +121,12 @@ class TorqueLut:
         fe = (engine_speed - e_low) * e_inv
         fr = (ratio - r_low) * r_inv
         ft = (atf_temperature - t_low) * t_inv
-        ie = int(fe)
-        ir = int(fr)
-        it = int(ft)
+        try:
+            ie = int(fe)
+            ir = int(fr)
+            it = int(ft)
+        except ValueError:  # a NaN input: no cell to read, and not in range
+            return math.nan, True
         if ie > e_last:
             ie = e_last
         if ir > r_last:
@@ -152,6 +156,11 @@ class TorqueLut:
         w_e, _, temp, ratio, clamped = self.domain.clamp_batch(
             engine_speed, turbine_speed, atf_temperature
         )
+        nan_input = np.isnan(w_e) | np.isnan(ratio) | np.isnan(temp)
+        if nan_input.any():  # read a valid cell for them, then report NaN (as per tick)
+            w_e = np.where(nan_input, self._e[0], w_e)
+            ratio = np.where(nan_input, self._r[0], ratio)
+            temp = np.where(nan_input, self._t[0], temp)
         fractions = []
         indices = []
         for value, (low, _, inv, last) in ((w_e, self._e), (ratio, self._r), (temp, self._t)):
@@ -172,7 +181,10 @@ class TorqueLut:
         c11 = v[b + sr] + (v[b + sr + 1] - v[b + sr]) * ft
         c0 = c00 + (c01 - c00) * fr
         c1 = c10 + (c11 - c10) * fr
-        return c0 + (c1 - c0) * fe, clamped
+        torque = c0 + (c1 - c0) * fe
+        if nan_input.any():
+            torque[nan_input] = np.nan
+        return torque, clamped
 
 
 def build_lut(

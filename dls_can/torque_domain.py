@@ -85,7 +85,8 @@ class ModelDomain:
     ) -> tuple[float, float, float, float, bool]:
         """One sample into the box: (w_e, w_t, T_oil, r, clamped), plain floats.
 
-        When nothing is clamped the inputs come back unchanged; otherwise w_t = r * w_e.
+        When nothing is clamped the inputs come back unchanged; otherwise w_t = r * w_e. A NaN
+        input stays NaN and counts as clamped.
         """
         e_low, e_high = self.engine_speed
         r_low, r_high = self.speed_ratio
@@ -107,6 +108,8 @@ class ModelDomain:
             atf_temperature, clamped = t_high, True
         if speeds_clamped:
             turbine_speed = ratio * engine_speed
+        if engine_speed != engine_speed or ratio != ratio or atf_temperature != atf_temperature:
+            clamped = True  # NaN in: nothing to clamp to, but never report it as in range
         return engine_speed, turbine_speed, atf_temperature, ratio, clamped
 
     def clamp_batch(

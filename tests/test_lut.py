@@ -139,3 +139,16 @@ def test_bad_tables_are_refused() -> None:
         TorqueLut(axes, values)
     with pytest.raises(ModelError, match=">= 2 points"):
         Axis.spanning(0.0, 1.0, 1)
+
+
+def test_nan_input_gives_nan_flagged_per_tick_and_in_batch() -> None:
+    lut = build_lut(_mlp(), DOMAIN, (5, 5, 5))
+    nan = float("nan")
+    cases = [(nan, 100.0, 50.0), (200.0, nan, 50.0), (200.0, 100.0, nan)]
+    for case in cases:
+        torque, clamped = lut.lookup(*case)
+        assert np.isnan(torque) and clamped
+    w_e, w_t, temp = (np.array([*column, 200.0]) for column in zip(*cases, strict=True))
+    torque_batch, clamped_batch = lut.lookup_batch(w_e, w_t, temp)
+    assert np.isnan(torque_batch[:3]).all() and clamped_batch[:3].all()
+    assert torque_batch[3] == pytest.approx(lut.lookup(200.0, 200.0, 200.0)[0])

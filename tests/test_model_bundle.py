@@ -181,3 +181,12 @@ def test_factory_names(trained: tuple[ModelBundle, Mlp]) -> None:
     with pytest.raises(ConfigError, match="Expected torque model one of"):
         make_torque_model("gpt")
     assert default_model_dir().name == "data"
+
+
+def test_nan_input_gives_nan_flagged(trained: tuple[ModelBundle, Mlp]) -> None:
+    for model in (OnnxTorqueModel(trained[0]), LutTorqueModel(trained[0])):
+        for case in [(np.nan, 100.0, 50.0), (200.0, np.nan, 50.0), (200.0, 100.0, np.nan)]:
+            torque, clamped = model.turbine_torque(*case)
+            assert np.isnan(torque) and clamped, (model.name, case)
+            batch, flags = model.turbine_torque_batch(*(np.array([v]) for v in case))
+            assert np.isnan(batch[0]) and flags[0], (model.name, case)
