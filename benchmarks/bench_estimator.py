@@ -1,0 +1,125 @@
+"""Per-tick cost of the observer plus speed prefilter, against a plain numpy version.
+
+Measures, in one run and on the same inputs (medians over ``--repeat`` runs):
+
+* ``plain``: :class:`GearScheduledObserver.step` plus the two observer-speed prefilters
+  (output and wheel speed), unrolled plain floats as shipped;
+* ``plain+4``: the same with all four prefilters (engine and turbine speed too), as
+  :class:`Estimator` runs them;
+* ``numpy``: the straightforward numpy version of the same arithmetic (matrix-vector products
+  on float64 arrays: Ad x + Bd u, L (y - C x), and each prefilter's 2x2 step);
+* ``estimator``: the whole :meth:`Estimator.step` with the static converter model, for context.
+
+It prints microseconds per step and the ratio numpy / plain. Goal: plain <= 5 us per step.
+
+    /tmp/venv/bin/python benchmarks/bench_estimator.py [--repeat 7] [--number 20000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import timeit
+from collections.abc import Callable
+
+import numpy as np
+
+from dls_can.estimator import Estimator
+from dls_can.observer import GearScheduledObserver
+from dls_can.observer_design import design_observer, design_shift_observer
+from dls_can.parameters import load_parameters
+from dls_can.prefilter import SpeedFilterDesign, SpeedPrefilter
+from dls_can.sample import Sample
+from dls_can.static_converter import StaticConverterModel
+
+GOAL_US = 5.0
+
+
+def per_call_us(function: Callable[[], object], number: int, repeat: int) -> float:
+    """Median over ``repeat`` runs of the time per call [us]."""
+    return 1e6 * statistics.median(timeit.repeat(function, number=number, repeat=repeat)) / number
+
+
+def main() -> None:
+    """Run the measurements and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--number", type=int, default=20000)
+    args = parser.parse_args()
+
+    params = load_parameters()
+    dt = params.observer.dt
+    designs = design_observer(params)
+    gear = 2
+    observer = GearScheduledObserver(designs, design_shift_observer(params))
+    observer.initialise(50.0, 15.0, 200.0)
+    pf = params.prefilter
+    f_out = SpeedPrefilter(SpeedFilterDesign(pf.output_speed, dt))
+    f_wheel = SpeedPrefilter(SpeedFilterDesign(pf.wheel_speed, dt))
+    f_eng = SpeedPrefilter(SpeedFilterDesign(pf.engine_speed, dt))
+    f_turb = SpeedPrefilter(SpeedFilterDesign(pf.turbine_speed, dt))
+    for f, v in ((f_out, 50.0), (f_wheel, 15.0), (f_eng, 250.0), (f_turb, 100.0)):
+        f.update(v)
+
+    def plain() -> None:
+        observer.step(f_out.update(50.0), f_wheel.update(15.0), 120.0, gear)
+
+    def plain4() -> None:
+        f_eng.update(250.0)
+        f_turb.update(100.0)
+        observer.step(f_out.update(50.0), f_wheel.update(15.0), 120.0, gear)
+
+    d = designs[gear]
+    Ad, Bd, L, C = d.Ad, d.Bd[:, 0].copy(), d.L, d.C
+    x = np.array([50.0, 15.0, 200.0, 200.0])
+    design_out = SpeedFilterDesign(pf.output_speed, dt)
+    design_wheel = SpeedFilterDesign(pf.wheel_speed, dt)
+    F2 = np.array([[1.0, dt], [0.0, 1.0]])
+    H2 = np.array([1.0, 0.0])
+    K_out = np.array([design_out.gain_speed, design_out.gain_acceleration])
+    K_wheel = np.array([design_wheel.gain_speed, design_wheel.gain_acceleration])
+    s_out = np.array([50.0, 0.0])
+    s_wheel = np.array([15.0, 0.0])
+    y = np.zeros(2)
+    state = {"x": x, "out": s_out, "wheel": s_wheel}
+
+    def numpy_step() -> None:
+        p_out = F2 @ state["out"]
+        state["out"] = p_out + K_out * (50.0 - H2 @ p_out)
+        p_wheel = F2 @ state["wheel"]
+        state["wheel"] = p_wheel + K_wheel * (15.0 - H2 @ p_wheel)
+        y[0] = state["out"][0]
+        y[1] = state["wheel"][0]
+        pred = Ad @ state["x"] + Bd * 120.0
+        state["x"] = pred + L @ (y - C @ pred)
+
+    estimator = Estimator(params, StaticConverterModel(params.converter))
+    sample = Sample(0.0, 250.0, 100.0, 50.0, 15.0, 80.0, gear, False, 30.0)
+    for _ in range(100):
+        estimator.step(sample)
+
+    def estimator_step() -> None:
+        estimator.step(sample)
+
+    n, r = args.number, args.repeat
+    for warm in (plain, plain4, numpy_step, estimator_step):
+        timeit.timeit(warm, number=n)
+    rows = [
+        ("plain (observer + 2 prefilters)", per_call_us(plain, n, r)),
+        ("plain+4 (observer + 4 prefilters)", per_call_us(plain4, n, r)),
+        ("numpy (observer + 2 prefilters)", per_call_us(numpy_step, n, r)),
+        ("estimator.step (static model)", per_call_us(estimator_step, n, r)),
+    ]
+    print(f"{'variant':36s} {'us/step':>9s}")
+    for name, us in rows:
+        print(f"{name:36s} {us:9.2f}")
+    base = rows[0][1]
+    print(f"ratio numpy / plain: {rows[2][1] / base:.1f}x")
+    verdict = "meets" if base <= GOAL_US else "misses"
+    print(
+        f"goal <= {GOAL_US:.0f} us per step (observer + prefilter): plain {base:.2f} us, {verdict}"
+    )
+
+
+if __name__ == "__main__":
+    main()
