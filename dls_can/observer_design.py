@@ -236,8 +236,10 @@ def design_shift_observer(params: EstimatorParameters, dt: float | None = None) 
     """The reduced [w_w, T_s] observer driven by the measured carrier speed and the held T_L.
 
     During a shift the carrier equation does not hold (clutch torques, not T_t / R_i, drive it),
-    but the axle and wheel still do. Process noise: the shaft random walk plus the T_L random
-    walk entering the wheel as an input error, since T_L is frozen while it may drift.
+    but the axle and wheel still do. Process noise: the shift's shaft random walk
+    (``shift_shaft_torque_noise``: the clutch transient moves T_s faster than the sampled carrier
+    speed describes) plus the T_L random walk entering the wheel as an input error, since T_L is
+    frozen while it may drift.
     """
     v, o = params.vehicle, params.observer
     step = o.dt if dt is None else dt
@@ -246,7 +248,8 @@ def design_shift_observer(params: EstimatorParameters, dt: float | None = None) 
     B = np.array([[0.0, -1.0 / v.wheel_inertia], [v.shaft_stiffness * r_d, 0.0]])
     Ad, Bd = discretize(A, B, step)
     G = np.array([[-1.0 / v.wheel_inertia, 0.0], [0.0, 1.0]])
-    Q = process_noise(A, G, np.diag([o.load_torque_noise**2, o.shaft_torque_noise**2]), step)
+    W = np.diag([o.load_torque_noise**2, o.shift_shaft_torque_noise**2])
+    Q = process_noise(A, G, W, step)
     C = np.array([[1.0, 0.0]])
     R = np.array([[o.wheel_speed_noise_std**2]])
     L = kalman_gain(Ad, C, Q, R)

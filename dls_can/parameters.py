@@ -120,6 +120,7 @@ class ObserverParameters:
     gain_design: str
     load_torque_noise: float
     shaft_torque_noise: float
+    shift_shaft_torque_noise: float
     turbine_torque_noise: float
     output_speed_noise_std: float
     wheel_speed_noise_std: float
@@ -390,6 +391,7 @@ def _observer(t: _Table) -> ObserverParameters:
         gain_design=design,
         load_torque_noise=t.number("load_torque_noise", low=0.0, low_open=True),
         shaft_torque_noise=t.number("shaft_torque_noise", low=0.0),
+        shift_shaft_torque_noise=t.number("shift_shaft_torque_noise", low=0.0, low_open=True),
         turbine_torque_noise=t.number("turbine_torque_noise", low=0.0),
         output_speed_noise_std=t.number("output_speed_noise_std", low=0.0, low_open=True),
         wheel_speed_noise_std=t.number("wheel_speed_noise_std", low=0.0, low_open=True),
