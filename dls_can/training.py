@@ -35,7 +35,8 @@ FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
 
 
-def _stderr_line(line: str) -> None:
+def stderr_progress(line: str) -> None:
+    """The default progress sink: one line to stderr, flushed (stdout stays for results)."""
     print(line, file=sys.stderr, flush=True)
 
 
@@ -156,7 +157,7 @@ def initial_parameters(sizes: Sequence[int], rng: np.random.Generator) -> FloatA
 def train_mlp(
     data: DynoData,
     config: TrainingConfig | None = None,
-    progress: Callable[[str], None] | None = _stderr_line,
+    progress: Callable[[str], None] | None = stderr_progress,
 ) -> TrainingResult:
     """Fit the network to ``data``: split, normalise, restart LM ``config.restarts`` times.
 

@@ -101,3 +101,24 @@ def test_bad_training_setting_is_reported(
     argv = ["train", "--data", str(dyno_csv), "--out", str(tmp_path / "m"), "--restarts", "0"]
     assert main(argv) == 1
     assert "Expected restarts >= 1, but got 0" in capsys.readouterr().err
+
+
+def test_build_model_as_a_library_call(dyno_csv: Path, tmp_path: Path) -> None:
+    from dls_can.model_builder import build_model
+    from dls_can.parameters import load_parameters
+    from dls_can.training import TrainingConfig
+
+    lines: list[str] = []
+    built = build_model(
+        dyno_csv,
+        tmp_path / "lib",
+        TrainingConfig(restarts=1, seed=5),
+        lut_shape=(7, 7, 4),
+        params=load_parameters(),
+        progress=lines.append,
+    )
+    assert len(lines) == 1 and lines[0].startswith("restart 1/1")
+    assert built.static_heldout is not None and built.static_note == ""
+    assert built.bundle.manifest["lut"]["shape"] == [7, 7, 4]
+    assert built.bundle.manifest["training"]["heldout"] == built.result.heldout.as_dict()
+    assert load_bundle(tmp_path / "lib").manifest == built.bundle.manifest
