@@ -1,0 +1,233 @@
+"""The batch decoder equals the per-frame decoder, and both equal cantools on random layouts."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import cantools
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
+
+from dls_can.batch_decoder import REASONS, BatchDecoder
+from dls_can.input_decoder import InputDecoder
+from dls_can.signal_map import SignalMap, build_signal_map
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
+KINDS = ("good", "good", "good", "crc", "dlc", "repeat", "jump", "sna", "range", "unknown",
+         "error", "remote", "throttle_sna")
+
+
+def _frame(kind: str, message: int, frames: PowertrainFrames) -> tuple[int, bytes, bool, bool]:
+    encoder, values, sna = {
+        0: (frames.speeds, SPEEDS, "TCU_EngineSpeed"),
+        1: (frames.wheels, WHEELS, "ABS_WheelSpeedFR"),
+        2: (frames.temps, TEMPS, "TCU_AtfTemperature"),
+    }[message]
+    fid = encoder.frame_id
+    if kind == "repeat":
+        encoder.counter = (encoder.counter - 1) % 16
+    if kind == "jump":
+        encoder.counter = (encoder.counter + 7) % 16
+    if kind == "sna":
+        values = {**values, sna: None}
+    if kind == "throttle_sna" and message == 0:
+        values = {**values, "TCU_Throttle": None}
+    data = encoder.encode(values)
+    if kind == "range":
+        layout = encoder.layouts[sna]
+        data = bytearray(data)
+        if layout.big_endian:
+            word = int.from_bytes(data, "big") | (0x7F0 << layout.lsb)  # +204.x degC
+            data = bytearray(word.to_bytes(8, "big"))
+        else:
+            word = int.from_bytes(data, "little") | (layout.mask - 1 << layout.lsb)
+            data = bytearray(word.to_bytes(8, "little"))
+        assert encoder.e2e is not None
+        encoder.e2e.fill(data, (encoder.counter - 1) % 16)
+        data = bytes(data)
+    if kind == "crc":
+        data = bytes([data[0] ^ 0x10]) + data[1:]
+    if kind == "dlc":
+        data = data[:6]
+    if kind == "unknown":
+        fid = 0x7E1
+    return fid, data, kind == "error", kind == "remote"
+
+
+def _feed_both(signal_map: SignalMap, stream: list[tuple[float, int, bytes, bool, bool]]):  # type: ignore[no-untyped-def]
+    decoder = InputDecoder(signal_map)
+    reasons: list[str] = []
+    values: list[dict[str, float]] = []
+    for t, fid, data, error, remote in stream:
+        before = Counter(decoder.rejected)
+        accepted = decoder.feed(t, fid, data, is_error_frame=error, is_remote_frame=remote)
+        delta = decoder.rejected - before
+        reasons.append("accepted" if accepted else next(iter(delta)))
+        spec = signal_map.input_messages.get(fid)
+        values.append({b.logical: decoder.values[b.logical] for b in spec.bindings}
+                      if accepted and spec else {})
+    n = len(stream)
+    payloads = np.zeros((n, 8), dtype=np.uint8)
+    for k, (_, _, data, _, _) in enumerate(stream):
+        payloads[k, : len(data)] = np.frombuffer(data, dtype=np.uint8)
+    result = BatchDecoder(signal_map).decode(
+        np.array([s[0] for s in stream], dtype=np.float64),
+        np.array([s[1] for s in stream], dtype=np.int64), payloads,
+        np.array([len(s[2]) for s in stream], dtype=np.int64),
+        error_frames=np.array([s[3] for s in stream], dtype=bool),
+        remote_frames=np.array([s[4] for s in stream], dtype=bool))
+    return reasons, values, result
+
+
+def _assert_same(reasons, values, result) -> None:  # type: ignore[no-untyped-def]
+    assert [REASONS[c] for c in result.reason.tolist()] == reasons
+    for name, rows in result.index.items():
+        for row, value in zip(rows.tolist(), result.values[name].tolist(), strict=True):
+            expected = values[row][name]
+            assert value == expected or (math.isnan(value) and math.isnan(expected)), (row, name)
+    carried = sum(len(v) for v in values)
+    assert carried == sum(rows.size for rows in result.index.values())
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(KINDS), st.integers(0, 2),
+                          st.sampled_from([0.001, 0.004, 0.01, 0.01, 0.02, 0.05, 0.5])),
+                min_size=1, max_size=120))
+def test_batch_equals_per_frame_decoder(ops: list[tuple[str, int, float]]) -> None:
+    frames = PowertrainFrames()
+    t = 0.0
+    stream = []
+    for kind, message, dt in ops:
+        t += dt
+        stream.append((t, *_frame(kind, message, frames)))
+    _assert_same(*_feed_both(frames.signal_map, stream))
+
+
+def test_batch_equals_per_frame_on_user_car_layout() -> None:
+    signal_map = SignalMap.from_toml(EXAMPLES / "user_car.toml")
+    rng = np.random.default_rng(3)
+    from dls_can.output_encoder import MessageEncoder
+    encoders = {n: MessageEncoder(signal_map.database, n)
+                for n in ("EMS_Engine", "TCM_Status", "ESP_WheelSpeeds", "TCM_Temps")}
+    stream = []
+    for k in range(400):
+        name = ("EMS_Engine", "TCM_Status", "ESP_WheelSpeeds", "TCM_Temps")[k % 4]
+        encoder = encoders[name]
+        values = {s: float(rng.integers(0, 200)) for s in encoder.layouts}
+        if "GearAct" in values:
+            values["GearAct"] = float(rng.integers(0, 9))
+            values["ShiftInProgress"] = float(rng.integers(0, 2))
+        data = bytearray(encoder.encode(values))
+        if rng.random() < 0.1:
+            data[int(rng.integers(0, 8))] ^= 1 << int(rng.integers(0, 8))
+        stream.append((k * 0.0025, encoder.frame_id, bytes(data), False, False))
+    reasons, values, result = _feed_both(signal_map, stream)
+    _assert_same(reasons, values, result)
+    assert "crc" in reasons and reasons.count("accepted") > 300
+
+
+# --- against cantools on random layouts -------------------------------------------------------
+
+_OUTPUT = '''BO_ 1024 Out: 8 A
+ SG_ O_L : 0|16@1- (0.1,0) [-3276.8|3276.7] "N m" A
+ SG_ O_S : 16|16@1- (0.1,0) [-3276.8|3276.7] "N m" A
+ SG_ O_T : 32|16@1- (0.1,0) [-3276.8|3276.7] "N m" A
+ SG_ O_St : 48|2@1+ (1,0) [0|3] "" A
+'''
+_NAMES = ("engine_speed", "turbine_speed", "output_speed", "wheel_speed_fl")
+
+
+@st.composite
+def random_layouts(draw):  # type: ignore[no-untyped-def]
+    """A message of random length with 1-4 signals of random byte order, sign, width, scale."""
+    length = draw(st.integers(2, 8))
+    signals = []
+    byte = 0
+    for index in range(draw(st.integers(1, 4))):
+        if byte >= length:
+            break
+        span = draw(st.integers(1, min(3, length - byte)))
+        bits = span * 8
+        width = draw(st.integers(2, bits))
+        offset_in = draw(st.integers(0, bits - width))
+        big = draw(st.booleans())
+        signed = draw(st.booleans())
+        scale = draw(st.sampled_from([1, 0.5, 0.25, 0.1, 0.01, 2, 0.125]))
+        offset = draw(st.sampled_from([0, -40, 100, -0.5, 1000]))
+        if big:
+            first = byte * 8 + offset_in  # index in big-endian bit order
+            start = (first // 8) * 8 + (7 - first % 8)
+        else:
+            start = byte * 8 + offset_in
+        low = -(1 << (width - 1)) if signed else 0
+        high = (1 << (width - 1)) - 1 if signed else (1 << width) - 1
+        signals.append((f"S{index}", start, width, big, signed, scale, offset,
+                        low * scale + offset, high * scale + offset))
+        byte += span
+    return length, signals
+
+
+def _database_text(length: int, signals: list) -> str:  # type: ignore[type-arg]
+    lines = ['VERSION ""', "BS_:", "BU_: A", f"BO_ 256 In: {length} A"]
+    for name, start, width, big, signed, scale, offset, low, high in signals:
+        lines.append(f' SG_ {name} : {start}|{width}@{0 if big else 1}{"-" if signed else "+"} '
+                     f'({scale},{offset}) [{low!r}|{high!r}] "rpm" A')
+    lines.append(_OUTPUT)
+    lines.append('BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;')
+    lines.append('BA_DEF_DEF_ "GenMsgCycleTime" 0;')
+    lines.append('BA_ "GenMsgCycleTime" BO_ 256 10;')
+    return "\n".join(lines) + "\n"
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_layouts(), st.lists(st.binary(min_size=8, max_size=8), min_size=1, max_size=40))
+def test_batch_and_per_frame_equal_cantools_on_random_layouts(
+        tmp_path_factory: pytest.TempPathFactory, layout, payloads: list[bytes]) -> None:  # type: ignore[no-untyped-def]
+    length, signals = layout
+    folder = tmp_path_factory.mktemp("layout")
+    dbc = folder / "random.dbc"
+    dbc.write_text(_database_text(length, signals))
+    names = _NAMES[: len(signals)]
+    config = {
+        "dbc": "random.dbc",
+        "decoder": {"required": list(names), "timeout_cycles": 100},
+        "inputs": {n: {"message": "In", "signal": s[0]} for n, s in zip(names, signals,
+                                                                           strict=False)},
+        "outputs": {"load_torque": {"message": "Out", "signal": "O_L"},
+                    "shaft_torque": {"message": "Out", "signal": "O_S"},
+                    "turbine_torque": {"message": "Out", "signal": "O_T"},
+                    "estimator_status": {"message": "Out", "signal": "O_St"}},
+    }
+    signal_map = build_signal_map(config, base_dir=folder, source=str(dbc))
+    db = cantools.database.load_file(str(dbc))
+    stream = [(0.001 * k, 0x100, p[:length], False, False) for k, p in enumerate(payloads)]
+    reasons, values, result = _feed_both(signal_map, stream)
+    _assert_same(reasons, values, result)
+    assert reasons == ["accepted"] * len(stream)
+    rpm = 2 * math.pi / 60
+    for row, (_, _, data, _, _) in enumerate(stream):
+        expected = db.decode_message(0x100, data, decode_choices=False)
+        for name, signal in zip(names, signals, strict=False):
+            assert values[row][name] == pytest.approx(expected[signal[0]] * rpm, rel=1e-12,
+                                                      abs=1e-12)
+
+
+def test_rejected_counts_and_column() -> None:
+    frames = PowertrainFrames()
+    stream = [(t, fid, data, False, False) for t, fid, data in frames.stream(0.3)]
+    stream.append((0.295, 0x1A0, stream[-2][2], False, False))  # replayed TCU frame
+    _, _, result = _feed_both(frames.signal_map, stream)
+    assert result.rejected_counts() == {"counter_stale": 1}
+    times, speeds = result.column("output_speed")
+    assert times.size == 30 and np.allclose(speeds, 1211.5 * 2 * math.pi / 60)
+
+
+def test_shape_mismatch_is_a_clear_error() -> None:
+    decoder = BatchDecoder(SignalMap.default())
+    with pytest.raises(ValueError, match=r"payloads \(N, 8\)"):
+        decoder.decode(np.zeros(3), np.zeros(3), np.zeros((3, 7), dtype=np.uint8), np.zeros(3))
