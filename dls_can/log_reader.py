@@ -12,7 +12,7 @@ last good timestamp), *after* every frame that could be read has been yielded.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,12 +82,13 @@ def _open_reader(
 class _SkippedLines(logging.Handler):
     """Collects python-can's warnings about lines it could not parse and skipped."""
 
-    def __init__(self) -> None:
+    def __init__(self, where: Callable[[], str]) -> None:
         super().__init__(logging.WARNING)
+        self.where = where
         self.messages: list[str] = []
 
     def emit(self, record: logging.LogRecord) -> None:
-        self.messages.append(record.getMessage())
+        self.messages.append(f"{self.where()}: {record.getMessage()}")
 
 
 def _position(count: int, last_t: float | None, text: _TrackedText | None = None) -> str:
@@ -111,11 +112,11 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     except Exception as exc:  # python-can raises struct.error, BLFParseError ... on bad headers
         kind = SUPPORTED_SUFFIXES[suffix]
         raise LogFormatError(f"{file}: not a valid {kind} log: {exc}") from exc
-    handler = _SkippedLines()
-    can_logger = logging.getLogger("can")
-    can_logger.addHandler(handler)
     count = 0
     last_t: float | None = None
+    handler = _SkippedLines(lambda: _position(count, last_t, text))
+    can_logger = logging.getLogger("can")
+    can_logger.addHandler(handler)
     try:
         with reader:
             iterator = iter(reader)
@@ -150,7 +151,7 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
                              f"text, but got undecodable bytes (after {count} frames)")
     if handler.messages:
         raise LogFormatError(f"{file}: {len(handler.messages)} unreadable line(s) skipped by "
-                             f"the reader, first: {handler.messages[0]}")
+                             f"the reader, first at {handler.messages[0]}")
     _check_complete(file, suffix, size, reader, count, last_t)
 
 
