@@ -1,0 +1,339 @@
+"""Typed plant parameters with the defaults of DESIGN.md section 4, overridable by dotted key.
+
+The plant is the nonlinear superset of the estimator's linear model, so its defaults are the same
+vehicle (paper Table 1), ratios and inertias the estimator uses. A scenario changes any of them
+with a dotted key such as ``vehicle.mass`` or ``driveline.shaft_stiffness``; a bad key or value
+raises :class:`~dls_can.errors.ConfigError` naming the key, what was expected and what was seen.
+Ratios are stored as the usual input/output numbers (2.921:1); :meth:`TransmissionParameters.
+reduction` gives the paper's output/input R_i < 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from dls_can.errors import ConfigError
+
+#: Standard gravity [m/s^2].
+GRAVITY = 9.80665
+#: One pound-foot in newton-metres.
+LBFT_TO_NM = 1.3558179483314004
+
+
+@dataclass(frozen=True)
+class EngineParameters:
+    """Engine: map table scale, inertia and idle governor (paper eq. 1)."""
+
+    #: Engine and pump inertia I_e [kg m^2].
+    inertia: float = 0.15
+    #: Factor on the sldemo_autotrans map (peak ~450 N m) to size it to a 1250 kg car.
+    torque_scale: float = 0.4
+    #: Idle speed the idle governor holds [rpm].
+    idle_speed_rpm: float = 750.0
+    #: Idle governor gain [% throttle per rpm below idle target].
+    idle_gain: float = 0.1
+    #: Highest throttle the idle governor may command [%].
+    idle_max_throttle: float = 25.0
+    #: Speed at which the rev limiter starts cutting fuel [rpm]; torque reaches the 0 % row
+    #: (motoring) 400 rpm later.
+    rev_limit_rpm: float = 4800.0
+
+
+@dataclass(frozen=True)
+class ConverterParameters:
+    """Torque converter truth: eq. 20 at 80 degC plus oil drag, coupling region and fluid lag."""
+
+    #: ``eq20`` (the paper's converter as it behaves) or ``kotwicki`` (Kotwicki 1982).
+    model: str = "eq20"
+    #: Oil temperature at which eq. 20 holds exactly [degC].
+    reference_temperature: float = 80.0
+    #: Capacity loss per degC below the reference (DESIGN.md's (1 - k (80 - T)) form) [1/degC].
+    capacity_loss_per_degc: float = 0.0016
+    #: Extra viscous drag per degC below the reference, times r^2 (r capped at
+    #: ``drag_ratio_cap``): 8 % loss at stall, 25 % at r = 0.9 at 30 degC [1/degC].
+    drag_loss_per_degc: float = 0.0042
+    #: Speed ratio above which the drag term stops growing.
+    drag_ratio_cap: float = 0.9
+    #: Speed ratio where eq. 20's capacity hands over to the coupling region.
+    coupling_start: float = 0.9
+    #: Slope dC_p/dr at r = 1 (C_p falls to 0 there and reverses beyond) [1e-3 units are N m s^2].
+    coupling_slope: float = -0.015
+    #: Largest capacity factor in overrun (turbine driving pump), on turbine speed squared.
+    overrun_capacity: float = 1.0e-3
+    #: Width of the smooth corner of eq. 20's torque ratio at r = 0.85.
+    torque_ratio_smoothing: float = 0.015
+    #: First-order fluid lag of pump and turbine torque [s].
+    fluid_time_constant: float = 0.02
+    #: Fraction of turbine torque lost in the converter (torque-loss scenarios), 0..0.9.
+    torque_loss_factor: float = 0.0
+
+
+@dataclass(frozen=True)
+class TransmissionParameters:
+    """Four-speed automatic (THM 440-T4 class): ratios, inertias, clutches, shift timing."""
+
+    #: Gear ratios input/output, 1st..4th.
+    gear_ratios: tuple[float, ...] = (2.921, 1.568, 1.000, 0.705)
+    #: Final drive ratio input/output.
+    final_drive: float = 3.33
+    #: Turbine and chain inertia I_t [kg m^2].
+    turbine_inertia: float = 0.05
+    #: Input sun inertia I_si [kg m^2] (turns at w_cr / R_1).
+    sun_inertia: float = 0.03
+    #: Input carrier inertia I_ci [kg m^2] (turns at w_cr / R_2).
+    input_carrier_inertia: float = 0.02
+    #: Reaction carrier (output) inertia I_cr [kg m^2].
+    carrier_inertia: float = 0.10
+    #: Clutch area times effective radius A_c [m^3] (eq. 9).
+    clutch_area_radius: float = 4.0e-3
+    #: Static friction coefficient of the clutch plates.
+    clutch_mu_static: float = 0.12
+    #: Slip dependence of the friction coefficient [s/rad].
+    clutch_mu_slip: float = 2.0e-4
+    #: Clutch fill time (no torque while the piston strokes) [s].
+    fill_time: float = 0.1
+    #: Oncoming clutch pressure ramp from 0 to line pressure [s].
+    ramp_time: float = 0.5
+    #: Off-going clutch release ramp in downshifts [s].
+    release_time: float = 0.3
+    #: Line pressure at closed throttle [bar].
+    line_pressure_base_bar: float = 6.0
+    #: Line pressure rise at full throttle [bar].
+    line_pressure_gain_bar: float = 2.0
+    #: Shortest time between the end of one shift and the start of the next [s].
+    min_time_between_shifts: float = 1.0
+
+    def reduction(self, gear: int) -> float:
+        """Speed reduction ratio R_i = output/input (< 1 for 1st, 2nd) of a gear 1..N."""
+        return 1.0 / self.gear_ratios[gear - 1]
+
+    @property
+    def final_reduction(self) -> float:
+        """Final-drive reduction R_d = output/input."""
+        return 1.0 / self.final_drive
+
+    def member_speed_factors(self, gear: int) -> tuple[float, float]:
+        """Speeds of the input sun and input carrier per unit carrier speed in a gear.
+
+        The THM 440-T4 layout as the estimator's parameters describe it: in 1st the sun turns
+        with the turbine (w_cr / R_1) and the input carrier at w_cr / R_2; in 2nd the input
+        carrier turns with the turbine and the sun still at w_cr / R_1; 3rd is direct (both at
+        turbine speed); in 4th (overdrive) the sun is held and the input carrier turns with the
+        turbine. During a shift each member's speed is the linear blend of the two gears' values.
+        """
+        r = self.reduction
+        if gear in (1, 2):
+            return 1.0 / r(1), 1.0 / r(2)
+        if gear == 3:
+            return 1.0 / r(3), 1.0 / r(3)
+        return 0.0, 1.0 / r(4)
+
+    def carrier_inertia_in_gear(self, gear: int) -> float:
+        """I_cr,i: inertia at the carrier in gear i (DESIGN.md section 3, estimator.toml).
+
+        I_cr + I_t / R_i^2 + I_si k_si^2 + I_ci k_ci^2 with the member speed factors k: for
+        gears 1 and 2 this is paper eqs. 4 and 8 divided by R_i^2.
+        """
+        k_si, k_ci = self.member_speed_factors(gear)
+        return (
+            self.carrier_inertia
+            + self.turbine_inertia / self.reduction(gear) ** 2
+            + self.sun_inertia * k_si**2
+            + self.input_carrier_inertia * k_ci**2
+        )
+
+    def shift_mass_matrix(self, from_gear: int, to_gear: int) -> tuple[float, float, float]:
+        """(M_tt, M_tc, M_cc): the two-state mass matrix in (w_t, w_cr) during a shift.
+
+        Each member's speed is a_m w_t + b_m w_cr, fixed by its speeds in both gears; then
+        M = diag(I_t, I_cr) + sum I_m [a_m^2, a_m b_m; a_m b_m, b_m^2]. For 1-2 the members stay
+        on the carrier side (a_m = 0), which is paper eqs. 6 and 7.
+        """
+        ga, gb = 1.0 / self.reduction(from_gear), 1.0 / self.reduction(to_gear)
+        ka, kb = self.member_speed_factors(from_gear), self.member_speed_factors(to_gear)
+        m_tt, m_tc, m_cc = self.turbine_inertia, 0.0, self.carrier_inertia
+        for inertia, k_a, k_b in zip(
+            (self.sun_inertia, self.input_carrier_inertia), ka, kb, strict=True
+        ):
+            a = (k_a - k_b) / (ga - gb)
+            b = k_a - a * ga
+            m_tt += inertia * a * a
+            m_tc += inertia * a * b
+            m_cc += inertia * b * b
+        return m_tt, m_tc, m_cc
+
+
+@dataclass(frozen=True)
+class ShiftScheduleParameters:
+    """Shift lines in mph against throttle % (sldemo_autotrans), with hysteresis built in."""
+
+    up_throttle: tuple[float, ...] = (0.0, 25.0, 35.0, 50.0, 90.0, 100.0)
+    up_12_mph: tuple[float, ...] = (10.0, 10.0, 15.0, 23.0, 40.0, 40.0)
+    up_23_mph: tuple[float, ...] = (30.0, 30.0, 30.0, 41.0, 70.0, 70.0)
+    up_34_mph: tuple[float, ...] = (50.0, 50.0, 50.0, 60.0, 100.0, 100.0)
+    down_throttle: tuple[float, ...] = (0.0, 5.0, 40.0, 50.0, 90.0, 100.0)
+    down_21_mph: tuple[float, ...] = (5.0, 5.0, 5.0, 5.0, 30.0, 30.0)
+    down_32_mph: tuple[float, ...] = (20.0, 20.0, 25.0, 30.0, 50.0, 50.0)
+    down_43_mph: tuple[float, ...] = (35.0, 35.0, 40.0, 50.0, 80.0, 80.0)
+
+
+@dataclass(frozen=True)
+class DrivelineParameters:
+    """Compliant axle (eq. 10) with damping."""
+
+    #: Axle torsional stiffness K_s, both sides combined [N m/rad] (paper Table 1).
+    shaft_stiffness: float = 6742.0
+    #: Axle damping [N m s/rad] (DESIGN.md: 0-30); the estimator's model has none.
+    shaft_damping: float = 10.0
+
+
+@dataclass(frozen=True)
+class VehicleParameters:
+    """Vehicle and road-load constants (paper Table 1, eq. 11, 12)."""
+
+    #: Vehicle mass M [kg].
+    mass: float = 1250.0
+    #: Wheels, brakes and axles inertia at the wheel [kg m^2]; with M r_t^2 it makes I_v = 107.
+    wheel_inertia: float = 107.0 - 1250.0 * 0.287**2
+    #: Aerodynamic drag coefficient C_a = rho Cd A / 2 [kg/m].
+    aero_coefficient: float = 0.2367
+    #: Tyre rolling radius r_t [m].
+    tyre_radius: float = 0.287
+    #: Wheel speed below which rolling resistance and brake fade to zero (static friction
+    #: smoothed so the ODE stays smooth) [rad/s].
+    standstill_speed: float = 0.1
+    #: Largest brake torque at the wheel, both axles [N m].
+    max_brake_torque: float = 4000.0
+
+    @property
+    def equivalent_inertia(self) -> float:
+        """I_v = M r_t^2 + wheel inertia [kg m^2] (107 for the defaults, paper Table 1)."""
+        return self.mass * self.tyre_radius**2 + self.wheel_inertia
+
+
+@dataclass(frozen=True)
+class PlantParameters:
+    """Every plant parameter, grouped by component."""
+
+    engine: EngineParameters = field(default_factory=EngineParameters)
+    converter: ConverterParameters = field(default_factory=ConverterParameters)
+    transmission: TransmissionParameters = field(default_factory=TransmissionParameters)
+    shift_schedule: ShiftScheduleParameters = field(default_factory=ShiftScheduleParameters)
+    driveline: DrivelineParameters = field(default_factory=DrivelineParameters)
+    vehicle: VehicleParameters = field(default_factory=VehicleParameters)
+
+    def with_overrides(
+        self, overrides: Mapping[str, Any], source: str = "overrides"
+    ) -> PlantParameters:
+        """A copy with ``{"group.name": value}`` applied; ConfigError names a bad key or value."""
+        groups: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
+        for key, value in overrides.items():
+            group_name, _, name = key.partition(".")
+            if group_name not in groups or not name:
+                raise ConfigError(
+                    f'{source}: expected a parameter key "group.name" with group one of '
+                    f'{sorted(groups)}, but got "{key}"'
+                )
+            group = groups[group_name]
+            known = {f.name: f for f in fields(group)}
+            if name not in known:
+                raise ConfigError(
+                    f'{source}: expected key "{key}" to name a parameter of "{group_name}" '
+                    f'({", ".join(sorted(known))}), but got unknown "{name}"'
+                )
+            groups[group_name] = replace(
+                group, **{name: _coerce(key, getattr(group, name), value, source)}
+            )
+        result = PlantParameters(**groups)
+        result.validate(source)
+        return result
+
+    def validate(self, source: str = "parameters") -> None:
+        """Raise ConfigError if a parameter is outside its physical range."""
+        checks: list[tuple[str, float, float, float]] = [
+            ("engine.inertia", self.engine.inertia, 1e-3, 5.0),
+            ("engine.torque_scale", self.engine.torque_scale, 0.05, 5.0),
+            ("converter.torque_loss_factor", self.converter.torque_loss_factor, 0.0, 0.9),
+            ("converter.fluid_time_constant", self.converter.fluid_time_constant, 1e-3, 1.0),
+            ("converter.coupling_start", self.converter.coupling_start, 0.5, 0.98),
+            ("transmission.final_drive", self.transmission.final_drive, 0.5, 10.0),
+            ("transmission.turbine_inertia", self.transmission.turbine_inertia, 1e-3, 2.0),
+            ("transmission.ramp_time", self.transmission.ramp_time, 0.01, 5.0),
+            ("driveline.shaft_stiffness", self.driveline.shaft_stiffness, 100.0, 1e6),
+            ("driveline.shaft_damping", self.driveline.shaft_damping, 0.0, 1000.0),
+            ("vehicle.mass", self.vehicle.mass, 100.0, 50000.0),
+            ("vehicle.wheel_inertia", self.vehicle.wheel_inertia, 0.0, 1000.0),
+            ("vehicle.tyre_radius", self.vehicle.tyre_radius, 0.1, 1.5),
+            ("vehicle.aero_coefficient", self.vehicle.aero_coefficient, 0.0, 10.0),
+        ]
+        for key, value, low, high in checks:
+            if not low <= value <= high:
+                raise ConfigError(
+                    f'{source}: expected parameter "{key}" value in [{low}, {high}], '
+                    f"but got {value}"
+                )
+        if self.converter.model not in ("eq20", "kotwicki"):
+            raise ConfigError(
+                f'{source}: expected parameter "converter.model" "eq20" or "kotwicki", '
+                f'but got "{self.converter.model}"'
+            )
+        ratios = self.transmission.gear_ratios
+        if len(ratios) != 4 or any(b >= a for a, b in zip(ratios, ratios[1:], strict=False)):
+            raise ConfigError(
+                f'{source}: expected parameter "transmission.gear_ratios" four falling ratios, '
+                f"but got {list(ratios)}"
+            )
+
+
+def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
+    """Convert a TOML value to the type of the default, or raise ConfigError naming the key."""
+    if isinstance(current, bool | str):
+        if type(value) is not type(current):
+            raise ConfigError(
+                f'{source}: expected parameter "{key}" of type {type(current).__name__}, '
+                f"but got {value!r}"
+            )
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f'{source}: expected parameter "{key}" a number, but got {value!r}')
+        return float(value)
+    if isinstance(current, tuple):
+        if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise ConfigError(
+                f'{source}: expected parameter "{key}" a list of numbers, but got {value!r}'
+            )
+        if len(value) != len(current):
+            raise ConfigError(
+                f'{source}: expected parameter "{key}" {len(current)} numbers, but got {len(value)}'
+            )
+        return tuple(float(v) for v in value)
+    raise ConfigError(f'{source}: parameter "{key}" cannot be overridden')  # pragma: no cover
+
+
+def parameter_keys() -> list[str]:
+    """Every dotted key a scenario may override, for documentation and error messages."""
+    plant = PlantParameters()
+    return [
+        f"{group.name}.{f.name}"
+        for group in fields(plant)
+        for f in fields(getattr(plant, group.name))
+    ]
+
+
+__all__ = [
+    "GRAVITY",
+    "LBFT_TO_NM",
+    "ConverterParameters",
+    "DrivelineParameters",
+    "EngineParameters",
+    "PlantParameters",
+    "ShiftScheduleParameters",
+    "TransmissionParameters",
+    "VehicleParameters",
+    "parameter_keys",
+]

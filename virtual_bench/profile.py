@@ -1,0 +1,137 @@
+"""Time profiles for scenario inputs: constants, tables (ramps), steps and CSV columns.
+
+A profile is a piecewise-linear function of time held at its end values. ``steps`` are turned
+into a table with a short linear ``transition`` at each step (0 gives a true step), so every
+input is one representation, and evaluation is one cached-segment lookup (the simulator asks at
+monotonically rising times, so the search is O(1) per call).
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+from dls_can.errors import ConfigError
+
+
+class Profile:
+    """A piecewise-linear profile v(t), constant before the first and after the last point."""
+
+    def __init__(
+        self, times: Sequence[float], values: Sequence[float], where: str = "profile"
+    ) -> None:
+        """Check the points (at least one, times strictly rising) and store them."""
+        if len(times) == 0 or len(times) != len(values):
+            raise ConfigError(
+                f"{where}: expected equally many times and values (at least one), "
+                f"but got {len(times)} times and {len(values)} values"
+            )
+        for i in range(1, len(times)):
+            if not times[i] > times[i - 1]:
+                raise ConfigError(
+                    f"{where}: expected times strictly rising, but got {times[i - 1]} "
+                    f"then {times[i]} at point {i}"
+                )
+        self.times = [float(t) for t in times]
+        self.values = [float(v) for v in values]
+        self.where = where
+        self._i = 0
+
+    @classmethod
+    def constant(cls, value: float, where: str = "profile") -> Profile:
+        """A profile that is ``value`` at all times."""
+        return cls([0.0], [value], where)
+
+    @classmethod
+    def steps(
+        cls, points: Sequence[tuple[float, float]], transition: float = 0.0, where: str = "profile"
+    ) -> Profile:
+        """Value ``v_k`` from time ``t_k`` on; each change takes ``transition`` seconds."""
+        if transition < 0.0:
+            raise ConfigError(f"{where}: expected transition >= 0, but got {transition}")
+        times: list[float] = []
+        values: list[float] = []
+        for k, (t, v) in enumerate(points):
+            if k == 0:
+                times.append(t)
+                values.append(v)
+                continue
+            if t <= times[-1]:
+                raise ConfigError(
+                    f"{where}: expected step times strictly rising and at least the transition "
+                    f"({transition} s) apart, but got {t} after {times[-1]}"
+                )
+            ramp = max(transition, 1e-6)
+            times.extend([t, t + ramp])
+            values.extend([values[-1], v])
+        return cls(times, values, where)
+
+    @classmethod
+    def from_csv(
+        cls,
+        path: Path,
+        time_column: str,
+        value_column: str,
+        scale: float = 1.0,
+        where: str = "profile",
+    ) -> Profile:
+        """Two columns of a CSV file as a profile; ``scale`` converts the value's unit."""
+        try:
+            with path.open(newline="") as handle:
+                reader = csv.DictReader(handle)
+                header = reader.fieldnames or []
+                for column in (time_column, value_column):
+                    if column not in header:
+                        raise ConfigError(
+                            f'{where}: expected column "{column}" in {path.name}, '
+                            f"but got columns {header}"
+                        )
+                times: list[float] = []
+                values: list[float] = []
+                for line, row in enumerate(reader, start=2):
+                    try:
+                        times.append(float(row[time_column]))
+                        values.append(float(row[value_column]) * scale)
+                    except (TypeError, ValueError) as exc:
+                        raise ConfigError(
+                            f"{where}: expected numbers in {path.name} line {line}, but got "
+                            f"{row[time_column]!r}, {row[value_column]!r}"
+                        ) from exc
+        except OSError as exc:
+            raise ConfigError(f"{where}: cannot read CSV file {path}: {exc}") from exc
+        return cls(times, values, where)
+
+    def __call__(self, t: float) -> float:
+        """The value at time t [s]."""
+        times = self.times
+        n = len(times)
+        if n == 1 or t <= times[0]:
+            return self.values[0]
+        if t >= times[-1]:
+            return self.values[-1]
+        i = self._i
+        if not times[i] <= t < times[i + 1] if i + 1 < n else True:
+            i = bisect.bisect_right(times, t) - 1
+            self._i = i
+        t0 = times[i]
+        v0 = self.values[i]
+        return v0 + (self.values[i + 1] - v0) * (t - t0) / (times[i + 1] - t0)
+
+    def derivative(self, t: float) -> float:
+        """dv/dt at time t (the slope of the segment t lies in; 0 outside)."""
+        times = self.times
+        if len(times) == 1 or t <= times[0] or t >= times[-1]:
+            return 0.0
+        i = bisect.bisect_right(times, t) - 1
+        return (self.values[i + 1] - self.values[i]) / (times[i + 1] - times[i])
+
+    @property
+    def end_time(self) -> float:
+        """Time of the last point [s]."""
+        return self.times[-1]
+
+    def scaled(self, factor: float) -> Profile:
+        """The same profile with every value times ``factor``."""
+        return Profile(self.times, [v * factor for v in self.values], self.where)

@@ -1,0 +1,317 @@
+"""Sensors as on a car: tooth-wheel speed measurement, noise, the 10 Hz low-pass, quantisation.
+
+Each speed is measured the way an ECU does it from a toothed wheel and a Hall/VR pickup: the
+simulator integrates the shaft angle every 1 ms step and records the time of every tooth edge
+(interpolated inside the step, captured by a timer of ``timer_resolution``); each tooth has a
+small, seeded pitch error. At each sensor sample (``sample_rate_hz``, the 100 Hz of paper
+Table 3) the speed is ``(n - 1) pitch / (t_last - t_first)`` over the edges in the last
+``window`` seconds; with fewer than two edges the window stretches back to the last two edges,
+and after ``standstill_timeout`` with no edge the speed reads 0. So at high speed the reading is
+nearly exact and at low speed it is coarse and jittery, as on a real car. White noise (seeded),
+then optionally the 3-pole 10 Hz low-pass (Butterworth, designed with scipy at set-up and run
+sample by sample in plain Python) and last the quantisation to the DBC resolution (the bridge
+quantises again when it encodes, which is then a no-op: resolution stays a parameter).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from scipy.signal import butter
+
+from dls_can.errors import ConfigError
+
+RPM_PER_RAD_S = 30.0 / math.pi
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Sensor settings; a scenario's ``[sensors]`` table overrides any field by name."""
+
+    #: Sensor sample rate [Hz] (paper Table 3: 100 Hz).
+    sample_rate_hz: float = 100.0
+    #: Apply the 3-pole low-pass of paper Table 3 to speeds and line pressure.
+    lowpass_10hz: bool = False
+    #: Low-pass cut-off [Hz].
+    lowpass_cutoff_hz: float = 10.0
+    #: Model tooth wheels (False: speeds are sampled exactly).
+    tooth_wheels: bool = True
+    #: Add white noise (False: none).
+    noise: bool = True
+    #: Teeth per revolution of each pickup.
+    engine_teeth: int = 60
+    turbine_teeth: int = 40
+    output_teeth: int = 40
+    wheel_teeth: int = 48
+    #: Speed measurement window [s] and the edge timeout after which a speed reads 0 [s].
+    window: float = 0.01
+    standstill_timeout: float = 0.25
+    #: 1-sigma tooth pitch error as a fraction of the pitch.
+    tooth_pitch_error: float = 0.005
+    #: Edge-capture timer resolution [s].
+    timer_resolution: float = 1e-6
+    #: 1-sigma white noise of each signal, in CAN units.
+    engine_speed_noise_rpm: float = 2.0
+    turbine_speed_noise_rpm: float = 1.0
+    output_speed_noise_rpm: float = 0.5
+    wheel_speed_noise_rpm: float = 0.2
+    atf_temperature_noise_degc: float = 0.2
+    line_pressure_noise_bar: float = 0.05
+    #: Resolution of each signal in CAN units (powertrain.dbc's scale factors).
+    engine_speed_resolution_rpm: float = 1.0
+    turbine_speed_resolution_rpm: float = 0.5
+    output_speed_resolution_rpm: float = 0.5
+    wheel_speed_resolution_rpm: float = 0.25
+    atf_temperature_resolution_degc: float = 0.1
+    line_pressure_resolution_bar: float = 0.01
+    throttle_resolution_pct: float = 1.0
+
+    def with_overrides(self, values: dict[str, Any], source: str = "[sensors]") -> SensorConfig:
+        """A copy with fields set from a mapping; ConfigError names a bad key or value."""
+        known = {f.name: f for f in fields(self)}
+        changes: dict[str, Any] = {}
+        for key, value in values.items():
+            if key not in known:
+                raise ConfigError(
+                    f"{source}: expected a sensor setting ({', '.join(sorted(known))}), "
+                    f'but got unknown key "{key}"'
+                )
+            current = getattr(self, key)
+            if isinstance(current, bool):
+                ok = isinstance(value, bool)
+            elif isinstance(current, int):
+                ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+            else:
+                ok = isinstance(value, int | float) and not isinstance(value, bool) and value >= 0
+            if not ok:
+                raise ConfigError(
+                    f'{source}: expected key "{key}" a {type(current).__name__}'
+                    f"{'' if isinstance(current, bool) else ' >= 0'}, but got {value!r}"
+                )
+            changes[key] = float(value) if isinstance(current, float) else value
+        result = replace(self, **changes)
+        if result.sample_rate_hz <= 2.0 * result.lowpass_cutoff_hz:
+            raise ConfigError(
+                f'{source}: expected "sample_rate_hz" above twice "lowpass_cutoff_hz" '
+                f"({2 * result.lowpass_cutoff_hz}), but got {result.sample_rate_hz}"
+            )
+        return result
+
+
+class ToothWheel:
+    """Edge times of a toothed wheel from the integrated shaft angle, and the ECU's speed."""
+
+    def __init__(self, teeth: int, config: SensorConfig, rng: random.Random) -> None:
+        """Draw the tooth pitch errors and a random starting angle."""
+        self.pitch = 2.0 * math.pi / teeth
+        self.teeth = teeth
+        self._err = [rng.gauss(0.0, config.tooth_pitch_error) for _ in range(teeth)]
+        self._angle = rng.uniform(0.0, self.pitch)
+        self._k = 0
+        self._next = self.pitch * (1.0 + self._err[1 % teeth])
+        self._res = config.timer_resolution
+        self._window = config.window
+        self._timeout = config.standstill_timeout
+        self.edges: deque[float] = deque(maxlen=512)
+
+    def advance(self, t0: float, dt: float, w0: float, w1: float) -> None:
+        """Integrate the angle over one step (trapezoid of |w|) and record the edges crossed."""
+        a0 = self._angle
+        a1 = a0 + 0.5 * (abs(w0) + abs(w1)) * dt
+        self._angle = a1
+        if a1 < self._next:
+            return
+        span = a1 - a0
+        res = self._res
+        while a1 >= self._next:
+            te = t0 + dt * (self._next - a0) / span
+            self.edges.append(round(te / res) * res)
+            self._k += 1
+            k = self._k
+            self._next = self.pitch * (k + 1 + self._err[(k + 1) % self.teeth])
+
+    def speed(self, t: float) -> float:
+        """Speed [rad/s] an ECU computes at time t from the recorded edges."""
+        edges = self.edges
+        n = len(edges)
+        if n < 2 or t - edges[-1] > self._timeout:
+            return 0.0
+        start = t - self._window
+        i = n - 1
+        while i > 0 and edges[i - 1] > start:
+            i -= 1
+        if i == n - 1:
+            i = n - 2
+        duration = edges[-1] - edges[i]
+        if duration <= 0.0:
+            return 0.0
+        return (n - 1 - i) * self.pitch / duration
+
+
+class LowPass:
+    """3-pole Butterworth low-pass, one sample at a time (direct form II transposed)."""
+
+    def __init__(self, cutoff_hz: float, sample_rate_hz: float, order: int = 3) -> None:
+        """Design the filter with scipy; it starts in steady state at its first input."""
+        b, a = butter(order, cutoff_hz, fs=sample_rate_hz)
+        self._b = [float(v) for v in b]
+        self._a = [float(v) for v in a]
+        self._z: list[float] | None = None
+
+    def __call__(self, x: float) -> float:
+        """Filter one sample."""
+        b, a = self._b, self._a
+        z = self._z
+        if z is None:
+            # Steady state for a constant input x: output x, states from the difference equation.
+            z = [0.0] * (len(b) - 1)
+            y = x
+            for k in range(len(z) - 1, -1, -1):
+                nxt = z[k + 1] if k + 1 < len(z) else 0.0
+                z[k] = b[k + 1] * x - a[k + 1] * y + nxt
+            self._z = z
+        y = b[0] * x + z[0]
+        last = len(z) - 1
+        for k in range(last):
+            z[k] = b[k + 1] * x - a[k + 1] * y + z[k + 1]
+        z[last] = b[last + 1] * x - a[last + 1] * y
+        return y
+
+
+def quantise(value: float, resolution: float) -> float:
+    """Round to the nearest multiple of ``resolution`` (0: unchanged)."""
+    if resolution <= 0.0:
+        return value
+    return round(value / resolution) * resolution
+
+
+@dataclass(slots=True)
+class Measurement:
+    """Sensor values as the car's ECUs send them (CAN units: rpm, degC, bar, %)."""
+
+    t: float
+    engine_speed_rpm: float
+    turbine_speed_rpm: float
+    output_speed_rpm: float
+    wheel_speed_fl_rpm: float
+    wheel_speed_fr_rpm: float
+    wheel_speed_rl_rpm: float
+    wheel_speed_rr_rpm: float
+    atf_temperature_degc: float
+    line_pressure_bar: float
+    gear: int
+    shift_active: bool
+    throttle_pct: float
+
+
+#: Measurement fields that are speeds read from tooth wheels, in SensorSuite order.
+SPEED_FIELDS = (
+    "engine_speed_rpm",
+    "turbine_speed_rpm",
+    "output_speed_rpm",
+    "wheel_speed_fl_rpm",
+    "wheel_speed_fr_rpm",
+    "wheel_speed_rl_rpm",
+    "wheel_speed_rr_rpm",
+)
+
+
+class SensorSuite:
+    """All sensors of the car: tooth wheels updated every step, sampled at the sensor rate."""
+
+    def __init__(self, config: SensorConfig, seed: int | None) -> None:
+        """Seed one RNG for tooth errors and noise, and build wheels and filters."""
+        self.config = config
+        rng = random.Random(seed)
+        c = config
+        teeth = (c.engine_teeth, c.turbine_teeth, c.output_teeth) + (c.wheel_teeth,) * 4
+        self.wheels = [ToothWheel(n, c, rng) for n in teeth]
+        self._rng = random.Random(rng.random())
+        self.period = 1.0 / c.sample_rate_hz
+        self.next_sample = 0.0
+        noise = (
+            (c.engine_speed_noise_rpm, c.turbine_speed_noise_rpm, c.output_speed_noise_rpm)
+            + (c.wheel_speed_noise_rpm,) * 4
+            + (c.line_pressure_noise_bar, c.atf_temperature_noise_degc)
+        )
+        self._noise = noise if c.noise else (0.0,) * len(noise)
+        self._res = (
+            (c.engine_speed_resolution_rpm, c.turbine_speed_resolution_rpm)
+            + (c.output_speed_resolution_rpm,)
+            + (c.wheel_speed_resolution_rpm,) * 4
+            + (c.line_pressure_resolution_bar, c.atf_temperature_resolution_degc)
+        )
+        self._filters = (
+            [LowPass(c.lowpass_cutoff_hz, c.sample_rate_hz) for _ in range(8)]
+            if c.lowpass_10hz
+            else []
+        )
+        self.latest: Measurement | None = None
+
+    def advance(self, t0: float, dt: float, old: tuple[float, ...], new: tuple[float, ...]) -> None:
+        """Advance the seven tooth wheels over a step; speeds (w_e, w_t, w_cr, w_w) in rad/s.
+
+        The no-edge case is checked here without a method call (this runs every 1 ms step).
+        """
+        if not self.config.tooth_wheels:
+            return
+        half = 0.5 * dt
+        wheels = self.wheels
+        for k in range(7):
+            j = k if k < 3 else 3
+            wheel = wheels[k]
+            a1 = wheel._angle + half * (abs(old[j]) + abs(new[j]))
+            if a1 < wheel._next:
+                wheel._angle = a1
+            else:
+                wheel.advance(t0, dt, old[j], new[j])
+
+    def sample(
+        self,
+        t: float,
+        speeds: tuple[float, float, float, float],
+        atf_temperature: float,
+        line_pressure_bar: float,
+        gear: int,
+        shift_active: bool,
+        throttle: float,
+    ) -> Measurement:
+        """Take one sensor sample at time t; ``speeds`` are the true (w_e, w_t, w_cr, w_w)."""
+        if self.config.tooth_wheels:
+            raw = [wheel.speed(t) * RPM_PER_RAD_S for wheel in self.wheels]
+        else:
+            raw = [abs(s) * RPM_PER_RAD_S for s in speeds[:3]] + [
+                abs(speeds[3]) * RPM_PER_RAD_S
+            ] * 4
+        raw.append(line_pressure_bar)
+        gauss = self._rng.gauss
+        values = [
+            v + gauss(0.0, s) if s > 0.0 else v for v, s in zip(raw, self._noise, strict=False)
+        ]
+        if self._filters:
+            values = [f(v) for f, v in zip(self._filters, values, strict=False)]
+        temp = atf_temperature + (gauss(0.0, self._noise[8]) if self._noise[8] > 0.0 else 0.0)
+        values.append(temp)
+        res = self._res
+        q = [quantise(max(v, 0.0) if k < 7 else v, res[k]) for k, v in enumerate(values)]
+        m = Measurement(
+            t,
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            q[4],
+            q[5],
+            q[6],
+            q[8],
+            q[7],
+            gear,
+            shift_active,
+            quantise(min(max(throttle, 0.0), 100.0), self.config.throttle_resolution_pct),
+        )
+        self.latest = m
+        return m

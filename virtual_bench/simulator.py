@@ -1,0 +1,556 @@
+"""The nonlinear powertrain simulator: fixed 1 ms classical RK4, sensors, driver, shifts.
+
+State (SI): engine speed w_e, turbine speed w_t, carrier (transmission output) speed w_cr, axle
+spring torque T_k, wheel speed w_w, and the lagged pump and turbine torques T_p, T_t of the
+converter's fluid. In a gear (and in an upshift's torque phase) w_t = w_cr / R_i is a constraint
+and the transmission is one degree of freedom with inertia I_cr,i; in an inertia phase it is the
+two-state model with the shift's mass matrix (see :mod:`virtual_bench.plant.transmission`).
+
+Why classical RK4 at 1 ms: the fastest modes are the axle (4.5-8 Hz), the clutch friction
+smoothing at standstill (|lambda| ~ 470 1/s on sand with full brake) and the fluid lag (50 1/s),
+all well inside RK4's stability limit (|lambda| dt < 2.78) at 1 ms, so no implicit scheme is
+needed; RK4's fourth-order accuracy makes halving the step change T_L by far less than 0.1 %
+(``tests/test_simulator.py``). Inputs (pedal, brake, road, oil temperature, clutch pressures,
+clutch slip signs) are held over a step, and shift logic, driver and schedule run once per step
+or per 10 ms task, not per RK stage, as in the ECUs. See docs/simulator.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from dls_can.errors import ConfigError
+from virtual_bench.driver import SpeedFollower
+from virtual_bench.plant.dynamics import build_derivative
+from virtual_bench.plant.engine import EngineMap
+from virtual_bench.plant.parameters import GRAVITY
+from virtual_bench.plant.road_load import RoadLoad, grade_sine
+from virtual_bench.plant.torque_converter import make_converter
+from virtual_bench.plant.transmission import (
+    PA_PER_BAR,
+    Shift,
+    ShiftPhase,
+    ShiftSchedule,
+    line_pressure,
+)
+from virtual_bench.scenario import Scenario
+from virtual_bench.sensors import Measurement, SensorSuite
+
+#: The integration step [s].
+STEP = 0.001
+_TASK_STEPS = 10  # driver and TCU shift logic run every 10 ms
+_PREROLL = 0.3  # s of tooth edges before t = 0 so the first speed readings are valid
+_MAX_SHIFT_TIME = 3.0
+
+
+@dataclass(slots=True)
+class PlantTruth:
+    """True plant values at one instant (SI: N m, rad/s, m/s, Pa, degC).
+
+    ``load_torque`` is eq. 12 at the wheel plus any dynamometer load (the brake is apart, in
+    ``brake_torque``); ``output_speed`` is the carrier speed w_cr; ``grade`` is rise over run.
+    """
+
+    t: float
+    load_torque: float
+    shaft_torque: float
+    turbine_torque: float
+    pump_torque: float
+    engine_torque: float
+    brake_torque: float
+    dyno_load_torque: float
+    engine_speed: float
+    turbine_speed: float
+    output_speed: float
+    wheel_speed: float
+    vehicle_speed: float
+    gear: int
+    shift_active: bool
+    shift_phase: int
+    throttle: float
+    engine_throttle: float
+    grade: float
+    rolling_resistance: float
+    mass: float
+    atf_temperature: float
+    line_pressure: float
+
+
+@dataclass
+class Trace:
+    """A recorded run: one numpy column per PlantTruth field, and ``meas_*`` per Measurement."""
+
+    columns: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The column called ``name``."""
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise ConfigError(
+                f'expected a trace column ({", ".join(self.columns)}), but got "{name}"'
+            ) from None
+
+    def __len__(self) -> int:
+        """Number of recorded samples."""
+        return len(self.columns["t"])
+
+
+TRUTH_FIELDS = tuple(f.name for f in fields(PlantTruth))
+MEASUREMENT_FIELDS = tuple(f.name for f in fields(Measurement))
+
+
+class Simulator:
+    """The plant of one scenario, stepped at 1 ms; ``truth`` and ``measure()`` read it."""
+
+    def __init__(self, scenario: Scenario, seed: int | None = None) -> None:
+        """Build the plant, sensors and driver; put the car at the scenario's initial speed."""
+        self.scenario = scenario
+        p = scenario.parameters
+        self.params = p
+        self.seed = scenario.seed if seed is None else seed
+        self.engine = EngineMap(p.engine)
+        self.converter = make_converter(p.converter)
+        self.schedule = ShiftSchedule(p.shift_schedule)
+        self.road = RoadLoad(p.vehicle)
+        self.sensors = SensorSuite(scenario.sensors, self.seed)
+        self.driver = (
+            SpeedFollower(scenario.speed, p, scenario.driver)
+            if scenario.speed is not None
+            else None
+        )
+        self._deriv = build_derivative(p, self.engine, self.converter)
+        tr = p.transmission
+        self._inv_inertia = [0.0] + [1.0 / tr.carrier_inertia_in_gear(g) for g in range(1, 5)]
+        self._n = 0
+        self.shift: Shift | None = None
+        self._last_shift_end = -1e9
+        self._pedal = 0.0
+        self._brake = 0.0
+        self._inputs(0.0)
+        gear = scenario.initial_gear or self.schedule.initial_gear(scenario.initial_speed, 0.0)
+        if self.driver is not None:
+            pedal, brake_cmd = self.driver.command(
+                0.0, scenario.initial_speed, self._grade, self._mu, gear
+            )
+            self.driver.integral = 0.0
+            self._pedal, self._brake = pedal, brake_cmd * p.vehicle.max_brake_torque
+        else:
+            assert scenario.throttle is not None
+            self._pedal = scenario.throttle(0.0)
+            self._brake = min(max(scenario.brake(0.0), 0.0), p.vehicle.max_brake_torque)
+        if scenario.initial_gear is None:
+            gear = self.schedule.initial_gear(scenario.initial_speed, self._pedal)
+        self.gear = gear
+        if self.driver is not None and scenario.initial_speed > 0.0:
+            self._pedal = self._holding_pedal(scenario.initial_speed, gear)
+            self.driver.preset(
+                0.0, scenario.initial_speed, self._grade, self._mu, gear, self._pedal
+            )
+            self._brake = 0.0
+        speed0 = scenario.initial_speed
+        if scenario.initial_steady and self.driver is None:
+            speed0 = self._steady_speed(gear)
+        self._state = self._equilibrium(speed0, gear)
+        self._hold = 0.0
+        self._u: tuple[float, ...] = ()
+        self._prepare_step()
+        self._preroll()
+        self._sample()
+
+    # ----------------------------------------------------------------- public API
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self._n * STEP
+
+    def step(self) -> None:
+        """Advance by one 1 ms step."""
+        t = self._n * STEP
+        if self._n % _TASK_STEPS == 0:
+            self._task(t)
+        self._prepare_step()
+        we, wt, wcr, tk, ww, tp, tt = self._state
+        d = self._deriv
+        u = self._u
+        h = STEP
+        hh = 0.5 * h
+        a = d(we, wt, wcr, tk, ww, tp, tt, u)
+        self._hold = a[7]
+        b = d(
+            we + hh * a[0],
+            wt + hh * a[1],
+            wcr + hh * a[2],
+            tk + hh * a[3],
+            ww + hh * a[4],
+            tp + hh * a[5],
+            tt + hh * a[6],
+            u,
+        )
+        c = d(
+            we + hh * b[0],
+            wt + hh * b[1],
+            wcr + hh * b[2],
+            tk + hh * b[3],
+            ww + hh * b[4],
+            tp + hh * b[5],
+            tt + hh * b[6],
+            u,
+        )
+        e = d(
+            we + h * c[0],
+            wt + h * c[1],
+            wcr + h * c[2],
+            tk + h * c[3],
+            ww + h * c[4],
+            tp + h * c[5],
+            tt + h * c[6],
+            u,
+        )
+        s = h / 6.0
+        nwe = we + s * (a[0] + 2.0 * (b[0] + c[0]) + e[0])
+        nwt = wt + s * (a[1] + 2.0 * (b[1] + c[1]) + e[1])
+        nwcr = wcr + s * (a[2] + 2.0 * (b[2] + c[2]) + e[2])
+        ntk = tk + s * (a[3] + 2.0 * (b[3] + c[3]) + e[3])
+        nww = ww + s * (a[4] + 2.0 * (b[4] + c[4]) + e[4])
+        ntp = tp + s * (a[5] + 2.0 * (b[5] + c[5]) + e[5])
+        ntt = tt + s * (a[6] + 2.0 * (b[6] + c[6]) + e[6])
+        if nwe < 0.0:
+            nwe = 0.0
+        if u[5]:  # constrained: the turbine turns with the carrier
+            nwt = nwcr * u[6]
+        self._state = (nwe, nwt, nwcr, ntk, nww, ntp, ntt)
+        self._n += 1
+        self.sensors.advance(t, h, (we, wt, wcr, ww), (nwe, nwt, nwcr, nww))
+        if self.shift is not None:
+            self._shift_progress()
+        if self._n * STEP >= self.sensors.next_sample - 1e-9:
+            self._sample()
+
+    def advance(self, dt: float) -> None:
+        """Advance by ``dt`` seconds (a whole number of 1 ms steps, rounded)."""
+        if dt < 0.0:
+            raise ConfigError(f"expected advance(dt) with dt >= 0, but got {dt}")
+        for _ in range(round(dt / STEP)):
+            self.step()
+
+    @property
+    def truth(self) -> PlantTruth:
+        """The true plant values now."""
+        we, wt, wcr, tk, ww, tp, tt = self._state
+        p = self.params
+        v = p.vehicle
+        u = self._u
+        grade, mu, dyno = self._grade, self._mu, self._dyno
+        load = self.road.torque(ww, grade, mu, dyno)
+        shaft = tk + p.driveline.shaft_damping * (p.transmission.final_reduction * wcr - ww)
+        shift = self.shift
+        return PlantTruth(
+            t=self.time,
+            load_torque=load,
+            shaft_torque=shaft,
+            turbine_torque=tt,
+            pump_torque=tp,
+            engine_torque=self.engine.torque(we, self._engine_throttle),
+            brake_torque=self.road.brake_torque(self._brake / v.max_brake_torque, ww),
+            dyno_load_torque=dyno,
+            engine_speed=we,
+            turbine_speed=wt,
+            output_speed=wcr,
+            wheel_speed=ww,
+            vehicle_speed=ww * v.tyre_radius,
+            gear=self.gear,
+            shift_active=shift is not None,
+            shift_phase=int(shift.phase) if shift is not None else int(ShiftPhase.LOCKED),
+            throttle=self._pedal,
+            engine_throttle=self._engine_throttle,
+            grade=grade,
+            rolling_resistance=mu,
+            mass=v.mass,
+            atf_temperature=self._toil,
+            line_pressure=u[18],
+        )
+
+    def measure(self) -> Measurement:
+        """The newest sensor sample (taken every 1 / sample_rate_hz), in CAN units."""
+        assert self.sensors.latest is not None
+        return self.sensors.latest
+
+    def run(self, duration: float | None = None, *, record_every: float = 0.01) -> Trace:
+        """Run ``duration`` s (default: to the scenario's end) recording truth and measurement."""
+        end = self.scenario.duration if duration is None else self.time + duration
+        every = max(1, round(record_every / STEP))
+        rows_truth: list[tuple[float | int | bool, ...]] = []
+        rows_meas: list[tuple[float | int | bool, ...]] = []
+
+        def record() -> None:
+            tr = self.truth
+            rows_truth.append(tuple(getattr(tr, name) for name in TRUTH_FIELDS))
+            m = self.measure()
+            rows_meas.append(tuple(getattr(m, name) for name in MEASUREMENT_FIELDS))
+
+        record()
+        last = round(end / STEP)
+        while self._n < last:
+            self.step()
+            if self._n % every == 0:
+                record()
+        columns: dict[str, np.ndarray] = {}
+        truth_arr = list(zip(*rows_truth, strict=True))
+        for name, col in zip(TRUTH_FIELDS, truth_arr, strict=True):
+            columns[name] = np.asarray(col)
+        meas_arr = list(zip(*rows_meas, strict=True))
+        for name, col in zip(MEASUREMENT_FIELDS, meas_arr, strict=True):
+            columns[f"meas_{name}"] = np.asarray(col)
+        return Trace(columns)
+
+    # ----------------------------------------------------------------- internals
+    def _inputs(self, t: float) -> None:
+        """Evaluate the scenario's road and oil profiles at t (once per step; constants once)."""
+        sc = self.scenario
+        if self._n == 0 or len(sc.grade.times) > 1:
+            self._grade = sc.grade(t)
+        if self._n == 0 or len(sc.rolling_resistance.times) > 1:
+            self._mu = sc.rolling_resistance(t)
+        if self._n == 0 or len(sc.oil_temperature.times) > 1:
+            self._toil = sc.oil_temperature(t)
+        if self._n == 0 or len(sc.dyno_load.times) > 1:
+            self._dyno = sc.dyno_load(t)
+
+    def _task(self, t: float) -> None:
+        """The 10 ms tasks: driver (pedal, brake) and the TCU's shift decision."""
+        sc = self.scenario
+        v = self.params.vehicle
+        speed = self._state[4] * v.tyre_radius
+        if self.driver is not None:
+            pedal, brake_cmd = self.driver.command(t, speed, self._grade, self._mu, self.gear)
+            self._pedal = pedal
+            self._brake = brake_cmd * v.max_brake_torque
+        else:
+            assert sc.throttle is not None
+            self._pedal = sc.throttle(t)
+            self._brake = min(max(sc.brake(t), 0.0), v.max_brake_torque)
+        settled = t - self._last_shift_end >= self.params.transmission.min_time_between_shifts
+        if self.shift is None and settled:
+            out_speed = self._state[2] * self.params.transmission.final_reduction * v.tyre_radius
+            target = self.schedule.target(self.gear, out_speed, self._pedal)
+            if target != self.gear:
+                self.shift = Shift(self.gear, target, t, self.params.transmission)
+                if not self.shift.upshift:
+                    self.shift.phase = ShiftPhase.TORQUE  # off-going still holds at first
+
+    def _prepare_step(self) -> None:
+        """Hold the inputs of the coming step in a tuple for the derivative function."""
+        t = self._n * STEP
+        self._inputs(t)
+        p = self.params
+        tr = p.transmission
+        v = p.vehicle
+        we, wt, wcr = self._state[0], self._state[1], self._state[2]
+        throttle = self.engine.effective_throttle(self._pedal, we)
+        self._engine_throttle = throttle
+        row = self.engine.row(min(max(throttle, 0.0), 100.0))
+        p_line = line_pressure(throttle, tr)
+        mg = v.mass * GRAVITY
+        load0 = v.tyre_radius * mg * grade_sine(self._grade) + self._dyno
+        friction = self._mu * mg * v.tyre_radius + self._brake
+        shift = self.shift
+        zero = 0.0
+        if shift is None:
+            g = 1.0 / tr.reduction(self.gear)
+            self._u = (
+                row[0],
+                row[1],
+                self._toil,
+                load0,
+                friction,
+                1.0,
+                g,
+                self._inv_inertia[self.gear],
+                zero,
+                zero,
+                zero,
+                zero,
+                zero,
+                g,
+                1.0,
+                zero,
+                g,
+                1.0,
+                p_line,
+            )
+            return
+        ga = 1.0 / tr.reduction(shift.from_gear)
+        gb = 1.0 / tr.reduction(shift.to_gear)
+        p_on = shift.oncoming_pressure(t, p_line)
+        p_off = shift.offgoing_pressure(t, p_line)
+        slip_b = wt - wcr * gb
+        sign_b = 1.0 if slip_b > 0.0 else -1.0
+        m_tt, m_tc, m_cc = tr.shift_mass_matrix(shift.from_gear, shift.to_gear)
+        if shift.phase == ShiftPhase.TORQUE:
+            self._u = (
+                row[0],
+                row[1],
+                self._toil,
+                load0,
+                friction,
+                1.0,
+                ga,
+                1.0 / tr.carrier_inertia_in_gear(shift.from_gear),
+                m_tt * ga + m_tc,
+                zero,
+                zero,
+                zero,
+                p_on,
+                gb,
+                sign_b,
+                p_off,
+                ga,
+                1.0,
+                p_line,
+            )
+            return
+        slip_a = wt - wcr * ga
+        sign_a = shift.offgoing_sign if abs(slip_a) < 1e-3 else (1.0 if slip_a > 0.0 else -1.0)
+        det = m_tt * m_cc - m_tc * m_tc
+        self._u = (
+            row[0],
+            row[1],
+            self._toil,
+            load0,
+            friction,
+            0.0,
+            ga,
+            zero,
+            zero,
+            m_cc / det,
+            -m_tc / det,
+            m_tt / det,
+            p_on,
+            gb,
+            sign_b,
+            p_off,
+            ga,
+            sign_a,
+            p_line,
+        )
+
+    def _shift_progress(self) -> None:
+        """Phase changes after a step: off-going release, lock-up at zero slip."""
+        shift = self.shift
+        assert shift is not None
+        tr = self.params.transmission
+        t = self._n * STEP
+        we, wt, wcr, tk, ww, tp, tt = self._state
+        gb = 1.0 / tr.reduction(shift.to_gear)
+        u = self._u
+        if shift.phase == ShiftPhase.TORQUE:
+            hold = self._hold
+            if shift.upshift:
+                ramp_end = shift.start + tr.fill_time + tr.ramp_time + 0.2
+                release = (u[12] > 0.0 and hold <= 0.0) or t > ramp_end
+            else:
+                capacity = tr.clutch_area_radius * tr.clutch_mu_static * u[15]
+                release = abs(hold) > capacity
+            if release:
+                shift.phase = ShiftPhase.INERTIA
+                shift.offgoing_sign = 1.0 if hold >= 0.0 else -1.0
+                shift.oncoming_sign = 1.0 if wt - wcr * gb > 0.0 else -1.0
+                if not shift.upshift:
+                    shift.oncoming_start = t  # apply the oncoming clutch once the engine flares
+            return
+        slip_b = wt - wcr * gb
+        crossed = (slip_b > 0.0) != (shift.oncoming_sign > 0.0) or abs(slip_b) < 1e-4
+        if crossed or t - shift.start > _MAX_SHIFT_TIME:
+            self.gear = shift.to_gear
+            self.shift = None
+            self._last_shift_end = t
+            # Lock: turbine and carrier now turn together; keep the carrier's momentum exact.
+            m_tt, m_tc, m_cc = tr.shift_mass_matrix(shift.from_gear, shift.to_gear)
+            momentum = (m_tt * gb + m_tc) * wt + (m_tc * gb + m_cc) * wcr
+            wcr = momentum / tr.carrier_inertia_in_gear(shift.to_gear)
+            self._state = (we, wcr * gb, wcr, tk, ww, tp, tt)
+
+    def _sample(self) -> None:
+        """Take a sensor sample now and schedule the next."""
+        we, wt, wcr, _, ww, _, _ = self._state
+        self.sensors.sample(
+            self.time,
+            (we, wt, wcr, ww),
+            self._toil,
+            self._u[18] / PA_PER_BAR,
+            self.gear,
+            self.shift is not None,
+            self._pedal,
+        )
+        self.sensors.next_sample += self.sensors.period
+
+    def _preroll(self) -> None:
+        """Record tooth edges for a short time before t = 0 at the initial speeds."""
+        we, wt, wcr, _, ww, _, _ = self._state
+        speeds = (we, wt, wcr, ww)
+        n = round(_PREROLL / STEP)
+        for i in range(n):
+            self.sensors.advance(-_PREROLL + i * STEP, STEP, speeds, speeds)
+
+    def _equilibrium(self, speed: float, gear: int) -> tuple[float, ...]:
+        """State at vehicle speed [m/s] in a gear with engine and converter in balance."""
+        p = self.params
+        tr = p.transmission
+        ww = speed / p.vehicle.tyre_radius
+        wcr = ww / tr.final_reduction
+        wt = wcr / tr.reduction(gear)
+        conv = self.converter.steady_torques
+        toil = self._toil
+        # At standstill the engine idles (the driver only now leaves the brake for the pedal).
+        pedal = self._pedal if speed > 0.0 else 0.0
+
+        def imbalance(we: float) -> float:
+            throttle = self.engine.effective_throttle(pedal, we)
+            return self.engine.torque(we, throttle) - conv(we, wt, toil)[0]
+
+        lo, hi = 1.0, 800.0
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            if imbalance(mid) > 0.0:
+                lo = mid
+            else:
+                hi = mid
+        we = 0.5 * (lo + hi)
+        t_p, t_t = conv(we, wt, toil)
+        t_s = t_t / (tr.reduction(gear) * tr.final_reduction)
+        return (we, wt, wcr, t_s, ww, t_p, t_t)
+
+    def _traction_surplus(self, speed: float, gear: int) -> float:
+        """Steady shaft torque minus road load [N m] at a speed with the current pedal."""
+        state = self._equilibrium(speed, gear)
+        return state[3] - self.road.torque(state[4], self._grade, self._mu, self._dyno)
+
+    def _holding_pedal(self, speed: float, gear: int) -> float:
+        """The pedal [%] that holds a speed [m/s] in a gear (bisection on the steady balance)."""
+        lo, hi = 0.0, 100.0
+        for _ in range(40):
+            self._pedal = 0.5 * (lo + hi)
+            if self._traction_surplus(speed, gear) > 0.0:
+                hi = self._pedal
+            else:
+                lo = self._pedal
+        return 0.5 * (lo + hi)
+
+    def _steady_speed(self, gear: int) -> float:
+        """The speed [m/s] at which the current pedal balances the road load in a gear."""
+        lo, hi = 0.5, 70.0
+        if self._traction_surplus(hi, gear) > 0.0 or self._traction_surplus(lo, gear) < 0.0:
+            raise ConfigError(
+                f"{self.scenario.source}: expected [initial] steady = true to find a speed in "
+                f"gear {gear} where the throttle balances the road load, but there is none"
+            )
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            if self._traction_surplus(mid, gear) > 0.0:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
