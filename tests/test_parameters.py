@@ -43,7 +43,7 @@ def test_speed_ratios_are_output_over_input_below_one_for_reductions() -> None:
 def test_carrier_inertia_reflects_turbine_side_through_the_gear() -> None:
     d = load_parameters().driveline
     # Paper eq. 4 divided by R_1^2: I_cr + (I_t + I_si) / R_1^2 + I_ci / R_2^2.
-    expected = 0.10 + (0.05 + 0.03) * 2.921**2 + 0.0492
+    expected = 0.10 + (0.05 + 0.03) * 2.921**2 + 0.02 * 1.568**2
     assert d.carrier_inertia_in_gear(1) == pytest.approx(expected)
     assert d.carrier_inertia_in_gear(1) > d.carrier_inertia_in_gear(4)
 
