@@ -4,7 +4,8 @@ Per tick (one sample, as the 10 ms loop calls it): the ``nn`` model (onnxruntime
 the ``lut`` model (plain-Python trilinear), the plain-Python MLP (the baseline an ECU without a
 table would run), scipy's RegularGridInterpolator on the same table (the library baseline for the
 LUT) and, if available, the eq. 20 ``static`` model. In batch (replay): onnxruntime, the numpy
-LUT and the numpy MLP. Ratios are printed against the baselines measured in the same run.
+LUT and the numpy MLP; and a float32 copy of the ONNX graph against the float64 export.
+Ratios are printed against the baselines measured in the same run.
 
     /tmp/venv/bin/python benchmarks/bench_torque_model.py [--model DIR] [--repeat 7]
 
@@ -12,7 +13,15 @@ Without ``--model`` it uses the shipped default model if there is one, else a se
 3-8-2-1 network over a typical converter range (latency does not depend on the weights).
 """
 
+# ruff: noqa: E402  (the BLAS thread count must be set before numpy is imported)
 from __future__ import annotations
+
+import os
+
+# Every contender single-threaded, as the onnxruntime session is: a multi-threaded BLAS under
+# the numpy baseline measured 0.3-1.0 s for 10^6 samples on a shared 2-core host, 0.12 s alone.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
 import argparse
 import statistics
@@ -22,6 +31,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import onnx
+import onnxruntime as ort
+from onnx import numpy_helper
 from scipy.interpolate import RegularGridInterpolator
 
 from dls_can.errors import DlsCanError
@@ -29,8 +41,8 @@ from dls_can.lut import build_lut
 from dls_can.lut_model import LutTorqueModel
 from dls_can.mlp import Mlp, Normalisation, PlainMlp, layer_sizes, parameter_count
 from dls_can.model_bundle import load_bundle, write_bundle
-from dls_can.nn_model import OnnxTorqueModel
-from dls_can.onnx_export import read_mlp
+from dls_can.nn_model import OnnxTorqueModel, onnx_session
+from dls_can.onnx_export import INPUT_NAME, read_mlp
 from dls_can.torque_domain import ModelDomain
 from dls_can.torque_models import default_model_dir, make_torque_model
 
@@ -103,6 +115,31 @@ def batch_rows(
     ]  # fmt: skip
 
 
+def float32_comparison(onnx_path: Path, inputs: np.ndarray, repeat: int) -> None:
+    """Why the export is float64: a float32 copy's batch time and deviation, same run."""
+    graph = onnx.load_model(str(onnx_path))
+    for tensor in graph.graph.initializer:
+        as32 = numpy_helper.to_array(tensor).astype(np.float32)
+        tensor.CopyFrom(numpy_helper.from_array(as32, tensor.name))
+    for value in [*graph.graph.input, *graph.graph.output]:
+        value.type.tensor_type.elem_type = onnx.TensorProto.FLOAT
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = options.inter_op_num_threads = 1
+    session32 = ort.InferenceSession(graph.SerializeToString(), options, ["CPUExecutionProvider"])
+    session64 = onnx_session(onnx_path)
+    inputs32 = inputs.astype(np.float32)
+    t32 = per_call_us(lambda: session32.run(None, {INPUT_NAME: inputs32}), 20, repeat)
+    t64 = per_call_us(lambda: session64.run(None, {INPUT_NAME: inputs}), 20, repeat)
+    y32 = session32.run(None, {INPUT_NAME: inputs32})[0][:, 0].astype(np.float64)
+    y64 = session64.run(None, {INPUT_NAME: inputs})[0][:, 0]
+    relative = np.max(np.abs(y32 - y64) / np.maximum(np.abs(y64), 1.0))
+    print(
+        f"float32 export of the same network, N={inputs.shape[0]:,}: {t32 / 1e3:.2f} ms vs "
+        f"float64 {t64 / 1e3:.2f} ms ({t64 / t32:.2f} x); max deviation {relative:.2g} "
+        "relative (to max(|T_t|, 1 N m)), against the 1e-5 requirement"
+    )
+
+
 def main() -> None:
     """Run the measurements and print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -155,6 +192,8 @@ def main() -> None:
             print(
                 f"  N={size:>9,}  max |lut - nn| {np.max(np.abs(lut_values - nn_values)):.3g} N m"
             )
+            if size == 10_000:
+                float32_comparison(bundle.onnx_path, inputs, args.repeat)
 
 
 if __name__ == "__main__":
