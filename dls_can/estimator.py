@@ -9,7 +9,8 @@ once for the whole batch (a neural model is much faster that way). The status ru
 * INIT: fewer fixed-gear ticks with valid inputs since start (or since a FAULT) than the slowest
   error mode needs to decay to ``observer.convergence_tolerance``.
 * DEGRADED: any fault bit set this tick: the sample's own (timeouts, E2E, invalid signals),
-  MODEL_CLAMPED, SHIFT_IN_PROGRESS, GEAR_UNSUPPORTED.
+  SIGNAL_INVALID (a non-finite speed, or ``valid`` False without a reason), MODEL_CLAMPED,
+  SHIFT_IN_PROGRESS, GEAR_UNSUPPORTED.
 * OK otherwise.
 
 The estimator never reads a clock or a bus; it assumes it is called every ``observer.dt``.
@@ -146,7 +147,7 @@ class Estimator:
             obs.initialise(wcr, ww, obs.load_torque)
             self._good_ticks = 0
         if not ok:
-            if sample.valid:
+            if sample.valid or not faults:  # a non-finite speed, or invalid without a reason
                 faults |= _INVALID
             if gear in self._decay and not sample.shift_active and not lost:
                 obs.predict(gear)

@@ -179,6 +179,7 @@ def test_invalid_inputs_degrade_then_fault_then_recover() -> None:
     ("changes", "bit"),
     [
         ({"wheel_speed": math.nan}, FaultReason.SIGNAL_INVALID),
+        ({"valid": False}, FaultReason.SIGNAL_INVALID),  # invalid, but no reason given
         ({"engine_speed": math.inf}, FaultReason.SIGNAL_INVALID),
         ({"gear": 0}, FaultReason.GEAR_UNSUPPORTED),
         ({"gear": -1}, FaultReason.GEAR_UNSUPPORTED),
