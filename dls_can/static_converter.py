@@ -10,8 +10,9 @@ rpm the regression would give absurd torques). Three places where eq. 20 cannot 
 * Overrun, r > 1 (coasting, the wheels drive the engine): the turbine acts as the pump. The same
   curves are used with the roles swapped, ``T_t = -C_p(1/r) s(1/r) w_t^2``, T_r = 1. Eq. 20 was not
   fitted there, so the result is flagged clamped.
-* w_e near 0 or outside [min_engine_speed, max_engine_speed], negative or non-finite speeds:
-  speeds are clamped into range (no division by zero, no NaN) and the result is flagged.
+* w_e near 0 or outside [min_engine_speed, max_engine_speed], w_t negative or above
+  max_engine_speed, non-finite speeds: speeds are clamped into range (no division by zero, no
+  overflow, no NaN) and the result is flagged.
 
 The ATF temperature is accepted and ignored: the static curves have no temperature term, which is
 exactly the error the neural model corrects (paper section 4.2).
@@ -76,6 +77,8 @@ class StaticConverterModel:
                 return 0.0, True
         if wt < 0.0:
             wt, clamped = 0.0, True
+        elif wt > self._we_max:
+            wt, clamped = self._we_max, True
         if wt <= we:
             r = wt / we
             return self.torque_ratio(r) * self.capacity(r) * (we * we), clamped
@@ -91,10 +94,11 @@ class StaticConverterModel:
         we = np.where(finite, we_in, 1.0)
         wt = np.where(finite, wt_in, 0.0)
         clamped = ~finite | (we > self._we_max) | (we < self._we_min) | (wt < 0.0)
+        clamped |= wt > self._we_max
         we = np.minimum(we, self._we_max)
         stopped = we < _STOPPED
         we = np.where(stopped, 1.0, we)
-        wt = np.maximum(wt, 0.0)
+        wt = np.minimum(np.maximum(wt, 0.0), self._we_max)
         overrun = wt > we
         safe_wt = np.where(overrun, wt, 1.0)
         r = np.where(overrun, we / safe_wt, wt / we)

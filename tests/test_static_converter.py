@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dls_can.parameters import load_parameters
 from dls_can.static_converter import StaticConverterModel
@@ -107,3 +109,18 @@ def test_batch_gives_the_same_numbers(model: StaticConverterModel) -> None:
     single = [model.turbine_torque(a, b, 80.0) for a, b in zip(we, wt, strict=True)]
     np.testing.assert_array_equal(torque, [s[0] for s in single])
     np.testing.assert_array_equal(clamped, [s[1] for s in single])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    we=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    wt=st.floats(allow_nan=True, allow_infinity=True, width=64),
+)
+def test_any_input_gives_a_finite_torque_equal_in_batch(we: float, wt: float) -> None:
+    model = StaticConverterModel(load_parameters().converter)
+    torque, clamped = model.turbine_torque(we, wt, 80.0)
+    assert math.isfinite(torque)
+    batch, batch_clamped = model.turbine_torque_batch(
+        np.array([we]), np.array([wt]), np.array([80.0])
+    )
+    assert batch[0] == torque and bool(batch_clamped[0]) == clamped
