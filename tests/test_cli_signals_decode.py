@@ -1,0 +1,86 @@
+"""``dls-can signals`` and ``dls-can decode`` end to end."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from dls_can.cli import main
+
+DATA = Path(__file__).resolve().parent / "data"
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
+sys.path.insert(0, str(DATA))
+
+import make_logs  # noqa: E402
+
+
+def test_signals_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["signals"]) == 0
+    out = capsys.readouterr().out
+    assert "TCU_OutputSpeed" in out and "0x1A0" in out and "TCU_Speeds_Crc" in out
+    assert "DLS_Estimate_Counter" in out and "0x11C0" in out
+
+
+def test_signals_json_for_user_config(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["signals", "--config", str(EXAMPLES / "user_car.toml"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    rows = {row["name"]: row for row in report["signals"]}
+    assert report["vehicle"] == {"tire_radius_m": 0.316, "driven_axle": "rear"}
+    assert rows["wheel_speed_rl"]["unit"] == "km/h"
+    assert rows["wheel_speed_rl"]["cycle_time_ms"] == 20
+    assert rows["engine_speed"]["crc_signal"] == "EMS_Chksum"
+    assert rows["engine_speed"]["data_id"] == 0xABCD
+    assert rows["atf_temperature"]["crc_signal"] is None
+    assert rows["load_torque"]["signal"] == "LE_DriveLoad"
+
+
+def test_signals_bad_config_fails_with_named_key(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "bad.toml"
+    config.write_text('[inputs.output_speed]\nmessage = "TCU_Speed"\nsignal = "TCU_OutputSpeed"\n')
+    assert main(["signals", "--config", str(config)]) == 1
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and '"TCU_Speed"' in err and "TCU_Speeds" in err
+
+
+def test_decode_writes_csv_and_stats(tmp_path: Path) -> None:
+    out = tmp_path / "out.csv"
+    stats = tmp_path / "stats.json"
+    logs = [str(DATA / "powertrain_1s.blf"), str(DATA / "powertrain_1s.asc")]
+    assert main(["decode", *logs, "--out", str(out), "--stats-json", str(stats)]) == 0
+    report = json.loads(stats.read_text())
+    expected = make_logs.EXPECTED
+    assert report["frames"] == 2 * expected["frames"]
+    assert report["accepted"] == 2 * expected["accepted"]
+    assert report["rejected"] == {k: 2 * v for k, v in expected["rejected"].items()}
+    assert [f["error"] for f in report["files"]] == [None, None]
+    with out.open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == report["accepted"]
+    speeds = [r for r in rows if r["message"] == "TCU_Speeds"]
+    assert speeds[0]["frame_id"] == "0x1A0"
+    assert float(speeds[0]["output_speed[rad/s]"]) == pytest.approx(1211.5 * 2 * math.pi / 60)
+    assert speeds[0]["wheel_speed_fl[rad/s]"] == "" and speeds[0]["gear"] == "2.0"
+    temps = [r for r in rows if r["message"] == "TCU_Temperatures"]
+    assert len(temps) == 20 and float(temps[0]["atf_temperature[degC]"]) == pytest.approx(72.5)
+
+
+def test_decode_damaged_log_keeps_what_it_read_and_fails(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    content = (DATA / "powertrain_1s.log").read_text().splitlines(keepends=True)
+    content[120] = "(garbage\n"
+    damaged = tmp_path / "damaged.log"
+    damaged.write_text("".join(content))
+    out = tmp_path / "out.csv"
+    stats = tmp_path / "stats.json"
+    assert main(["decode", str(damaged), "--out", str(out), "--stats-json", str(stats)]) == 1
+    err = capsys.readouterr().err
+    assert "damaged.log" in err and "line 121" in err
+    report = json.loads(stats.read_text())
+    assert report["frames"] == 120 and report["files"][0]["error"]
+    assert len(out.read_text().splitlines()) == 1 + report["accepted"]
