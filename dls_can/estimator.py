@@ -9,7 +9,8 @@ once for the whole batch (a neural model is much faster that way). The status ru
 * INIT: fewer fixed-gear ticks with valid inputs since start (or since a FAULT) than the slowest
   error mode needs to decay to ``observer.convergence_tolerance``.
 * DEGRADED: any fault bit set this tick: the sample's own (timeouts, E2E, invalid signals),
-  SIGNAL_INVALID (a non-finite speed, or ``valid`` False without a reason), MODEL_CLAMPED,
+  SIGNAL_INVALID (a non-finite or implausible speed, or ``valid`` False without a reason),
+  MODEL_CLAMPED,
   SHIFT_IN_PROGRESS, GEAR_UNSUPPORTED.
 * OK otherwise.
 
@@ -35,6 +36,10 @@ _HOLD_FAULTS = FaultReason.SHIFT_IN_PROGRESS
 _NO_GEAR = FaultReason.GEAR_UNSUPPORTED
 _CLAMPED = FaultReason.MODEL_CLAMPED
 _INVALID = FaultReason.SIGNAL_INVALID
+
+#: Speeds beyond this magnitude [rad/s] (95,000 rpm) are treated as invalid, not filtered: a
+#: sanity bound that keeps garbage from overflowing the filters, whatever the signal layer let by.
+MAX_PLAUSIBLE_SPEED = 1.0e4
 
 #: Result of the front half of a tick (prefilter and outage bookkeeping).
 _Front = tuple[bool, bool, bool, float, float, float, float, float, float]
@@ -112,7 +117,7 @@ class Estimator:
             sample.output_speed,
             sample.wheel_speed,
         )
-        finite = all(math.isfinite(v) for v in inputs)
+        finite = all(abs(v) < MAX_PLAUSIBLE_SPEED for v in inputs)  # False for NaN too
         ok = sample.valid and finite
         restart = False
         fe, ft, fo, fw = self._filters

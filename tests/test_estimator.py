@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dls_can.estimator import Estimator
 from dls_can.parameters import load_parameters
@@ -240,3 +242,35 @@ def test_reset_starts_afresh() -> None:
     est.reset()
     assert est.run_batch(samples) == first
     assert est.run_batch([]) == []
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.integers(-2, 6),
+            st.booleans(),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
+def test_garbage_inputs_never_raise_nor_leak_nan(
+    rows: list[tuple[float, float, int, bool, bool]],
+) -> None:
+    est = Estimator(PARAMS, STATIC)
+    for k, (speed, wheel, gear, shifting, valid) in enumerate(rows):
+        s = Sample(k * DT, speed, speed, speed, wheel, 80.0, gear, shifting, 0.0, valid=valid)
+        e = est.step(s)
+        assert math.isfinite(e.load_torque) and math.isfinite(e.load_torque_std)
+        assert math.isfinite(e.shaft_torque)
+        assert math.isfinite(e.output_speed) and math.isfinite(e.wheel_speed)
+    plant, load = _cruise(3)
+    for k in range(len(rows), len(rows) + 400):  # good data again: it recovers
+        e = est.step(_sample(k, plant))
+        plant.advance(U, load, DT)
+    assert e.status is EstimatorStatus.OK
+    assert e.load_torque == pytest.approx(load, rel=0.01)
