@@ -12,14 +12,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dls_can.dyno_data import DynoData, read_dyno_csv
 from dls_can.lut import DEFAULT_SHAPE, build_lut
 from dls_can.model_bundle import ModelBundle, write_bundle
 from dls_can.torque_domain import ModelDomain
+from dls_can.torque_model import TorqueModel
 from dls_can.training import (
     FitMetrics,
     TrainingConfig,
     TrainingResult,
+    band_metrics,
     evaluate_model,
     stderr_progress,
     train_mlp,
@@ -37,22 +41,51 @@ class BuiltModel:
     static_heldout: FitMetrics | None
     #: Why ``static_heldout`` is None (empty otherwise).
     static_note: str
+    #: Held-out error per ATF band: atf_low, atf_high, samples, nn and static relative error.
+    bands: list[dict[str, float | int | None]]
 
 
-def static_heldout_metrics(
-    data: DynoData, result: TrainingResult, params: Any = None
-) -> tuple[FitMetrics | None, str]:
-    """The eq. 20 static model's error on the held-out samples, or None and the reason.
+def static_model(params: Any = None) -> tuple[TorqueModel | None, str]:
+    """The eq. 20 static model, or None and the reason it cannot be built.
 
     ``params`` are :class:`dls_can.parameters.EstimatorParameters` (default: the shipped ones).
     """
     from dls_can.torque_models import make_torque_model
 
     try:
-        model = make_torque_model("static", params=params)
+        return make_torque_model("static", params=params), ""
     except ModuleNotFoundError as exc:
         return None, f"unavailable ({exc})"
-    return evaluate_model(model, data.subset(result.heldout_index)), ""
+
+
+def heldout_bands(
+    heldout: DynoData, result: TrainingResult, static: TorqueModel | None, bands: int = 3
+) -> list[dict[str, float | int | None]]:
+    """Held-out relative error of network and static model in equal ATF-temperature bands.
+
+    The oil-temperature effect is the reason for the network: this shows where each model errs.
+    """
+    temperature = heldout.atf_temperature
+    edges = list(np.linspace(temperature.min(), temperature.max(), bands + 1))
+    measured = heldout.turbine_torque
+    nn = band_metrics(result.mlp.predict(heldout.inputs()), measured, temperature, edges)
+    if static is not None:
+        predicted, _ = static.turbine_torque_batch(
+            heldout.engine_speed, heldout.turbine_speed, temperature
+        )
+        st: list[FitMetrics | None] = band_metrics(predicted, measured, temperature, edges)
+    else:
+        st = [None] * bands
+    return [
+        {
+            "atf_low": float(low),
+            "atf_high": float(high),
+            "samples": nn_band.samples if nn_band else 0,
+            "nn_relative_error_pct": nn_band.relative_error if nn_band else None,
+            "static_relative_error_pct": st_band.relative_error if st_band else None,
+        }
+        for low, high, nn_band, st_band in zip(edges[:-1], edges[1:], nn, st, strict=True)
+    ]
 
 
 def reproduce_command(
@@ -85,7 +118,10 @@ def build_model(
     data = read_dyno_csv(data_path)
     domain = ModelDomain.from_data(data)
     result = train_mlp(data, config, progress)
-    static, note = static_heldout_metrics(data, result, params)
+    heldout = data.subset(result.heldout_index)
+    static_torque_model, note = static_model(params)
+    static = evaluate_model(static_torque_model, heldout) if static_torque_model else None
+    bands = heldout_bands(heldout, result, static_torque_model)
     lut = build_lut(result.mlp, domain, lut_shape)
     training: dict[str, Any] = {
         "method": "Levenberg-Marquardt, scipy.optimize.least_squares(method='lm'), "
@@ -102,7 +138,10 @@ def build_model(
         "heldout": result.heldout.as_dict(),
         "command": reproduce_command(data_path, out, config, lut.shape),
     }
-    comparison = {"static_eq20_heldout": static.as_dict() if static is not None else note}
+    comparison = {
+        "static_eq20_heldout": static.as_dict() if static is not None else note,
+        "heldout_by_atf_band": bands,
+    }
     bundle = write_bundle(
         out,
         result.mlp,
@@ -111,4 +150,4 @@ def build_model(
         data={"file": data_path.name, "sha256": data.sha256, "samples": len(data)},
         extra={"comparison": comparison},
     )
-    return BuiltModel(bundle, data, result, static, note)
+    return BuiltModel(bundle, data, result, static, note, bands)

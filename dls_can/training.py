@@ -135,6 +135,21 @@ def evaluate_model(model: TorqueModel, data: DynoData) -> FitMetrics:
     return fit_metrics(predicted, data.turbine_torque)
 
 
+def band_metrics(
+    predicted: FloatArray, measured: FloatArray, key: FloatArray, edges: Sequence[float]
+) -> list[FitMetrics | None]:
+    """:func:`fit_metrics` per band ``edges[i] <= key < edges[i+1]`` (last band closed).
+
+    E.g. the error per ATF-temperature band; None for a band without samples.
+    """
+    found: list[FitMetrics | None] = []
+    last = len(edges) - 2
+    for index, (low, high) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        inside = (key >= low) & ((key <= high) if index == last else (key < high))
+        found.append(fit_metrics(predicted[inside], measured[inside]) if inside.any() else None)
+    return found
+
+
 def split_heldout(samples: int, fraction: float, seed: int) -> tuple[IndexArray, IndexArray]:
     """Seeded random split into (training, held-out) sample indices, both sorted."""
     held = max(1, int(round(samples * fraction)))

@@ -33,6 +33,7 @@ def test_train_writes_model_and_prints_figures(
     lines = {line.split("  ")[0]: line for line in captured.out.splitlines()}
     assert "held-out" in lines and "static eq. 20 held-out" in lines
     assert "LUT 13x13x6 vs ONNX: max |deviation|" in captured.out
+    assert "held-out relative error by ATF band:" in captured.out
     bundle = load_bundle(out)
     manifest = bundle.manifest
     assert manifest["data"] == {
@@ -48,6 +49,11 @@ def test_train_writes_model_and_prints_figures(
     # The synthetic converter loses torque with cold oil; eq. 20 does not know that.
     assert static["relative_error_pct"] > 2 * manifest["training"]["heldout"]["relative_error_pct"]
     assert "--seed 3" in manifest["training"]["command"]
+    bands = manifest["comparison"]["heldout_by_atf_band"]
+    assert len(bands) == 3 and sum(b["samples"] for b in bands) == static["samples"]
+    # The cold band is where eq. 20 errs most; the network is even across bands.
+    assert bands[0]["static_relative_error_pct"] > bands[2]["static_relative_error_pct"]
+    assert max(b["nn_relative_error_pct"] for b in bands) < 3.0
     # Same seed, same data: the same network, byte for byte.
     again = tmp_path / "again"
     argv2 = [

@@ -11,6 +11,7 @@ from dls_can.errors import ModelError
 from dls_can.torque_model import BoolArray, FloatArray
 from dls_can.training import (
     TrainingConfig,
+    band_metrics,
     evaluate_model,
     fit_metrics,
     split_heldout,
@@ -98,6 +99,18 @@ def test_evaluate_model_uses_the_protocol() -> None:
     clean = synthetic_dyno(samples=50, seed=2, noise_nm=0.0)
     assert evaluate_model(_Scaled(1.0), clean).mse == pytest.approx(0.0, abs=1e-20)
     assert evaluate_model(_Scaled(1.1), clean).relative_error == pytest.approx(10.0)
+
+
+def test_band_metrics_split_by_key() -> None:
+    measured = np.array([10.0, 10.0, 10.0, 10.0])
+    predicted = np.array([11.0, 9.0, 13.0, 10.0])
+    key = np.array([30.0, 40.0, 60.0, 80.0])
+    low, high, empty = band_metrics(predicted, measured, key, [30.0, 50.0, 85.0, 90.0])
+    assert low is not None and low.samples == 2 and low.relative_error == pytest.approx(10.0)
+    assert high is not None and high.samples == 2 and high.max_abs_error == 3.0
+    assert empty is None
+    (whole,) = band_metrics(predicted, measured, key, [30.0, 80.0])
+    assert whole is not None and whole.samples == 4  # the last band includes its upper edge
 
 
 def test_split_is_seeded_and_complete() -> None:

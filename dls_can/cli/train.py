@@ -102,6 +102,10 @@ def _metrics_line(label: str, metrics: FitMetrics) -> str:
     )
 
 
+def _pct(value: float | int | None) -> str:
+    return "   n/a " if value is None else f"{value:6.2f} %"
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, write the model directory and print the figures; returns the exit code."""
     config = TrainingConfig(
@@ -134,6 +138,13 @@ def run(args: argparse.Namespace) -> int:
         print(_metrics_line("static eq. 20 held-out", built.static_heldout))
     else:
         print(f"{'static eq. 20 held-out':<24} {built.static_note}")
+    print("held-out relative error by ATF band:")
+    for band in built.bands:
+        nn_pct, static_pct = band["nn_relative_error_pct"], band["static_relative_error_pct"]
+        print(
+            f"  {band['atf_low']:5.1f}-{band['atf_high']:5.1f} degC  {band['samples']:4d} samples"
+            f"   nn {_pct(nn_pct)}   static eq. 20 {_pct(static_pct)}"
+        )
     deviation = built.bundle.manifest["lut"]["versus_onnx"]
     shape = "x".join(str(n) for n in built.bundle.manifest["lut"]["shape"])
     print(
