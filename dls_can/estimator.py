@@ -10,8 +10,7 @@ once for the whole batch (a neural model is much faster that way). The status ru
   error mode needs to decay to ``observer.convergence_tolerance``.
 * DEGRADED: any fault bit set this tick: the sample's own (timeouts, E2E, invalid signals),
   SIGNAL_INVALID (a non-finite or implausible speed, or ``valid`` False without a reason),
-  MODEL_CLAMPED,
-  SHIFT_IN_PROGRESS, GEAR_UNSUPPORTED.
+  MODEL_CLAMPED, SHIFT_IN_PROGRESS, GEAR_UNSUPPORTED.
 * OK otherwise.
 
 The estimator never reads a clock or a bus; it assumes it is called every ``observer.dt``.
