@@ -1,0 +1,76 @@
+"""The shared tick: encoded sensor frames in, a decodable DLS estimate frame out."""
+
+from __future__ import annotations
+
+import math
+
+import can
+
+from dls_can.estimator import Estimator
+from dls_can.output_encoder import MessageEncoder
+from dls_can.parameters import load_parameters
+from dls_can.signal_map import SignalMap
+from dls_can.static_converter import StaticConverterModel
+from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.tick import EstimatorTick
+
+RPM = 2 * math.pi / 60
+
+
+def _steady_frames(sm: SignalMap, t: float, encoders: dict[str, MessageEncoder]) -> list:
+    """Sensor frames of a car cruising in 3rd gear at ~60 km/h (turbine = output speed)."""
+    wheel_rpm = 60 / 3.6 / 0.287 / RPM
+    output_rpm = wheel_rpm * 3.33
+    frames = [
+        ("TCU_Speeds", {"TCU_Gear": 3, "TCU_ShiftActive": 0, "TCU_EngineSpeed": 1900,
+                        "TCU_TurbineSpeed": output_rpm, "TCU_OutputSpeed": output_rpm,
+                        "TCU_Throttle": 20}),
+        ("ABS_WheelSpeeds", {f"ABS_WheelSpeed{w}": wheel_rpm for w in ("FL", "FR", "RL", "RR")}),
+    ]
+    if round(t * 100) % 10 == 0:
+        frames.append(("TCU_Temperatures", {"TCU_AtfTemperature": 80.0, "TCU_LinePressure": 6.5}))
+    out = []
+    for name, values in frames:
+        enc = encoders.setdefault(name, MessageEncoder(sm.database, name))
+        out.append(can.Message(timestamp=t, arbitration_id=enc.frame_id,
+                               is_extended_id=False, data=enc.encode(values)))
+    return out
+
+
+def _run(ticks: int) -> tuple[EstimatorTick, list]:
+    sm = SignalMap.default()
+    params = load_parameters()
+    tick = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
+    encoders: dict[str, MessageEncoder] = {}
+    results = []
+    for k in range(ticks):
+        now = 0.01 * k
+        results.append(tick(_steady_frames(sm, now, encoders), now + 0.005))
+    return tick, results
+
+
+def test_steady_cruise_reaches_ok_and_the_frame_decodes_to_the_estimate() -> None:
+    tick, results = _run(300)
+    last = results[-1]
+    assert last.estimate.status == EstimatorStatus.OK
+    assert tick.ticks == 300
+    decoded = tick.signal_map.database.decode_message(last.frame_id, last.payload)
+    assert decoded["DLS_LoadTorque"] == round(last.estimate.load_torque, 1)
+    assert decoded["DLS_Status"] in ("OK", EstimatorStatus.OK)
+    # In steady state the observer's shaft torque carries the whole load.
+    assert abs(last.estimate.load_torque - last.estimate.shaft_torque) < 5.0
+    assert math.isfinite(last.estimate.load_torque)
+
+
+def test_driver_faults_reach_the_status() -> None:
+    tick, results = _run(300)
+    result = tick.step(3.005, faults=FaultReason.DEADLINE_MISSED)
+    assert result.estimate.faults & FaultReason.DEADLINE_MISSED
+    assert result.estimate.status == EstimatorStatus.DEGRADED
+
+
+def test_inputs_stopping_times_out_to_degraded() -> None:
+    tick, results = _run(300)
+    statuses = [tick([], 3.0 + 0.01 * k).estimate for k in range(1, 20)]
+    assert statuses[-1].status in (EstimatorStatus.DEGRADED, EstimatorStatus.FAULT)
+    assert statuses[-1].faults & FaultReason.INPUT_TIMEOUT
