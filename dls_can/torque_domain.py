@@ -120,7 +120,7 @@ class ModelDomain:
         w_t = np.asarray(turbine_speed, np.float64)
         temp = np.asarray(atf_temperature, np.float64)
         r_low, r_high = self.speed_ratio
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             ratio = np.where(
                 w_e > 0.0, w_t / np.where(w_e > 0.0, w_e, 1.0), np.where(w_t > 0.0, r_high, r_low)
             )

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dls_can.errors import ModelError
 from dls_can.lut import Axis, TorqueLut, build_lut, load_lut, save_lut
@@ -141,6 +143,16 @@ def test_bad_tables_are_refused() -> None:
         Axis.spanning(0.0, 1.0, 1)
 
 
+def test_infinite_speeds_clamp_to_the_edges() -> None:
+    lut = build_lut(_mlp(), DOMAIN, (5, 5, 5))
+    inf = float("inf")
+    high_e, high_r = DOMAIN.engine_speed[1], DOMAIN.speed_ratio[1]
+    assert lut.lookup(inf, 100.0, 50.0) == (lut.lookup(high_e, 0.0, 50.0)[0], True)
+    assert lut.lookup(200.0, inf, 50.0) == (lut.lookup(200.0, 200.0 * high_r, 50.0)[0], True)
+    torque, clamped = lut.lookup(inf, inf, 50.0)  # no ratio at all: NaN, flagged
+    assert np.isnan(torque) and clamped
+
+
 def test_nan_input_gives_nan_flagged_per_tick_and_in_batch() -> None:
     lut = build_lut(_mlp(), DOMAIN, (5, 5, 5))
     nan = float("nan")
@@ -152,3 +164,26 @@ def test_nan_input_gives_nan_flagged_per_tick_and_in_batch() -> None:
     torque_batch, clamped_batch = lut.lookup_batch(w_e, w_t, temp)
     assert np.isnan(torque_batch[:3]).all() and clamped_batch[:3].all()
     assert torque_batch[3] == pytest.approx(lut.lookup(200.0, 200.0, 200.0)[0])
+
+
+_ANY_FLOAT = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(w_e=_ANY_FLOAT, w_t=_ANY_FLOAT, temp=_ANY_FLOAT)
+def test_any_non_nan_input_gives_a_finite_torque_flagged_iff_outside(
+    w_e: float, w_t: float, temp: float
+) -> None:
+    lut = _LUT_FOR_PROPERTIES
+    torque, clamped = lut.lookup(w_e, w_t, temp)
+    assert np.isfinite(torque)
+    e_low, e_high = DOMAIN.engine_speed
+    t_low, t_high = DOMAIN.atf_temperature
+    inside = e_low <= w_e <= e_high and t_low <= temp <= t_high
+    inside = inside and DOMAIN.speed_ratio[0] <= w_t / w_e <= DOMAIN.speed_ratio[1]
+    assert clamped == (not inside)
+    batch, flags = lut.lookup_batch(np.array([w_e]), np.array([w_t]), np.array([temp]))
+    assert batch[0] == pytest.approx(torque, rel=1e-12, abs=1e-12) and bool(flags[0]) == clamped
+
+
+_LUT_FOR_PROPERTIES = build_lut(_mlp(), DOMAIN, (6, 5, 4))
