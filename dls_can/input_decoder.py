@@ -33,7 +33,7 @@ _CAUSE_FAULT = {"timeout": FaultReason.INPUT_TIMEOUT, "e2e": FaultReason.E2E_ERR
 
 
 @dataclass(frozen=True, slots=True)
-class _Field:
+class CompiledField:
     """Everything the hot path needs about one bound signal, flattened."""
 
     logical: str
@@ -52,13 +52,13 @@ class _Field:
     gear_values: dict[int, int] | None
 
 
-def compile_fields(spec: MessageSpec) -> tuple[_Field, ...]:
+def compile_fields(spec: MessageSpec) -> tuple[CompiledField, ...]:
     """Flatten a message's bindings into hot-path records (shared with the batch decoder)."""
     fields = []
     for binding in spec.bindings:
         layout = binding.layout
         tolerance = abs(layout.scale) * 1e-6
-        fields.append(_Field(
+        fields.append(CompiledField(
             logical=binding.logical,
             lsb=layout.lsb,
             mask=layout.mask,
