@@ -110,7 +110,7 @@ class ToothWheel:
         self.pitch = 2.0 * math.pi / teeth
         self.teeth = teeth
         self._err = [rng.gauss(0.0, config.tooth_pitch_error) for _ in range(teeth)]
-        self._angle = rng.uniform(0.0, self.pitch)
+        self._angle = rng.uniform(0.0, 0.5 * self.pitch)
         self._k = 0
         self._next = self.pitch * (1.0 + self._err[1 % teeth])
         self._res = config.timer_resolution
@@ -128,7 +128,7 @@ class ToothWheel:
         span = a1 - a0
         res = self._res
         while a1 >= self._next:
-            te = t0 + dt * (self._next - a0) / span
+            te = t0 + dt * (self._next - a0) / span if span > 0.0 else t0
             self.edges.append(round(te / res) * res)
             self._k += 1
             k = self._k

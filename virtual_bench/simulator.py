@@ -40,7 +40,7 @@ from virtual_bench.sensors import Measurement, SensorSuite
 
 #: The integration step [s].
 STEP = 0.001
-_TASK_STEPS = 10  # driver and TCU shift logic run every 10 ms
+_TASK_PERIOD = 0.01  # driver and TCU shift logic run every 10 ms
 _PREROLL = 0.3  # s of tooth edges before t = 0 so the first speed readings are valid
 _MAX_SHIFT_TIME = 3.0
 
@@ -105,8 +105,19 @@ MEASUREMENT_FIELDS = tuple(f.name for f in fields(Measurement))
 class Simulator:
     """The plant of one scenario, stepped at 1 ms; ``truth`` and ``measure()`` read it."""
 
-    def __init__(self, scenario: Scenario, seed: int | None = None) -> None:
-        """Build the plant, sensors and driver; put the car at the scenario's initial speed."""
+    def __init__(
+        self, scenario: Scenario, seed: int | None = None, *, step_size: float = STEP
+    ) -> None:
+        """Build the plant, sensors and driver; put the car at the scenario's initial speed.
+
+        ``step_size`` is the integration step (1 ms; other values divide 10 ms and exist for the
+        convergence test).
+        """
+        tasks = round(_TASK_PERIOD / step_size)
+        if step_size <= 0.0 or abs(tasks * step_size - _TASK_PERIOD) > 1e-12:
+            raise ConfigError(f"expected a step_size that divides 10 ms, but got {step_size}")
+        self.step_size = step_size
+        self._task_steps = tasks
         self.scenario = scenario
         p = scenario.parameters
         self.params = p
@@ -164,18 +175,18 @@ class Simulator:
     @property
     def time(self) -> float:
         """Simulated time [s]."""
-        return self._n * STEP
+        return self._n * self.step_size
 
     def step(self) -> None:
         """Advance by one 1 ms step."""
-        t = self._n * STEP
-        if self._n % _TASK_STEPS == 0:
+        t = self._n * self.step_size
+        if self._n % self._task_steps == 0:
             self._task(t)
         self._prepare_step()
         we, wt, wcr, tk, ww, tp, tt = self._state
         d = self._deriv
         u = self._u
-        h = STEP
+        h = self.step_size
         hh = 0.5 * h
         a = d(we, wt, wcr, tk, ww, tp, tt, u)
         self._hold = a[7]
@@ -226,14 +237,14 @@ class Simulator:
         self.sensors.advance(t, h, (we, wt, wcr, ww), (nwe, nwt, nwcr, nww))
         if self.shift is not None:
             self._shift_progress()
-        if self._n * STEP >= self.sensors.next_sample - 1e-9:
+        if self._n * self.step_size >= self.sensors.next_sample - 1e-9:
             self._sample()
 
     def advance(self, dt: float) -> None:
         """Advance by ``dt`` seconds (a whole number of 1 ms steps, rounded)."""
         if dt < 0.0:
             raise ConfigError(f"expected advance(dt) with dt >= 0, but got {dt}")
-        for _ in range(round(dt / STEP)):
+        for _ in range(round(dt / self.step_size)):
             self.step()
 
     @property
@@ -281,7 +292,7 @@ class Simulator:
     def run(self, duration: float | None = None, *, record_every: float = 0.01) -> Trace:
         """Run ``duration`` s (default: to the scenario's end) recording truth and measurement."""
         end = self.scenario.duration if duration is None else self.time + duration
-        every = max(1, round(record_every / STEP))
+        every = max(1, round(record_every / self.step_size))
         rows_truth: list[tuple[float | int | bool, ...]] = []
         rows_meas: list[tuple[float | int | bool, ...]] = []
 
@@ -292,7 +303,7 @@ class Simulator:
             rows_meas.append(tuple(getattr(m, name) for name in MEASUREMENT_FIELDS))
 
         record()
-        last = round(end / STEP)
+        last = round(end / self.step_size)
         while self._n < last:
             self.step()
             if self._n % every == 0:
@@ -343,7 +354,7 @@ class Simulator:
 
     def _prepare_step(self) -> None:
         """Hold the inputs of the coming step in a tuple for the derivative function."""
-        t = self._n * STEP
+        t = self._n * self.step_size
         self._inputs(t)
         p = self.params
         tr = p.transmission
@@ -442,7 +453,7 @@ class Simulator:
         shift = self.shift
         assert shift is not None
         tr = self.params.transmission
-        t = self._n * STEP
+        t = self._n * self.step_size
         we, wt, wcr, tk, ww, tp, tt = self._state
         gb = 1.0 / tr.reduction(shift.to_gear)
         u = self._u
@@ -491,9 +502,9 @@ class Simulator:
         """Record tooth edges for a short time before t = 0 at the initial speeds."""
         we, wt, wcr, _, ww, _, _ = self._state
         speeds = (we, wt, wcr, ww)
-        n = round(_PREROLL / STEP)
+        n = round(_PREROLL / self.step_size)
         for i in range(n):
-            self.sensors.advance(-_PREROLL + i * STEP, STEP, speeds, speeds)
+            self.sensors.advance(-_PREROLL + i * self.step_size, self.step_size, speeds, speeds)
 
     def _equilibrium(self, speed: float, gear: int) -> tuple[float, ...]:
         """State at vehicle speed [m/s] in a gear with engine and converter in balance."""
