@@ -12,7 +12,8 @@ encode the signal's "not available" raw where the DBC declares one.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from cantools.database.can import Database
 
@@ -56,56 +57,83 @@ class MessageEncoder:
             s.name: layout_of(message, s) for s in message.signals if s.name not in skip}
         self.fill_missing = fill_missing
         self.counter = 0
+        self._names = frozenset(self.layouts)
+        self._plan = tuple(_pack_plan(layout) for layout in self.layouts.values())
+        self._any_big = any(layout.big_endian for layout in self.layouts.values())
 
     def encode(self, values: Mapping[str, float | None], *, counter: int | None = None) -> bytes:
         """Encode ``values`` (signal name -> physical value); advances the alive counter.
 
         ``counter`` forces the counter value (fault injection); otherwise it counts 0..15.
         """
-        little = 0
-        big = 0
-        for name, layout in self.layouts.items():
+        if not self._names.issuperset(values):
+            unknown = sorted(set(values) - self._names)
+            raise EncodeError(
+                f'message "{self.name}": expected signals of {sorted(self._names)}, '
+                f"but got unknown {unknown}"
+            )
+        raws = []
+        for name, *plan in self._plan:
             if name in values:
                 value = values[name]
-            else:
-                if not self.fill_missing:
-                    raise EncodeError(
-                        f'message "{self.name}" (0x{self.frame_id:X}): expected a value for '
-                        f'signal "{name}", but got none'
-                    )
+            elif self.fill_missing:
                 value = None
-            raw = self._raw(layout, value)
-            bits = (raw & layout.mask) << layout.lsb
-            if layout.big_endian:
-                big |= bits
             else:
-                little |= bits
+                raise EncodeError(
+                    f'message "{self.name}" (0x{self.frame_id:X}): expected a value for '
+                    f'signal "{name}", but got none'
+                )
+            raws.append(self._raw(name, plan, value))
+        return self.encode_raw(raws, counter=counter)
+
+    def encode_raw(self, raws: list[int], *, counter: int | None = None) -> bytes:
+        """Pack raw values (in :attr:`layouts` order), then fill counter and CRC."""
+        little = 0
+        big = 0
+        for raw, (_, lsb, mask, is_big, *_rest) in zip(raws, self._plan, strict=True):
+            if is_big:
+                big |= (raw & mask) << lsb
+            else:
+                little |= (raw & mask) << lsb
+        length = self.length
         if big:
-            little |= int.from_bytes(big.to_bytes(self.length, "big"), "little")
-        unknown = set(values) - set(self.layouts)
-        if unknown:
-            raise EncodeError(
-                f'message "{self.name}": expected signals of {sorted(self.layouts)}, '
-                f"but got unknown {sorted(unknown)}"
-            )
-        data = bytearray(little.to_bytes(self.length, "little"))
-        if self.e2e is not None:
-            value = self.counter if counter is None else counter
-            self.e2e.fill(data, value)
-            self.counter = (value + 1) % COUNTER_MODULUS
+            little |= int.from_bytes(big.to_bytes(length, "big"), "little")
+        e2e = self.e2e
+        if e2e is None:
+            return little.to_bytes(length, "little")
+        value = self.counter if counter is None else counter
+        self.counter = (value + 1) % COUNTER_MODULUS
+        little |= (value & 0xF) << e2e.counter_start
+        data = bytearray(little.to_bytes(length, "little"))
+        data[e2e.crc_byte] = e2e.frame_crc(data)
         return bytes(data)
 
-    def _raw(self, layout: SignalLayout, value: float | None) -> int:
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            if layout.not_available:
-                return min(layout.not_available)
+    def _raw(self, name: str, plan: Sequence[Any], value: float | None) -> int:
+        _, _, _, scale, offset, low, high, raw_min, raw_max, sna = plan
+        if value is None or value != value:  # None or NaN
+            if sna is not None:
+                return int(sna)
             if self.fill_missing:
                 return 0
             raise EncodeError(
-                f'message "{self.name}": expected signal "{layout.name}" value to be a number '
+                f'message "{self.name}": expected signal "{name}" value to be a number '
                 f'(no "not available" raw is declared), but got {value!r}'
             )
-        return layout.raw_for(float(value))
+        if value < low:
+            value = low
+        elif value > high:
+            value = high
+        raw = round((value - offset) / scale)
+        return raw_min if raw < raw_min else raw_max if raw > raw_max else raw
+
+
+def _pack_plan(layout: SignalLayout) -> tuple[Any, ...]:
+    """The flat tuple the packing loop reads for one signal."""
+    sna = min(layout.not_available) if layout.not_available else None
+    low = layout.minimum if layout.minimum is not None else -math.inf
+    high = layout.maximum if layout.maximum is not None else math.inf
+    return (layout.name, layout.lsb, layout.mask, layout.big_endian, layout.scale, layout.offset,
+            low, high, layout.raw_min, layout.raw_max, sna)
 
 
 class OutputEncoder:
@@ -117,6 +145,19 @@ class OutputEncoder:
         self._message = MessageEncoder(signal_map.database, spec.name, e2e=spec.e2e or False,
                                        fill_missing=True)
         self._outputs = signal_map.outputs
+        message = self._message
+        order = [entry[0] for entry in message._plan]
+        # signals of the estimate message no logical output uses: "not available" or 0
+        self._fixed = [message._raw(entry[0], list(entry[1:]), None) for entry in message._plan]
+        self._torques = []
+        for logical in ("load_torque", "shaft_torque", "turbine_torque"):
+            binding = signal_map.outputs[logical]
+            slot = order.index(binding.signal)
+            self._torques.append((slot, logical, list(message._plan[slot][1:]),
+                                  binding.conversion.scale, binding.conversion.offset))
+        self._status_slot = order.index(signal_map.outputs["estimator_status"].signal)
+        faults = signal_map.outputs.get("estimator_faults")
+        self._faults_slot = None if faults is None else order.index(faults.signal)
 
     @property
     def message_name(self) -> str:
@@ -125,16 +166,13 @@ class OutputEncoder:
 
     def encode(self, estimate: Estimate) -> tuple[int, bytes]:
         """The estimate frame: (frame ID, payload), counter advanced, CRC filled in."""
-        values: dict[str, float | None] = {}
-        outputs = self._outputs
-        for logical, number in (("load_torque", estimate.load_torque),
-                                ("shaft_torque", estimate.shaft_torque),
-                                ("turbine_torque", estimate.turbine_torque)):
-            binding = outputs[logical]
-            values[binding.signal] = (math.nan if math.isnan(number)
-                                      else binding.conversion.from_si(number))
-        values[outputs["estimator_status"].signal] = float(int(estimate.status))
-        faults = outputs.get("estimator_faults")
-        if faults is not None:
-            values[faults.signal] = float(int(estimate.faults))
-        return self.frame_id, self._message.encode(values)
+        message = self._message
+        raws = list(self._fixed)
+        for slot, name, plan, scale, offset in self._torques:
+            number = getattr(estimate, name)
+            value = math.nan if number != number else (number - offset) / scale
+            raws[slot] = message._raw(name, plan, value)
+        raws[self._status_slot] = int(estimate.status)
+        if self._faults_slot is not None:
+            raws[self._faults_slot] = int(estimate.faults)
+        return self.frame_id, message.encode_raw(raws)
