@@ -10,8 +10,9 @@ message. The CRC indexes crccheck's byte table column by column.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -97,14 +98,22 @@ def _crc_plan(e2e: E2eSettings) -> tuple[int, list[tuple[int, np.ndarray]]]:
 class BatchDecoder:
     """Decode arrays of frames through a :class:`SignalMap` in one pass per message."""
 
-    def __init__(self, signal_map: SignalMap) -> None:
+    def __init__(self, signal_map: SignalMap, *, include_outputs: bool = False) -> None:
+        """``include_outputs`` also decodes the estimate frame (e.g. in a daemon's recording),
+        with E2E checks and its signals optional (NaN when "not available"); by default it is
+        an unknown ID, exactly as for :class:`~dls_can.input_decoder.InputDecoder`."""
         self.signal_map = signal_map
         settings = signal_map.decoder
         self._plans = []
-        for spec in signal_map.input_messages.values():
-            assert spec.cycle_time_s is not None
-            timeout = settings.timeout_cycles * spec.cycle_time_s
+        specs = list(signal_map.input_messages.values())
+        if include_outputs:
+            specs.append(signal_map.output_message)
+        for spec in specs:
+            cycle = spec.cycle_time_s if spec.cycle_time_s is not None else math.inf
+            timeout = settings.timeout_cycles * cycle
             fields = compile_fields(spec)
+            if spec is signal_map.output_message:
+                fields = tuple(replace(f, required=False) for f in fields)
             crc = _crc_plan(spec.e2e) if spec.e2e is not None else None
             self._plans.append((spec, fields, [self._field_plan(f, spec.length) for f in fields],
                                 timeout, crc))

@@ -82,8 +82,7 @@ class MessageHealth:
         return self.valid
 
     def _invalidate(self, cause: str) -> None:
-        if self.valid or self.cause != cause:
-            self.cause = cause
+        self.cause = cause
         self.valid = False
         self.good_streak = 0
 

@@ -84,3 +84,32 @@ def test_decode_damaged_log_keeps_what_it_read_and_fails(
     report = json.loads(stats.read_text())
     assert report["frames"] == 120 and report["files"][0]["error"]
     assert len(out.read_text().splitlines()) == 1 + report["accepted"]
+
+
+def test_decode_includes_estimate_frames(tmp_path: Path) -> None:
+    import can
+
+    from dls_can.output_encoder import OutputEncoder
+    from dls_can.sample import Estimate
+    from dls_can.signal_map import SignalMap
+    from dls_can.status import EstimatorStatus, FaultReason
+
+    encoder = OutputEncoder(SignalMap.default())
+    log = tmp_path / "daemon.asc"
+    with can.Logger(str(log)) as logger:
+        for message in make_logs.messages()[:30]:
+            logger.on_message_received(message)
+        for k, (load, status) in enumerate([(math.nan, EstimatorStatus.INIT),
+                                            (250.5, EstimatorStatus.OK)]):
+            estimate = Estimate(k * 0.01, load, 10.0, 20.0, 1.0, 1.0, 1.0, status,
+                                FaultReason.NONE)
+            frame_id, data = encoder.encode(estimate)
+            logger.on_message_received(can.Message(timestamp=1_700_000_001.0 + k * 0.01,
+                                                   arbitration_id=frame_id, data=data,
+                                                   is_extended_id=False))
+    out = tmp_path / "out.csv"
+    assert main(["decode", str(log), "--out", str(out)]) == 0
+    with out.open() as handle:
+        rows = [r for r in csv.DictReader(handle) if r["message"] == "DLS_Estimate"]
+    assert [r["load_torque[N m]"] for r in rows] == ["nan", "250.5"]
+    assert [r["estimator_status"] for r in rows] == ["0.0", "1.0"]

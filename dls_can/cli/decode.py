@@ -1,8 +1,9 @@
 """``dls-can decode``: decode recorded CAN logs through the signal layer into CSV.
 
-One row per accepted input frame: timestamp [s], frame ID, message, and the logical signals
-that frame carries, in SI units (empty where the frame does not carry a signal, ``nan`` where an
-optional signal was "not available" or out of range). ``--stats-json`` writes ``frames``,
+One row per accepted frame (the input messages and the estimate frame): timestamp [s], frame
+ID, message, and the logical signals that frame carries, in SI units (empty where the frame does
+not carry a signal, ``nan`` where an optional or output signal was "not available" or out of
+range). ``--stats-json`` writes ``frames``,
 ``accepted`` and ``rejected`` (counts by reason) in total and per file. A damaged log is decoded
 up to the damage, the CSV and stats are still written, and the command fails naming the file
 and position.
@@ -40,7 +41,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _columns(signal_map: SignalMap) -> list[str]:
-    return list(signal_map.inputs)
+    return [*signal_map.inputs, *signal_map.outputs]
+
+
+def _unit(signal_map: SignalMap, name: str) -> str:
+    binding = signal_map.inputs.get(name) or signal_map.outputs[name]
+    return binding.si_unit
 
 
 def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
@@ -57,6 +63,7 @@ def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
         cells[position[rows], column] = [repr(float(v)) if v == v else "nan"
                                          for v in result.values[name].tolist()]
     message_names = {fid: spec.name for fid, spec in signal_map.input_messages.items()}
+    message_names[signal_map.output_message.frame_id] = signal_map.output_message.name
     times = result.timestamps[accepted].tolist()
     ids = result.ids[accepted].tolist()
     for k, (t, fid) in enumerate(zip(times, ids, strict=True)):
@@ -67,15 +74,15 @@ def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
 def run(args: argparse.Namespace) -> int:
     """Decode every log, write the CSV (and stats), then report the first damaged log."""
     signal_map = load_signal_map(args.config)
-    decoder = BatchDecoder(signal_map)
+    decoder = BatchDecoder(signal_map, include_outputs=True)
     out = Path(args.out)
     totals: Counter[str] = Counter()
     frames = accepted = 0
     files: list[dict[str, Any]] = []
     failures: list[LogFormatError] = []
     header = ["timestamp[s]", "frame_id", "message"] + [
-        f"{name}[{signal_map.inputs[name].si_unit}]" if signal_map.inputs[name].si_unit
-        else name for name in _columns(signal_map)]
+        f"{name}[{_unit(signal_map, name)}]" if _unit(signal_map, name) else name
+        for name in _columns(signal_map)]
     try:
         handle = out.open("w", newline="", encoding="utf-8")
     except OSError as exc:
