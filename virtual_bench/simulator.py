@@ -250,6 +250,7 @@ class Simulator:
     @property
     def truth(self) -> PlantTruth:
         """The true plant values now."""
+        self._inputs(self.time)  # road and oil at this instant (the next step starts here)
         we, wt, wcr, tk, ww, tp, tt = self._state
         p = self.params
         v = p.vehicle
