@@ -245,3 +245,36 @@ def test_garbage_never_raises(frames: list[tuple[int, bytes, bool, bool]]) -> No
                      is_remote_frame=remote and not error)
     assert decoder.frames == len(frames)
     decoder.sample(1.0)
+
+
+def test_recovery_after_e2e_invalidation_needs_n_good_frames() -> None:
+    decoder = InputDecoder(SignalMap.default())
+    frames = PowertrainFrames()
+    last = _warm(decoder, frames)
+    bad = bytes([frames.speeds.encode(SPEEDS)[0] ^ 0xFF]) + bytes(7)
+    for k in range(3):
+        decoder.feed(last + 0.002 * (k + 1), 0x1A0, bad)
+    assert not decoder.input_valid("output_speed", last + 0.006)
+    verdicts = []
+    for k in range(3):
+        t = last + 0.007 + 0.002 * k
+        assert decoder.feed(t, 0x1A0, frames.speeds.encode(SPEEDS))
+        verdicts.append(decoder.input_valid("output_speed", t))
+    assert verdicts == [False, False, True]
+
+
+def test_config_gear_values_and_e2e_override(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    config = tmp_path / "gears.toml"
+    config.write_text('[inputs.gear]\nmessage = "TCU_Speeds"\nsignal = "TCU_Gear"\n'
+                      'gear_values = { "0" = 0, "1" = 1, "2" = 2, "3" = 3, "5" = 0, "6" = -1 }\n'
+                      '[messages.TCU_Temperatures]\ne2e = false\n')
+    signal_map = SignalMap.from_toml(config)
+    assert signal_map.input_messages[0x3A0].e2e is None
+    decoder = InputDecoder(signal_map)
+    frames = PowertrainFrames()
+    assert decoder.feed(0.0, 0x1A0, frames.speeds.encode({**SPEEDS, "TCU_Gear": 3}))
+    assert decoder.values["gear"] == 3
+    assert not decoder.feed(0.01, 0x1A0, frames.speeds.encode({**SPEEDS, "TCU_Gear": 4}))
+    assert decoder.rejected == {"range": 1}  # raw 4 is not in the configured gear map
+    assert decoder.feed(0.1, 0x3A0, bytes(8))  # no CRC checked: an all-zero frame is fine
+    assert decoder.values["atf_temperature"] == 0.0
