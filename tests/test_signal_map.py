@@ -175,3 +175,12 @@ def test_missing_cycle_time_is_named(tmp_path: Path) -> None:
                           "[messages.TCM_Temps]\ne2e = false\ncycle_time_ms = 0")
     with pytest.raises(ConfigError, match='"TCM_Temps".*cycle time'):
         SignalMap.from_toml(path)
+
+
+def test_several_dbcs_merge_and_duplicates_are_named(tmp_path: Path) -> None:
+    path = _write(tmp_path, 'dbc = ["powertrain.dbc", "bench.dbc"]\n', with_user_dbc=False)
+    signal_map = SignalMap.from_toml(path)
+    assert signal_map.database.get_message_by_frame_id(0x700).name == "BENCH_TruthTorques"
+    path.write_text('dbc = ["powertrain.dbc", "powertrain.dbc"]\n')
+    with pytest.raises(ConfigError, match=r"0x1A0 \(TCU_Speeds\) is defined in two DBCs"):
+        SignalMap.from_toml(path)
