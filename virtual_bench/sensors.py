@@ -51,7 +51,7 @@ class SensorConfig:
     window: float = 0.01
     standstill_timeout: float = 0.25
     #: 1-sigma tooth pitch error as a fraction of the pitch.
-    tooth_pitch_error: float = 0.005
+    tooth_pitch_error: float = 0.001
     #: Edge-capture timer resolution [s].
     timer_resolution: float = 1e-6
     #: 1-sigma white noise of each signal, in CAN units.
