@@ -11,6 +11,7 @@ from virtual_bench.plant.transmission import (
     ShiftSchedule,
     clutch_torque,
     line_pressure,
+    shift_pressure,
 )
 
 
@@ -54,3 +55,10 @@ def test_pressure_profiles() -> None:
     assert down.oncoming_pressure(10.5, p_line) == 0.0  # waits for the off-going release
     assert down.offgoing_pressure(10.15, p_line) == pytest.approx(0.5 * p_line)
     assert down.offgoing_pressure(10.5, p_line) == 0.0
+
+
+def test_shift_pressure_rises_with_throttle() -> None:
+    p = TransmissionParameters()
+    assert shift_pressure(0.0, 6e5, p) == pytest.approx(0.3 * 6e5)
+    assert shift_pressure(100.0, 6e5, p) == pytest.approx(6e5)
+    assert shift_pressure(50.0, 6e5, p) == pytest.approx(0.65 * 6e5)

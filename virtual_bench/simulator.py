@@ -34,6 +34,7 @@ from virtual_bench.plant.transmission import (
     ShiftPhase,
     ShiftSchedule,
     line_pressure,
+    shift_pressure,
 )
 from virtual_bench.scenario import Scenario
 from virtual_bench.sensors import Measurement, SensorSuite
@@ -349,9 +350,8 @@ class Simulator:
             out_speed = self._state[2] * self.params.transmission.final_reduction * v.tyre_radius
             target = self.schedule.target(self.gear, out_speed, self._pedal)
             if target != self.gear:
+                # Both directions start with the off-going element still holding.
                 self.shift = Shift(self.gear, target, t, self.params.transmission)
-                if not self.shift.upshift:
-                    self.shift.phase = ShiftPhase.TORQUE  # off-going still holds at first
 
     def _prepare_step(self) -> None:
         """Hold the inputs of the coming step in a tuple for the derivative function."""
@@ -396,7 +396,7 @@ class Simulator:
             return
         ga = 1.0 / tr.reduction(shift.from_gear)
         gb = 1.0 / tr.reduction(shift.to_gear)
-        p_on = shift.oncoming_pressure(t, p_line)
+        p_on = shift.oncoming_pressure(t, shift_pressure(throttle, p_line, tr))
         p_off = shift.offgoing_pressure(t, p_line)
         slip_b = wt - wcr * gb
         sign_b = 1.0 if slip_b > 0.0 else -1.0

@@ -98,6 +98,10 @@ class TransmissionParameters:
     ramp_time: float = 0.5
     #: Off-going clutch release ramp in downshifts [s].
     release_time: float = 0.3
+    #: Oncoming clutch target pressure as a fraction of line pressure at closed throttle; it
+    #: rises linearly to 1 at full throttle (the TCU's shift-pressure table: soft shifts when
+    #: there is little torque to carry).
+    shift_pressure_base_fraction: float = 0.3
     #: Line pressure at closed throttle [bar].
     line_pressure_base_bar: float = 6.0
     #: Line pressure rise at full throttle [bar].
@@ -261,6 +265,12 @@ class PlantParameters:
             ("transmission.final_drive", self.transmission.final_drive, 0.5, 10.0),
             ("transmission.turbine_inertia", self.transmission.turbine_inertia, 1e-3, 2.0),
             ("transmission.ramp_time", self.transmission.ramp_time, 0.01, 5.0),
+            (
+                "transmission.shift_pressure_base_fraction",
+                self.transmission.shift_pressure_base_fraction,
+                0.05,
+                1.0,
+            ),
             ("driveline.shaft_stiffness", self.driveline.shaft_stiffness, 100.0, 1e6),
             ("driveline.shaft_damping", self.driveline.shaft_damping, 0.0, 1000.0),
             ("vehicle.mass", self.vehicle.mass, 100.0, 50000.0),

@@ -8,7 +8,8 @@ decides and shapes a shift:
   started ``min_time_between_shifts`` after the last one ended.
 - :func:`clutch_torque`: eq. 9, ``T_c = A_c (mu_s + mu_d |slip|) P_c sgn(slip)``.
 - :class:`Shift`: one shift in progress. Upshift a -> b: the oncoming clutch fills
-  (``fill_time``, no torque), then its pressure ramps to line pressure over ``ramp_time``;
+  (``fill_time``, no torque), then its pressure ramps over ``ramp_time`` to the shift pressure
+  (a throttle-dependent share of line pressure, :func:`shift_pressure`);
   while the off-going element still holds (w_t = w_cr / R_a) this is the *torque phase*; when the
   torque it carries falls to zero it releases (one-way-clutch behaviour, i.e. ideal
   clutch-to-clutch timing) and the *inertia phase* starts, in which the oncoming clutch slips the
@@ -109,6 +110,13 @@ def line_pressure(throttle: float, params: TransmissionParameters) -> float:
     ) * PA_PER_BAR
 
 
+def shift_pressure(throttle: float, p_line: float, params: TransmissionParameters) -> float:
+    """Oncoming clutch target pressure [Pa]: a throttle-dependent share of line pressure."""
+    base = params.shift_pressure_base_fraction
+    share = base + (1.0 - base) * min(max(throttle, 0.0), 100.0) / 100.0
+    return p_line * share
+
+
 @dataclass
 class Shift:
     """One shift in progress: gears, start time, phase and the clutch pressure profiles."""
@@ -136,14 +144,14 @@ class Shift:
         """True for an upshift (to a higher gear, a smaller ratio)."""
         return self.to_gear > self.from_gear
 
-    def oncoming_pressure(self, t: float, p_line: float) -> float:
-        """Oncoming clutch pressure [Pa]: zero while filling, then a ramp to line pressure."""
+    def oncoming_pressure(self, t: float, p_target: float) -> float:
+        """Oncoming clutch pressure [Pa]: zero while filling, then a ramp to ``p_target``."""
         if self.oncoming_start is None:
             return 0.0
         x = (t - self.oncoming_start - self.params.fill_time) / self.params.ramp_time
         if x <= 0.0:
             return 0.0
-        return p_line if x >= 1.0 else p_line * x
+        return p_target if x >= 1.0 else p_target * x
 
     def offgoing_pressure(self, t: float, p_line: float) -> float:
         """Off-going clutch pressure [Pa] in a downshift: a ramp from line pressure to zero."""
