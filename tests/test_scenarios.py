@@ -6,8 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dls_can.errors import ConfigError
+from virtual_bench.profile import Profile
 from virtual_bench.scenario import Scenario, builtin_names
 from virtual_bench.simulator import Simulator
 
@@ -157,3 +160,28 @@ def test_bad_csv_column(tmp_path: Path) -> None:
     )
     with pytest.raises(ConfigError, match='column "w"'):
         Scenario.load(path)
+
+
+@given(
+    st.lists(st.floats(-100.0, 100.0), min_size=1, max_size=8),
+    st.lists(st.floats(0.0, 60.0), min_size=1, max_size=40),
+    st.floats(0.0, 2.0),
+)
+def test_profile_stays_within_its_points_and_holds_its_ends(
+    values: list[float], queries: list[float], transition: float
+) -> None:
+    steps = Profile.steps([(10.0 * k, v) for k, v in enumerate(values)], transition)
+    table = Profile([10.0 * k for k in range(len(values))], values)
+    for profile in (steps, table):
+        for t in sorted(queries):  # rising, as the simulator asks
+            assert min(values) - 1e-9 <= profile(t) <= max(values) + 1e-9
+        assert profile(-1.0) == values[0]
+        assert profile(1e6) == values[-1]
+    for k, v in enumerate(values):
+        assert table(10.0 * k) == pytest.approx(v)
+        assert steps(10.0 * k + transition + 1e-3 if k else 0.0) == pytest.approx(v)
+
+
+def test_profile_cursor_handles_out_of_order_queries() -> None:
+    profile = Profile([0.0, 1.0, 2.0, 3.0], [0.0, 10.0, 20.0, 30.0])
+    assert [profile(t) for t in (2.5, 0.5, 2.9, 1.5)] == pytest.approx([25.0, 5.0, 29.0, 15.0])

@@ -153,3 +153,15 @@ def test_torque_loss_scenarios_deliver_less_turbine_torque_than_eq20() -> None:
         assert r < 0.85
         nominal = eq20_torque_ratio(r) * eq20_capacity(r) * tr.engine_speed**2
         assert tr.turbine_torque / nominal == pytest.approx(1.0 - loss, abs=0.005)
+
+
+def test_kotwicki_plant_runs_and_balances() -> None:
+    scenario = Scenario.load("grade-step")
+    params = scenario.parameters.with_overrides({"converter.model": "kotwicki"})
+    scenario = dataclasses.replace(scenario, parameters=params, duration=30.0)
+    tr = Simulator(scenario).run()
+    on_hill = _window(tr, 25.0, 30.0)
+    assert set(tr["gear"]) == {3}
+    load = tr["load_torque"][on_hill]
+    assert np.abs(tr["shaft_torque"][on_hill] - load).max() < 0.02 * load.mean()
+    assert np.abs(tr["vehicle_speed"][on_hill] - 60 / 3.6).max() < 0.1

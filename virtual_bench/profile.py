@@ -112,7 +112,7 @@ class Profile:
         if t >= times[-1]:
             return self.values[-1]
         i = self._i
-        if not times[i] <= t < times[i + 1] if i + 1 < n else True:
+        if i + 1 >= n or not times[i] <= t < times[i + 1]:
             i = bisect.bisect_right(times, t) - 1
             self._i = i
         t0 = times[i]
