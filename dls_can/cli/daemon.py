@@ -1,0 +1,117 @@
+"""``dls-can daemon``: estimate the driving load live, one estimate frame every 10 ms.
+
+Opens the bus (python-can's options: ``-i socketcan -c vcan0``, ``-i udp_multicast -c
+239.74.163.2``, ...), receives only the input messages of the signal map (kernel filters on
+SocketCAN), and sends the DLS estimate frame each period on absolute monotonic deadlines.
+Status INIT until the inputs are valid and the observer has converged, DEGRADED on timeouts or
+E2E errors (with the decoder's hysteresis), FAULT while the bus is gone (it reconnects).
+SIGTERM or SIGINT stop it within one period, logs flushed. See docs/daemon.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+from dls_can.arithmetic import TickSpec, arithmetic_names
+from dls_can.cli.bus_options import add_bus_options, open_bus
+from dls_can.daemon import Daemon, DaemonSettings
+from dls_can.daemon_metrics import DaemonMetrics
+from dls_can.errors import ConfigError
+from dls_can.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
+from dls_can.torque_models import TORQUE_MODEL_NAMES
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``daemon`` subcommand."""
+    parser = subparsers.add_parser(
+        "daemon", help="run the 10 ms estimator on a CAN bus", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_bus_options(parser)
+    add_tick_options(parser)
+    parser.add_argument("--log", metavar="DIR", type=Path,
+                        help="record inputs and estimate frames as python-can logs in DIR")
+    parser.add_argument("--log-format", default="blf", choices=[s[1:] for s in
+                                                                 RECORDABLE_SUFFIXES],
+                        help="log file format (default: blf)")
+    parser.add_argument("--log-max-bytes", type=int, default=64 * 1024 * 1024, metavar="N",
+                        help="rotate log files at this size (0: never; default 64 MiB)")
+    parser.add_argument("--metrics-port", type=int, metavar="N",
+                        help="serve Prometheus metrics on 127.0.0.1:N")
+    parser.add_argument("--summary-interval", type=float, default=5.0, metavar="S",
+                        help="seconds between summary log lines (default 5)")
+    parser.add_argument("--priority", type=int, default=50, metavar="P",
+                        help="SCHED_FIFO priority to request (default 50; 0: do not ask)")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--stats-json", type=Path, metavar="F",
+                        help="write the final metrics summary as JSON")
+    parser.add_argument("--check-config", action="store_true",
+                        help="load config, parameters and model, print them, and exit")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.set_defaults(func=run)
+
+
+def add_tick_options(parser: argparse.ArgumentParser) -> None:
+    """Options that choose the tick: signal map, parameters, torque model, arithmetic."""
+    parser.add_argument("--config", metavar="F", help="signal-map TOML (default: powertrain.dbc)")
+    parser.add_argument("--params", metavar="F",
+                        help="estimator-parameter TOML (default: the shipped parameters)")
+    parser.add_argument("--torque-model", default="static", choices=TORQUE_MODEL_NAMES,
+                        help="turbine-torque model (default: static, paper eq. 20)")
+    parser.add_argument("--model", metavar="DIR", help="model directory for nn/lut")
+    parser.add_argument("--arith", default="float",
+                        help=f"tick arithmetic: {' | '.join(arithmetic_names())} (default float)")
+
+
+def tick_spec(args: argparse.Namespace) -> TickSpec:
+    """The :class:`TickSpec` the options describe."""
+    return TickSpec(config=args.config, params=args.params, torque_model=args.torque_model,
+                    model_dir=args.model, arith=args.arith)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the tick, open the bus and run until stopped."""
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    spec = tick_spec(args)
+    signal_map = spec.signal_map()
+    params = spec.parameters()
+    tick = spec.build(signal_map)
+    if args.check_config:
+        out = signal_map.output_message
+        print(json.dumps({
+            "signal_map": list(signal_map.sources),
+            "inputs": {f"0x{fid:X}": m.name for fid, m in signal_map.input_messages.items()},
+            "output": f"0x{out.frame_id:X} {out.name}",
+            "period_s": params.observer.dt,
+            "torque_model": spec.torque_model,
+            "arith": spec.arith,
+        }, indent=2))
+        return 0
+    if args.metrics_port is not None and not 0 <= args.metrics_port <= 65535:
+        raise ConfigError(f"Expected --metrics-port in 0..65535, but got {args.metrics_port}")
+    recorder = None
+    if args.log is not None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        recorder = FrameRecorder([args.log / f"dls-can-{stamp}.{args.log_format}"],
+                                 max_bytes=args.log_max_bytes)
+    metrics = DaemonMetrics()
+    if args.metrics_port is not None:
+        port = metrics.serve(args.metrics_port)
+        logging.getLogger("dls_can.daemon").info("metrics on http://127.0.0.1:%d/", port)
+    settings = DaemonSettings(period_s=params.observer.dt,
+                              summary_interval_s=args.summary_interval,
+                              realtime_priority=args.priority or None)
+    daemon = Daemon(tick, lambda: open_bus(args), settings=settings, recorder=recorder,
+                    metrics=metrics, input_frame_ids=signal_map.input_frame_ids)
+    daemon.install_signal_handlers()
+    try:
+        summary = daemon.run(duration_s=args.duration)
+    finally:
+        metrics.close()
+    if args.stats_json:
+        args.stats_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return 0

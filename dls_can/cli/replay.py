@@ -1,0 +1,118 @@
+"""``dls-can replay``: run recorded CAN logs through the estimator, tick by tick, in log time.
+
+Produces exactly the estimate frames the daemon would have sent for the same frames (ticks at
+the recorded estimate frames when the log has them, else on a 10 ms grid; see docs/replay.md).
+``--out F.csv`` (or ``.parquet`` with pyarrow installed) writes one row per tick; ``--json F``
+a summary per log: ticks, statuses, rejected frames by reason, how many replayed frames equal
+the recorded ones, bench accuracy metrics where the log holds bench truth frames, and the
+problems found (out-of-order timestamps, gaps, corrupt or truncated files, by file and
+position). A damaged log is replayed up to the damage; the command then fails naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dls_can.cli.daemon import add_tick_options, tick_spec
+from dls_can.errors import ConfigError, LogFormatError
+from dls_can.replay import TICK_COLUMNS, ReplayResult, replay_files
+from dls_can.status import EstimatorStatus
+
+_UNITS = {"t": "s", "load_torque": "N m", "shaft_torque": "N m", "turbine_torque": "N m",
+          "load_torque_std": "N m", "output_speed": "rad/s", "wheel_speed": "rad/s"}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``replay`` subcommand."""
+    parser = subparsers.add_parser(
+        "replay", help="replay CAN logs through the estimator", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("logs", nargs="+", metavar="LOG",
+                        help="python-can log files (.blf, .asc, .log, .csv, .trc)")
+    add_tick_options(parser)
+    parser.add_argument("--out", type=Path, metavar="F.csv|F.parquet",
+                        help="write one row per tick (all logs, with a file column)")
+    parser.add_argument("--json", type=Path, metavar="F", help="write the summary as JSON")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="replay logs in N parallel processes (default 1)")
+    parser.add_argument("--ticks", default="auto", choices=("auto", "log", "grid"),
+                        help="tick times: recorded estimate frames (log), a 10 ms grid, or "
+                             "log if it has estimate frames (auto, default)")
+    parser.add_argument("--max-gap", type=float, default=10.0, metavar="S",
+                        help="grid ticks pause after S seconds without frames (default 10)")
+    parser.set_defaults(func=run)
+
+
+def _header() -> list[str]:
+    return ["file", *(f"{c}[{_UNITS[c]}]" if c in _UNITS else c for c in TICK_COLUMNS),
+            "status_name", "frame"]
+
+
+def write_csv(path: Path, results: list[ReplayResult]) -> None:
+    """One CSV row per tick of every result."""
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(_header())
+        names = {int(s): s.name for s in EstimatorStatus}
+        for result in results:
+            cols = result.columns
+            lists = [cols[c].tolist() for c in TICK_COLUMNS]
+            for k, payload in enumerate(result.payloads):
+                row: list[Any] = [result.path]
+                for c, values in zip(TICK_COLUMNS, lists, strict=True):
+                    v = values[k]
+                    row.append(f"{v:.6f}" if c == "t" else repr(v) if isinstance(v, float)
+                               else int(v))
+                row.append(names[lists[-2][k]])
+                row.append(payload.hex())
+                writer.writerow(row)
+
+
+def write_parquet(path: Path, results: list[ReplayResult]) -> None:
+    """The same table as :func:`write_csv`, as Parquet (needs pyarrow)."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise ConfigError(f"--out {path}: writing Parquet needs pyarrow, which is not installed "
+                          "(pip install pyarrow), or use a .csv file") from None
+    table: dict[str, Any] = {"file": [r.path for r in results for _ in r.payloads]}
+    for c in TICK_COLUMNS:
+        table[c] = np.concatenate([r.columns[c] for r in results]) if results else []
+    table["frame"] = [p for r in results for p in r.payloads]
+    pq.write_table(pa.table(table), path)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay every log, write the outputs, then fail if a log was damaged."""
+    if args.jobs < 1:
+        raise ConfigError(f"Expected --jobs >= 1, but got {args.jobs}")
+    out: Path | None = args.out
+    if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
+        raise ConfigError(f'Expected --out to end in ".csv" or ".parquet", but got "{out}"')
+    results = replay_files(list(args.logs), tick_spec(args), jobs=args.jobs,
+                           tick_source=args.ticks, max_gap_s=args.max_gap)
+    if out is not None:
+        (write_parquet if out.suffix.lower() == ".parquet" else write_csv)(out, results)
+    summaries = [r.summary() for r in results]
+    if args.json:
+        args.json.write_text(json.dumps({"logs": summaries}, indent=2) + "\n", encoding="utf-8")
+    for r in results:
+        match = ("" if r.matching_frames is None
+                 else f", {r.matching_frames}/{r.recorded_frames} equal to the recorded frames")
+        print(f"{r.path}: {r.frames} frames, {r.ticks} ticks ({r.tick_source}){match}, "
+              f"status {r.status_counts()}")
+        for problem in r.problems:
+            print(f"  warning: {problem}", file=sys.stderr)
+    failures = [r.error for r in results if r.error]
+    if failures:
+        more = f" (and {len(failures) - 1} more damaged log(s))" if len(failures) > 1 else ""
+        raise LogFormatError(f"{failures[0]}{more}")
+    return 0

@@ -1,0 +1,306 @@
+"""Replay recorded logs through the estimator: what the daemon would have sent, tick by tick.
+
+Replay drives the same tick as the daemon (:class:`~dls_can.tick.EstimatorTick`, or the plugin
+``--arith`` names) with the same frames and the same tick times, so it reproduces the daemon's
+estimate frames bit for bit:
+
+* **Tick times.** When the log holds estimate frames (the daemon records its own, the bench
+  records the estimator's), the ticks run at their timestamps, and the fault bits only a driver
+  knows (``DEADLINE_MISSED``, ``BUS_OFF``) are taken from each recorded frame. Otherwise the ticks
+  run on a grid of ``observer.dt`` from the first frame (``tick_source="grid"``).
+* **Frames per tick.** A frame belongs to the first tick at or after its timestamp, which is the
+  window the daemon drains into (it places every frame in ``(previous tick, this tick]``).
+  Frames of input messages go through the tick's decoder one by one, as on the bus; frames the
+  decoder would only count (unknown IDs, error and remote frames) are counted in one pass, and the
+  estimate frames themselves are not fed (the daemon does not receive its own frames).
+* **Checks.** Out-of-order timestamps (frames are replayed in time order), gaps without frames
+  (in grid mode ticks stop ``max_gap_s`` after the last frame and resume at the next), and
+  corrupt or truncated files are reported by file and position; everything readable is replayed.
+* **Bench truth.** Where the log holds the bench's ``BENCH_TruthTorques`` frames, the accuracy
+  metrics of ``dls-can bench`` are computed from the replayed estimates and the true load (the
+  metric function still lives in ``virtual_bench.metrics``, imported only then, guarded:
+  ``dls_can`` does not depend on the bench).
+
+:func:`replay_files` runs many logs, in parallel processes with ``jobs > 1``.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dls_can.arithmetic import Tick, TickSpec
+from dls_can.blf_columns import read_columns
+from dls_can.dbc_files import load_shipped_dbc
+from dls_can.log_reader import LogColumns
+from dls_can.signal_layout import SignalLayout, layout_of
+from dls_can.signal_map import SignalMap
+from dls_can.status import EstimatorStatus, FaultReason
+
+#: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
+DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
+
+#: Gaps without frames longer than this [s] are reported.
+GAP_REPORT_S = 1.0
+
+#: Columns of a replay's per-tick output, in order (SI units; status as its number).
+TICK_COLUMNS = ("t", "load_torque", "shaft_torque", "turbine_torque", "load_torque_std",
+                "output_speed", "wheel_speed", "gear", "shift_active", "status", "faults")
+
+
+@dataclass
+class ReplayResult:
+    """One replayed log: per-tick columns, the estimate frames, counts and problems found."""
+
+    path: str
+    tick_source: str  # "log" (recorded estimate frames) or "grid"
+    columns: dict[str, np.ndarray]
+    payloads: list[bytes]
+    frames: int
+    rejected: dict[str, int]
+    problems: list[str] = field(default_factory=list)
+    error: str | None = None  # the corrupt/truncated-file error, after what could be read
+    recorded_frames: int = 0  # estimate frames found in the log
+    matching_frames: int | None = None  # replayed frames equal to the recorded ones
+    accuracy: dict[str, Any] | None = None
+    accuracy_note: str | None = None
+
+    @property
+    def ticks(self) -> int:
+        """Number of ticks replayed."""
+        return len(self.payloads)
+
+    def status_counts(self) -> dict[str, int]:
+        """Ticks per status name."""
+        counts = Counter(int(s) for s in self.columns["status"].tolist())
+        return {EstimatorStatus(k).name: v for k, v in sorted(counts.items())}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (no per-tick data)."""
+        load = self.columns["load_torque"]
+        finite = load[np.isfinite(load)]
+        return {
+            "path": self.path,
+            "tick_source": self.tick_source,
+            "frames": self.frames,
+            "ticks": self.ticks,
+            "rejected": dict(sorted(self.rejected.items())),
+            "status_ticks": self.status_counts(),
+            "load_torque_nm": None if finite.size == 0 else {
+                "first": float(finite[0]), "last": float(finite[-1]),
+                "mean": float(finite.mean())},
+            "recorded_estimate_frames": self.recorded_frames,
+            "matching_estimate_frames": self.matching_frames,
+            "accuracy": self.accuracy,
+            "accuracy_note": self.accuracy_note,
+            "problems": self.problems,
+            "error": self.error,
+        }
+
+
+def _vector_extract(layout: SignalLayout, payloads: np.ndarray) -> np.ndarray:
+    """Raw values of ``layout`` in every row of an (N, 8) payload array (sign-extended)."""
+    if payloads.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    words = np.ascontiguousarray(payloads).view("<u8").reshape(-1)
+    if layout.big_endian:
+        words = words.byteswap() >> np.uint64(8 * (8 - layout.message_length))
+    raw = ((words >> np.uint64(layout.lsb)) & np.uint64(layout.mask)).astype(np.int64)
+    if layout.signed:
+        raw = np.where(raw >> (layout.length - 1), raw - (1 << layout.length), raw)
+    return raw
+
+
+def _order(columns: LogColumns, problems: list[str]) -> np.ndarray:
+    """Frame indices in time order; out-of-order timestamps reported by position."""
+    t = columns.timestamps
+    if t.size < 2:
+        return np.arange(t.size)
+    back = np.flatnonzero(np.diff(t) < 0)
+    if back.size == 0:
+        return np.arange(t.size)
+    first = int(back[0]) + 1
+    problems.append(
+        f"{columns.path}: {back.size} frame(s) out of timestamp order, first frame {first + 1} "
+        f"at t={t[first]:.6f} s after t={t[first - 1]:.6f} s; replayed in time order")
+    return np.argsort(t, kind="stable")
+
+
+def _report_gaps(path: Path, t: np.ndarray, problems: list[str]) -> None:
+    if t.size < 2:
+        return
+    gaps = np.flatnonzero(np.diff(t) > GAP_REPORT_S)
+    for g in gaps[:5].tolist():
+        problems.append(f"{path}: gap of {t[g + 1] - t[g]:.3f} s without frames after frame "
+                        f"{g + 1} (t={t[g]:.6f} s)")
+    if gaps.size > 5:
+        problems.append(f"{path}: {gaps.size - 5} more gap(s) over {GAP_REPORT_S:g} s")
+
+
+def _grid(t: np.ndarray, period: float, max_gap_s: float) -> np.ndarray:
+    """Tick times on a ``period`` grid from the first frame, pausing over gaps > ``max_gap_s``."""
+    if t.size == 0:
+        return np.zeros(0)
+    segments = []
+    starts = [0, *(np.flatnonzero(np.diff(t) > max_gap_s) + 1).tolist()]
+    ends = [*(s - 1 for s in starts[1:]), t.size - 1]
+    for first, last in zip(starts, ends, strict=True):
+        t0 = t[first]
+        stop = t[last] if first == last or last == t.size - 1 else t[last] + max_gap_s
+        count = int(math.floor((stop - t0) / period + 1e-9)) + 1
+        if last == t.size - 1 and t0 + (count - 1) * period < t[last]:
+            count += 1  # a last tick at or after the last frame, so every frame is fed
+        segments.append(t0 + period * np.arange(count))
+    return np.concatenate(segments)
+
+
+def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, period: float,
+                   tick_source: str = "auto", max_gap_s: float = 10.0) -> ReplayResult:
+    """Replay one log's frames through ``tick`` (fresh, at its start state)."""
+    problems: list[str] = []
+    order = _order(columns, problems)
+    t = columns.timestamps[order]
+    ids = columns.ids[order]
+    payloads = columns.payloads[order]
+    dlcs = columns.dlcs[order]
+    errors = columns.error_frames[order]
+    remotes = columns.remote_frames[order]
+    _report_gaps(columns.path, t, problems)
+    output = signal_map.output_message
+    is_estimate = (ids == output.frame_id) & ~errors & ~remotes
+    recorded = np.flatnonzero(is_estimate)
+    if tick_source not in ("auto", "log", "grid"):
+        raise ValueError(f'Expected tick_source "auto", "log" or "grid", but got {tick_source!r}')
+    use_log = tick_source == "log" or (tick_source == "auto" and recorded.size > 0)
+    if use_log:
+        tick_times = t[recorded]
+        faults_binding = signal_map.outputs.get("estimator_faults")
+        if faults_binding is not None:
+            raw = _vector_extract(faults_binding.layout, payloads[recorded])
+            driver = (raw & int(DRIVER_FAULTS)).tolist()
+        else:
+            driver = [0] * recorded.size
+    else:
+        tick_times = _grid(t[~is_estimate], period, max_gap_s)
+        driver = [0] * tick_times.size
+    frame_tick = np.searchsorted(tick_times, t, side="left")
+    fed = frame_tick < tick_times.size  # frames after the last tick were never ticked
+    feed = np.isin(ids, np.array(sorted(signal_map.input_frame_ids), dtype=np.int64))
+    feed &= ~errors & ~remotes & fed
+    counted: Counter[str] = Counter()
+    others = fed & ~feed & ~is_estimate
+    counted["error_frame"] = int(np.count_nonzero(others & errors))
+    counted["remote_frame"] = int(np.count_nonzero(others & remotes & ~errors))
+    counted["unknown_id"] = int(np.count_nonzero(others & ~errors & ~remotes))
+
+    rows = np.flatnonzero(feed)
+    blob = np.ascontiguousarray(payloads[rows]).tobytes()
+    lengths = dlcs[rows].tolist()
+    frame_t = t[rows].tolist()
+    frame_id = ids[rows].tolist()
+    bounds = np.searchsorted(frame_tick[rows], np.arange(tick_times.size + 1), side="left").tolist()
+    decoder = getattr(tick, "decoder", None)
+    feed_one = decoder.feed if decoder is not None else None
+    receive = tick.receive
+    out_rows: list[tuple[float, ...]] = []
+    out_payloads: list[bytes] = []
+    step = tick.step
+    for k, now in enumerate(tick_times.tolist()):
+        for j in range(bounds[k], bounds[k + 1]):
+            data = blob[8 * j: 8 * j + lengths[j]]
+            if feed_one is not None:
+                feed_one(frame_t[j], frame_id[j], data)
+            else:
+                receive(_message(frame_t[j], frame_id[j], data))
+        result = step(now, faults=FaultReason(driver[k]))
+        e = result.estimate
+        s = result.sample
+        out_rows.append((e.t, e.load_torque, e.shaft_torque, e.turbine_torque, e.load_torque_std,
+                         e.output_speed, e.wheel_speed, s.gear, s.shift_active, int(e.status),
+                         int(e.faults)))
+        out_payloads.append(result.payload)
+    table = np.array(out_rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
+    cols = {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}
+    for name in ("gear", "status", "faults"):
+        cols[name] = cols[name].astype(np.int64)
+    cols["shift_active"] = cols["shift_active"].astype(bool)
+    rejected = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
+    rejected.update(counted)
+    result_ = ReplayResult(
+        path=str(columns.path), tick_source="log" if use_log else "grid", columns=cols,
+        payloads=out_payloads, frames=len(columns),
+        rejected={k: v for k, v in rejected.items() if v}, problems=problems,
+        error=None if columns.error is None else str(columns.error),
+        recorded_frames=int(recorded.size))
+    if use_log:
+        recorded_payloads = [bytes(payloads[i, : dlcs[i]]) for i in recorded.tolist()]
+        result_.matching_frames = sum(a == b for a, b in zip(out_payloads, recorded_payloads,
+                                                             strict=True))
+    _bench_accuracy(result_, t, ids, payloads, errors)
+    return result_
+
+
+def _message(t: float, frame_id: int, data: bytes) -> Any:
+    import can
+
+    return can.Message(timestamp=t, arbitration_id=frame_id, is_extended_id=frame_id > 0x7FF,
+                       data=data)
+
+
+def _bench_accuracy(result: ReplayResult, t: np.ndarray, ids: np.ndarray, payloads: np.ndarray,
+                    errors: np.ndarray) -> None:
+    """Accuracy against the bench's truth frames, when the log has them (else nothing)."""
+    bench = load_shipped_dbc("bench.dbc")
+    message = bench.get_message_by_name("BENCH_TruthTorques")
+    truth_rows = np.flatnonzero((ids == message.frame_id) & ~errors)
+    if truth_rows.size == 0 or result.ticks == 0:
+        return
+    layout = layout_of(message, message.get_signal_by_name("BENCH_TrueLoadTorque"))
+    tl_true_frames = _vector_extract(layout, payloads[truth_rows]) * layout.scale + layout.offset
+    tick_t = result.columns["t"]
+    latest = np.searchsorted(t[truth_rows], tick_t, side="right") - 1
+    usable = latest >= 0
+    try:
+        from virtual_bench.metrics import accuracy_metrics  # the lead moves this into dls_can
+    except ImportError:
+        result.accuracy_note = ("the log has bench truth frames, but virtual_bench is not "
+                                "installed: no accuracy metrics")
+        return
+    cols = result.columns
+    metrics = accuracy_metrics(tick_t[usable], tl_true_frames[latest[usable]],
+                               cols["load_torque"][usable], cols["shift_active"][usable])
+    result.accuracy = asdict(metrics)
+
+
+def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",
+                max_gap_s: float = 10.0) -> ReplayResult:
+    """Read and replay one log with a fresh tick built from ``spec``."""
+    spec = spec or TickSpec()
+    signal_map = spec.signal_map()
+    tick = spec.build(signal_map)
+    columns = read_columns(path)
+    return replay_columns(columns, tick, signal_map, period=spec.parameters().observer.dt,
+                          tick_source=tick_source, max_gap_s=max_gap_s)
+
+
+def _replay_job(job: tuple[str, TickSpec, str, float]) -> ReplayResult:
+    path, spec, tick_source, max_gap_s = job
+    return replay_file(path, spec, tick_source=tick_source, max_gap_s=max_gap_s)
+
+
+def replay_files(paths: list[str], spec: TickSpec | None = None, *, jobs: int = 1,
+                 tick_source: str = "auto", max_gap_s: float = 10.0) -> list[ReplayResult]:
+    """Replay each log independently (each from the estimator's start state), in input order."""
+    spec = spec or TickSpec()
+    work = [(str(p), spec, tick_source, max_gap_s) for p in paths]
+    if jobs <= 1 or len(work) <= 1:
+        return [_replay_job(w) for w in work]
+    context = multiprocessing.get_context("spawn")  # no forked copies of onnxruntime threads
+    with context.Pool(min(jobs, len(work))) as pool:
+        return pool.map(_replay_job, work, chunksize=1)
