@@ -30,7 +30,7 @@ class DriverGains:
     ki: float = 0.08
     preview: float = 0.5
     #: Brake command used to hold the car at standstill.
-    hold_brake: float = 0.15
+    hold_brake: float = 0.5
     #: Driver update period [s].
     period: float = 0.01
 

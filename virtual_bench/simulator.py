@@ -7,7 +7,7 @@ and the transmission is one degree of freedom with inertia I_cr,i; in an inertia
 two-state model with the shift's mass matrix (see :mod:`virtual_bench.plant.transmission`).
 
 Why classical RK4 at 1 ms: the fastest modes are the axle (4.5-8 Hz), the clutch friction
-smoothing at standstill (|lambda| ~ 470 1/s on sand with full brake) and the fluid lag (50 1/s),
+smoothing at standstill (|lambda| ~ 950 1/s on sand with full brake) and the fluid lag (50 1/s),
 all well inside RK4's stability limit (|lambda| dt < 2.78) at 1 ms, so no implicit scheme is
 needed; RK4's fourth-order accuracy makes halving the step change T_L by far less than 0.1 %
 (``tests/test_simulator.py``). Inputs (pedal, brake, road, oil temperature, clutch pressures,

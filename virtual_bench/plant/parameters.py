@@ -207,7 +207,7 @@ class VehicleParameters:
     tyre_radius: float = 0.287
     #: Wheel speed below which rolling resistance and brake fade to zero (static friction
     #: smoothed so the ODE stays smooth) [rad/s].
-    standstill_speed: float = 0.1
+    standstill_speed: float = 0.05
     #: Largest brake torque at the wheel, both axles [N m].
     max_brake_torque: float = 4000.0
 

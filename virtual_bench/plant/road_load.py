@@ -2,8 +2,8 @@
 
 ``T_L = r_t (C_a V|V| + M g sin(theta) + mu_r M g s(w_w))`` with theta = atan(grade). Rolling
 resistance and the brake are friction: they oppose motion and, at standstill, hold the car up to
-their size. ``s(w) = tanh(w / w_0)`` (w_0 = ``vehicle.standstill_speed``, 0.1 rad/s = 0.03 m/s)
-makes that smooth so a fixed-step ODE solver needs no stick/slip switching; above ~0.3 rad/s it
+their size. ``s(w) = tanh(w / w_0)`` (w_0 = ``vehicle.standstill_speed``, 0.05 rad/s = 1.4 cm/s)
+makes that smooth so a fixed-step ODE solver needs no stick/slip switching; above ~0.15 rad/s it
 is 1 to within 0.5 % and T_L is eq. 12 exactly. The brake is a driver-model output, a torque at
 the wheel, reported apart from T_L (the estimator sees it as load).
 """
