@@ -289,8 +289,10 @@ class SensorSuite:
             ] * 4
         raw.append(line_pressure_bar)
         gauss = self._rng.gauss
+        # No tooth edges means a reading of exactly 0 (a stopped wheel has no noise).
         values = [
-            v + gauss(0.0, s) if s > 0.0 else v for v, s in zip(raw, self._noise, strict=False)
+            v + gauss(0.0, s) if s > 0.0 and v != 0.0 else v
+            for v, s in zip(raw, self._noise, strict=False)
         ]
         if self._filters:
             values = [f(v) for f, v in zip(self._filters, values, strict=False)]
