@@ -108,6 +108,8 @@ class InputDecoder:
         self.timestamps: dict[str, float] = {name: math.nan for name in signal_map.inputs}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
+        #: Payload of the newest accepted frame per frame ID (the fixed-point tick reads raws).
+        self.last_payloads: dict[int, bytes] = {}
         self._binding_message = {name: self._messages[b.frame_id]
                                  for name, b in signal_map.inputs.items()}
         self._required = tuple(signal_map.required_inputs)
@@ -132,6 +134,7 @@ class InputDecoder:
             message.health.bad(reason)
             return False
         self.accepted += 1
+        self.last_payloads[arbitration_id] = data
         message.health.good(timestamp)
         return True
 

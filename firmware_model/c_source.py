@@ -1,0 +1,563 @@
+"""The hand-written part of the generated C: the header and the step functions, as templates.
+
+:mod:`firmware_model.c_codegen` fills in the constant tables from a
+:class:`~firmware_model.fixed_design.FixedDesign`; this module holds the code around them. The C
+follows :mod:`firmware_model.fixed_estimator` and its parts line by line and uses only the
+operations :mod:`firmware_model.c_semantics` defines: int64 products and sums of int32 values,
+``rshr`` (round half away from zero by add-and-shift), counted saturation to int32, ``>>`` of
+non-negative values, int64 division truncating toward zero. It never shifts a negative value
+left (undefined in C99) and never overflows a signed type (every sum is bounded below 2^62).
+"""
+
+from __future__ import annotations
+
+HEADER = """\
+/* {banner} */
+#ifndef DLS_FX_H
+#define DLS_FX_H
+
+#include <stdint.h>
+
+/* Raw CAN signal values of one 10 ms tick (newest accepted frames), plus validity. */
+typedef struct {{
+    int32_t engine_speed;    /* {engine} */
+    int32_t turbine_speed;   /* {turbine} */
+    int32_t output_speed;    /* {output} */
+    int32_t wheel_left;      /* {wheel_left} */
+    int32_t wheel_right;     /* {wheel_right} */
+    int32_t atf_temperature; /* {atf} */
+    int32_t gear;            /* {gear} */
+    int32_t shift_active;    /* {shift} */
+    int32_t valid;           /* 0: an input message timed out or is invalid */
+    int32_t faults;          /* fault bits of the decoder and the driver (DLS_FaultReason) */
+}} dls_fx_input_t;
+
+/* Raw values of the estimate frame {frame}, and the saturation counter. */
+typedef struct {{
+    int32_t load_torque;     /* {load} */
+    int32_t shaft_torque;    /* {shaft} */
+    int32_t turbine_torque;  /* {turb} */
+    int32_t status;          /* {status}: 0 INIT, 1 OK, 2 DEGRADED, 3 FAULT */
+    int32_t faults;          /* {faults} */
+    uint32_t saturations;    /* saturations since dls_fx_init (wraps) */
+}} dls_fx_output_t;
+
+typedef struct {{
+    int32_t speed;           /* speed format Q{speed_q} */
+    int32_t acceleration;    /* acceleration format Q{accel_q} */
+    int32_t initialised;
+}} dls_fx_filter_t;
+
+typedef struct {{
+    dls_fx_filter_t filter[4]; /* engine, turbine, output, wheel */
+    int32_t x[4];              /* w_cr, w_w (speed format), T_s, T_L (torque format Q{torque_q}) */
+    int32_t u;                 /* held turbine torque (torque format) */
+    int32_t prev_output_speed;
+    int32_t interval_gear;     /* gear that held over the last period, 0 none */
+    int32_t obs_initialised;
+    int32_t good_ticks;
+    int32_t invalid_ticks;
+    int32_t atf;               /* temperature format Q{temp_q} */
+    int32_t lost;
+    uint32_t saturations;
+}} dls_fx_state_t;
+
+void dls_fx_init(dls_fx_state_t *s);
+void dls_fx_step(dls_fx_state_t *s, const dls_fx_input_t *in, dls_fx_output_t *out);
+
+#endif /* DLS_FX_H */
+"""
+
+BODY = r"""
+static int64_t rshr(int64_t x, int32_t n)
+{
+    int64_t half;
+    if (n <= 0) {
+        return x;
+    }
+    half = (int64_t)1 << (n - 1);
+    return x >= 0 ? (x + half) >> n : -((half - x) >> n);
+}
+
+static int64_t affine(int64_t x, int32_t mult, int64_t add, int32_t shift)
+{
+    return rshr(x * mult + add, shift);
+}
+
+static int32_t sat32(dls_fx_state_t *s, int64_t x)
+{
+    if (x < INT32_MIN) {
+        s->saturations++;
+        return INT32_MIN;
+    }
+    if (x > INT32_MAX) {
+        s->saturations++;
+        return INT32_MAX;
+    }
+    return (int32_t)x;
+}
+
+static int32_t filter_update(dls_fx_state_t *s, int32_t k, int32_t measured)
+{
+    dls_fx_filter_t *f = &s->filter[k];
+    int32_t predicted;
+    int32_t innovation;
+    if (!f->initialised) {
+        f->speed = measured;
+        f->acceleration = 0;
+        f->initialised = 1;
+        return measured;
+    }
+    predicted = sat32(s, (int64_t)f->speed
+                         + affine(f->acceleration, F_DT_MULT[k], 0, F_DT_SHIFT[k]));
+    innovation = sat32(s, (int64_t)measured - predicted);
+    f->speed = sat32(s, (int64_t)predicted + affine(innovation, F_K1_MULT[k], 0, F_K1_SHIFT[k]));
+    f->acceleration = sat32(s, (int64_t)f->acceleration
+                               + affine(innovation, F_K2_MULT[k], 0, F_K2_SHIFT[k]));
+    return f->speed;
+}
+
+static int32_t filter_predict(dls_fx_state_t *s, int32_t k)
+{
+    dls_fx_filter_t *f = &s->filter[k];
+    if (f->initialised) {
+        f->speed = sat32(s, (int64_t)f->speed
+                            + affine(f->acceleration, F_DT_MULT[k], 0, F_DT_SHIFT[k]));
+    }
+    return f->speed;
+}
+
+static void filter_reset(dls_fx_state_t *s)
+{
+    int32_t k;
+    for (k = 0; k < 4; k++) {
+        s->filter[k].speed = 0;
+        s->filter[k].acceleration = 0;
+        s->filter[k].initialised = 0;
+    }
+}
+
+static void obs_initialise(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t load)
+{
+    s->x[0] = wcr;
+    s->x[1] = ww;
+    s->x[2] = load;
+    s->x[3] = load;
+    s->u = 0;
+    s->prev_output_speed = wcr;
+    s->interval_gear = 0;
+    s->obs_initialised = 1;
+}
+
+static void obs_reset(dls_fx_state_t *s)
+{
+    obs_initialise(s, 0, 0, 0);
+    s->obs_initialised = 0;
+}
+
+static int32_t predict_row(dls_fx_state_t *s, int32_t g, int32_t i)
+{
+    const int32_t *m = PRED_MULT[g - 1][i];
+    int64_t acc = (int64_t)s->x[0] * m[0] + (int64_t)s->x[1] * m[1] + (int64_t)s->x[2] * m[2]
+                  + (int64_t)s->x[3] * m[3] + (int64_t)s->u * m[4];
+    return sat32(s, rshr(acc, PRED_SHIFT[g - 1][i]));
+}
+
+static void obs_step(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque, int32_t gear)
+{
+    int32_t p[4];
+    int32_t e0;
+    int32_t e1;
+    int32_t i;
+    int32_t model;
+    if (!s->obs_initialised) {
+        obs_initialise(s, wcr, ww, 0);
+    }
+    model = s->interval_gear ? s->interval_gear : gear;
+    for (i = 0; i < 4; i++) {
+        p[i] = predict_row(s, model, i);
+    }
+    e0 = sat32(s, (int64_t)wcr - p[0]);
+    e1 = sat32(s, (int64_t)ww - p[1]);
+    for (i = 0; i < 4; i++) {
+        const int32_t *m = CORR_MULT[gear - 1][i];
+        int64_t acc = (int64_t)p[i] * m[0] + (int64_t)e0 * m[1] + (int64_t)e1 * m[2];
+        s->x[i] = sat32(s, rshr(acc, CORR_SHIFT[gear - 1][i]));
+    }
+    s->u = torque;
+    s->prev_output_speed = wcr;
+    s->interval_gear = gear;
+}
+
+static void obs_shift(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque)
+{
+    int32_t p[2];
+    int32_t e;
+    int32_t i;
+    int64_t mean;
+    if (!s->obs_initialised) {
+        obs_initialise(s, wcr, ww, 0);
+    }
+    mean = rshr((int64_t)s->prev_output_speed + wcr, 1);
+    for (i = 0; i < 2; i++) {
+        const int32_t *m = SPRED_MULT[i];
+        int64_t acc = (int64_t)s->x[1] * m[0] + (int64_t)s->x[2] * m[1] + mean * m[2]
+                      + (int64_t)s->x[3] * m[3];
+        p[i] = sat32(s, rshr(acc, SPRED_SHIFT[i]));
+    }
+    e = sat32(s, (int64_t)ww - p[0]);
+    for (i = 0; i < 2; i++) {
+        int64_t acc = (int64_t)p[i] * SCORR_MULT[i][0] + (int64_t)e * SCORR_MULT[i][1];
+        s->x[1 + i] = sat32(s, rshr(acc, SCORR_SHIFT[i]));
+    }
+    s->x[0] = wcr;
+    s->u = torque;
+    s->prev_output_speed = wcr;
+    s->interval_gear = 0;
+}
+
+static void obs_predict(dls_fx_state_t *s, int32_t gear)
+{
+    int32_t p[4];
+    int32_t i;
+    if (!s->obs_initialised) {
+        return;
+    }
+    for (i = 0; i < 4; i++) {
+        p[i] = predict_row(s, gear, i);
+    }
+    for (i = 0; i < 4; i++) {
+        s->x[i] = p[i];
+    }
+    s->prev_output_speed = s->x[0];
+    s->interval_gear = gear;
+}
+
+static int64_t clamp_axis(int32_t a, int64_t x, int32_t *clamped)
+{
+    if (x < AX_LOW[a]) {
+        *clamped = 1;
+        return AX_LOW[a];
+    }
+    if (x > AX_HIGH[a]) {
+        *clamped = 1;
+        return AX_HIGH[a];
+    }
+    return x;
+}
+
+static int64_t axis_position(int32_t a, int64_t x, int64_t *index)
+{
+    int64_t pos = ((x - AX_LOW[a]) * AX_MULT[a]) >> AX_SHIFT[a];
+    int64_t i = pos >> CELL_FRAC;
+    if (i > AX_LAST[a]) {
+        i = AX_LAST[a];
+    }
+    *index = i;
+    return pos - i * ((int64_t)1 << CELL_FRAC);
+}
+
+static int64_t blend(int64_t a, int64_t b, int64_t f)
+{
+    return a + rshr((b - a) * f, CELL_FRAC);
+}
+
+/* One edge of a cell along the ATF axis, in Q(table + 16): v0 * 2^16 + (v1 - v0) * f. */
+static int64_t edge(int64_t b, int64_t f)
+{
+    return (int64_t)LUT[b] * 65536 + ((int64_t)LUT[b + 1] - LUT[b]) * f;
+}
+
+static int32_t lut_lookup(int32_t we, int32_t wt, int32_t temp, int32_t *clamped)
+{
+    int64_t e = we;
+    int64_t t = temp;
+    int64_t r;
+    int64_t ie, ir, it, fe, fr, ft, b;
+    int64_t c00, c01, c10, c11, c;
+    if (we > 0) {
+        r = ((int64_t)wt * ((int64_t)1 << RATIO_FRAC)) / we;
+    } else {
+        r = wt > 0 ? AX_HIGH[1] : AX_LOW[1];
+    }
+    *clamped = 0;
+    e = clamp_axis(0, e, clamped);
+    r = clamp_axis(1, r, clamped);
+    t = clamp_axis(2, t, clamped);
+    fe = axis_position(0, e, &ie);
+    fr = axis_position(1, r, &ir);
+    ft = axis_position(2, t, &it);
+    b = ie * STRIDE_E + ir * STRIDE_R + it;
+    c00 = edge(b, ft);
+    c01 = edge(b + STRIDE_R, ft);
+    b += STRIDE_E;
+    c10 = edge(b, ft);
+    c11 = edge(b + STRIDE_R, ft);
+    c = blend(blend(c00, c01, fr), blend(c10, c11, fr), fe);
+    c = rshr(c, LUT_OUT_SHIFT);
+    if (c < INT32_MIN) {
+        return INT32_MIN;
+    }
+    if (c > INT32_MAX) {
+        return INT32_MAX;
+    }
+    return (int32_t)c;
+}
+
+static int32_t raw_output(int32_t k, int32_t value)
+{
+    int64_t raw = affine(value, OUT_MULT[k], OUT_ADD[k], OUT_SHIFT[k]);
+    if (raw < OUT_LOW[k]) {
+        return OUT_LOW[k];
+    }
+    if (raw > OUT_HIGH[k]) {
+        return OUT_HIGH[k];
+    }
+    return (int32_t)raw;
+}
+
+void dls_fx_init(dls_fx_state_t *s)
+{
+    filter_reset(s);
+    obs_reset(s);
+    s->good_ticks = 0;
+    s->invalid_ticks = 0;
+    s->atf = INITIAL_ATF;
+    s->lost = 0;
+    s->saturations = 0;
+}
+
+void dls_fx_step(dls_fx_state_t *s, const dls_fx_input_t *in, dls_fx_output_t *out)
+{
+    int64_t v[4];
+    int64_t atf;
+    int32_t w[4];
+    int32_t ok;
+    int32_t restart = 0;
+    int32_t plausible = 1;
+    int32_t k;
+    int32_t torque;
+    int32_t clamped;
+    int32_t faults;
+    int32_t gear;
+    int32_t shift;
+    int32_t status;
+    uint32_t before;
+
+    v[0] = affine(in->engine_speed, IN_MULT[0], IN_ADD[0], IN_SHIFT[0]);
+    v[1] = affine(in->turbine_speed, IN_MULT[1], IN_ADD[1], IN_SHIFT[1]);
+    v[2] = affine(in->output_speed, IN_MULT[2], IN_ADD[2], IN_SHIFT[2]);
+    v[3] = affine((int64_t)in->wheel_left + in->wheel_right, IN_MULT[3], IN_ADD[3], IN_SHIFT[3]);
+    atf = affine(in->atf_temperature, IN_MULT[4], IN_ADD[4], IN_SHIFT[4]);
+    for (k = 0; k < 4; k++) {
+        if (!(v[k] > -PLAUSIBLE_SPEED && v[k] < PLAUSIBLE_SPEED)) {
+            plausible = 0;
+        }
+    }
+    ok = in->valid != 0 && plausible;
+    if (ok) {
+        restart = s->lost;
+        s->lost = 0;
+        s->invalid_ticks = 0;
+        s->atf = sat32(s, atf);
+        for (k = 0; k < 4; k++) {
+            w[k] = filter_update(s, k, (int32_t)v[k]);
+        }
+    } else {
+        if (s->invalid_ticks < MAX_HOLD_TICKS) {
+            s->invalid_ticks++;
+        }
+        if (s->invalid_ticks >= MAX_HOLD_TICKS && !s->lost) {
+            s->lost = 1;
+            filter_reset(s);
+        }
+        for (k = 0; k < 4; k++) {
+            w[k] = filter_predict(s, k);
+        }
+    }
+    torque = lut_lookup(w[0], w[1], s->atf, &clamped);
+
+    faults = (int32_t)((uint32_t)in->faults & 0xFFu);
+    gear = (in->gear >= 0 && in->gear < GEAR_TABLE_SIZE) ? GEAR_TABLE[in->gear] : 0;
+    shift = (in->shift_active >= 0 && in->shift_active < SHIFT_TABLE_SIZE)
+                ? SHIFT_TABLE[in->shift_active] : 1;
+    if (restart) {
+        obs_initialise(s, w[2], w[3], s->x[3]);
+        s->good_ticks = 0;
+    }
+    before = s->saturations;
+    if (!ok) {
+        if (in->valid != 0 || faults == 0) {
+            faults |= FAULT_SIGNAL_INVALID;
+        }
+        if (gear && !shift && !s->lost) {
+            obs_predict(s, gear);
+        }
+    } else if (shift || !gear) {
+        obs_shift(s, w[2], w[3], torque);
+        faults |= shift ? FAULT_SHIFT_IN_PROGRESS : FAULT_GEAR_UNSUPPORTED;
+    } else {
+        obs_step(s, w[2], w[3], torque, gear);
+        if (s->good_ticks < CONVERGENCE_TICKS) {
+            s->good_ticks++;
+        }
+    }
+    if (clamped && ok) {
+        faults |= FAULT_MODEL_CLAMPED;
+    }
+    if (s->saturations != before) {
+        obs_reset(s);
+        s->good_ticks = 0;
+        status = 3;
+    } else if (s->invalid_ticks >= MAX_HOLD_TICKS) {
+        s->good_ticks = 0;
+        status = 3;
+    } else if (s->good_ticks < CONVERGENCE_TICKS) {
+        status = 0;
+    } else if (faults) {
+        status = 2;
+    } else {
+        status = 1;
+    }
+    out->load_torque = raw_output(0, s->x[3]);
+    out->shaft_torque = raw_output(1, s->x[2]);
+    out->turbine_torque = raw_output(2, torque);
+    out->status = status;
+    out->faults = faults;
+    out->saturations = s->saturations;
+}
+"""
+
+HARNESS = r"""/* Test harness: raw input vectors (CSV) in, raw outputs (CSV) out. Not ECU code. */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "dls_fx.h"
+
+#define INPUT_HEADER "{input_header}"
+#define OUTPUT_HEADER "{output_header}"
+#define FIELDS 12
+
+int main(int argc, char **argv)
+{{
+    FILE *in_file;
+    FILE *out_file;
+    char line[1024];
+    long long row[FIELDS];
+    dls_fx_state_t state;
+    dls_fx_input_t in;
+    dls_fx_output_t out;
+    long number = 1;
+    if (argc != 3) {{
+        fprintf(stderr, "usage: %s INPUTS.csv OUTPUTS.csv\n", argv[0]);
+        return 2;
+    }}
+    in_file = fopen(argv[1], "r");
+    if (in_file == NULL) {{
+        fprintf(stderr, "%s: cannot open\n", argv[1]);
+        return 2;
+    }}
+    out_file = fopen(argv[2], "w");
+    if (out_file == NULL) {{
+        fprintf(stderr, "%s: cannot open for writing\n", argv[2]);
+        fclose(in_file);
+        return 2;
+    }}
+    if (fgets(line, sizeof line, in_file) == NULL
+        || strncmp(line, INPUT_HEADER, strlen(INPUT_HEADER)) != 0) {{
+        fprintf(stderr, "%s line 1: expected header \"%s\"\n", argv[1], INPUT_HEADER);
+        return 1;
+    }}
+    fprintf(out_file, "%s\n", OUTPUT_HEADER);
+    dls_fx_init(&state);
+    while (fgets(line, sizeof line, in_file) != NULL) {{
+        char *p = line;
+        char *end;
+        int k;
+        number++;
+        for (k = 0; k < FIELDS; k++) {{
+            row[k] = strtoll(p, &end, 10);
+            if (end == p || (k < FIELDS - 1 && *end != ',')) {{
+                fprintf(stderr, "%s line %ld: expected %d integers\n", argv[1], number, FIELDS);
+                return 1;
+            }}
+            p = end + 1;
+        }}
+        in.engine_speed = (int32_t)row[2];
+        in.turbine_speed = (int32_t)row[3];
+        in.output_speed = (int32_t)row[4];
+        in.wheel_left = (int32_t)row[5];
+        in.wheel_right = (int32_t)row[6];
+        in.atf_temperature = (int32_t)row[7];
+        in.gear = (int32_t)row[8];
+        in.shift_active = (int32_t)row[9];
+        in.valid = (int32_t)row[10];
+        in.faults = (int32_t)row[11];
+        dls_fx_step(&state, &in, &out);
+        fprintf(out_file, "%lld,%ld,%ld,%ld,%ld,%ld,%lu\n", row[0], (long)out.load_torque,
+                (long)out.shaft_torque, (long)out.turbine_torque, (long)out.status,
+                (long)out.faults, (unsigned long)out.saturations);
+    }}
+    fclose(in_file);
+    fclose(out_file);
+    return 0;
+}}
+"""
+
+#: A driver for callgrind: the state and inputs live in static storage, one tick per call.
+BENCH = r"""/* Cost measurement: dls_fx_step over an input vector file (see bench_firmware.py). */
+#include <stdio.h>
+#include <stdlib.h>
+
+#include "dls_fx.h"
+
+#define MAX_TICKS 20000
+
+static dls_fx_input_t inputs[MAX_TICKS];
+
+int main(int argc, char **argv)
+{
+    FILE *f;
+    char line[1024];
+    long long row[12];
+    int n = 0;
+    int k;
+    dls_fx_state_t state;
+    dls_fx_output_t out;
+    long long checksum = 0;
+    if (argc != 2 || (f = fopen(argv[1], "r")) == NULL) {
+        return 2;
+    }
+    if (fgets(line, sizeof line, f) == NULL) {
+        return 1;
+    }
+    while (n < MAX_TICKS && fgets(line, sizeof line, f) != NULL) {
+        char *p = line;
+        char *end;
+        for (k = 0; k < 12; k++) {
+            row[k] = strtoll(p, &end, 10);
+            p = end + 1;
+        }
+        inputs[n].engine_speed = (int32_t)row[2];
+        inputs[n].turbine_speed = (int32_t)row[3];
+        inputs[n].output_speed = (int32_t)row[4];
+        inputs[n].wheel_left = (int32_t)row[5];
+        inputs[n].wheel_right = (int32_t)row[6];
+        inputs[n].atf_temperature = (int32_t)row[7];
+        inputs[n].gear = (int32_t)row[8];
+        inputs[n].shift_active = (int32_t)row[9];
+        inputs[n].valid = (int32_t)row[10];
+        inputs[n].faults = (int32_t)row[11];
+        n++;
+    }
+    fclose(f);
+    dls_fx_init(&state);
+    for (k = 0; k < n; k++) {
+        dls_fx_step(&state, &inputs[k], &out);
+        checksum += out.load_torque + out.status;
+    }
+    printf("%d %lld\n", n, checksum);
+    return 0;
+}
+"""

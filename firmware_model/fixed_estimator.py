@@ -1,0 +1,183 @@
+"""The whole estimator tick in integers: raw CAN values in, raw estimate-frame values out.
+
+:class:`FixedEstimator` is the bit-true model of the generated C function ``dls_fx_step``: the
+same steps as :class:`dls_can.estimator.Estimator` (raw-to-SI conversion, plausibility, speed
+prefilter, outage bookkeeping, table lookup, gear-scheduled observer or shift observer or
+prediction, status rules) on int32 states with int64 accumulators, every constant from a
+:class:`~firmware_model.fixed_design.FixedDesign`. Status rules as the float estimator's, in
+integer form: FAULT when the inputs have been invalid for ``max_hold_ticks`` ticks (the float
+rule's summed time, counted) or when an observer state had to be saturated (the integer
+counterpart of a non-finite state: the state is reset); INIT until ``convergence_ticks``
+fixed-gear valid ticks; DEGRADED when any fault bit is set; OK otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from dls_can.status import EstimatorStatus, FaultReason
+from firmware_model.c_semantics import Saturation
+from firmware_model.fixed_design import FixedDesign
+from firmware_model.fixed_observer import FixedObserver
+from firmware_model.fixed_prefilter import FixedSpeedFilter
+
+_INVALID = int(FaultReason.SIGNAL_INVALID)
+_SHIFT = int(FaultReason.SHIFT_IN_PROGRESS)
+_NO_GEAR = int(FaultReason.GEAR_UNSUPPORTED)
+_CLAMPED = int(FaultReason.MODEL_CLAMPED)
+
+
+@dataclass(frozen=True, slots=True)
+class FixedInput:
+    """One tick's inputs: raw signal values of the newest accepted frames, plus validity.
+
+    ``wheel_left``/``wheel_right`` are the driven axle's two wheel-speed raws; ``valid`` and
+    ``faults`` are what the input decoder says (timeouts, E2E, invalid signals) plus the
+    driver's own fault bits (a missed deadline, the bus gone).
+    """
+
+    engine_speed: int
+    turbine_speed: int
+    output_speed: int
+    wheel_left: int
+    wheel_right: int
+    atf_temperature: int
+    gear: int
+    shift_active: int
+    valid: int
+    faults: int
+
+
+@dataclass(frozen=True, slots=True)
+class FixedOutput:
+    """One tick's outputs: raw values of the estimate frame, and the saturation counter."""
+
+    load_torque: int
+    shaft_torque: int
+    turbine_torque: int
+    status: int
+    faults: int
+    saturations: int
+
+
+def _table(table: tuple[int, ...], raw: int, default: int) -> int:
+    return table[raw] if 0 <= raw < len(table) else default
+
+
+class FixedEstimator:
+    """Integer driving-load estimator; ``step(FixedInput) -> FixedOutput`` once per period."""
+
+    def __init__(self, design: FixedDesign) -> None:
+        self.design = design
+        self.sat = Saturation()
+        self.filters = tuple(FixedSpeedFilter(g, self.sat) for g in design.filters)
+        self.observer = FixedObserver(design.gears, design.shift, self.sat)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start-up state (status INIT); the saturation counter is kept."""
+        for f in self.filters:
+            f.reset()
+        self.observer.reset()
+        self.good_ticks = 0
+        self.invalid_ticks = 0
+        self.atf = self.design.initial_atf
+        self.lost = False
+        #: Prefiltered speeds and the torque of the last tick (speed / torque format).
+        self.speeds = (0, 0, 0, 0)
+        self.turbine_torque = 0
+
+    def _convert(self, inp: FixedInput) -> tuple[tuple[int, int, int, int], int, bool]:
+        """Raw to the speed and temperature formats (int64), and whether all speeds are
+        plausible (inside the speed word and below the float estimator's sanity bound)."""
+        conv = self.design.inputs
+        speeds = (
+            conv["engine_speed"].apply(inp.engine_speed),
+            conv["turbine_speed"].apply(inp.turbine_speed),
+            conv["output_speed"].apply(inp.output_speed),
+            conv["wheel_speed"].apply(inp.wheel_left + inp.wheel_right),
+        )
+        limit = self.design.plausible_speed
+        plausible = all(-limit < v < limit for v in speeds)
+        return speeds, conv["atf_temperature"].apply(inp.atf_temperature), plausible
+
+    def step(self, inp: FixedInput) -> FixedOutput:
+        """One tick (see module doc)."""
+        d = self.design
+        speeds, atf, plausible = self._convert(inp)
+        ok = bool(inp.valid) and plausible
+        restart = False
+        fe, ft, fo, fw = self.filters
+        if ok:
+            restart = self.lost
+            self.lost = False
+            self.invalid_ticks = 0
+            self.atf = self.sat.i32(atf)
+            we, wt, wcr, ww = (f.update(v) for f, v in zip(self.filters, speeds, strict=True))
+        else:
+            if self.invalid_ticks < d.max_hold_ticks:
+                self.invalid_ticks += 1
+            if self.invalid_ticks >= d.max_hold_ticks and not self.lost:
+                self.lost = True
+                for f in self.filters:
+                    f.reset()
+            we, wt, wcr, ww = fe.predict(), ft.predict(), fo.predict(), fw.predict()
+        self.speeds = (we, wt, wcr, ww)
+        torque, clamped = d.lut.lookup(we, wt, self.atf)
+        self.turbine_torque = torque
+        return self._back(inp, ok, restart, wcr, ww, torque, clamped)
+
+    def _back(self, inp: FixedInput, ok: bool, restart: bool, wcr: int, ww: int, torque: int,
+              clamped: bool) -> FixedOutput:
+        """Observer update, status and raw outputs."""
+        d = self.design
+        obs = self.observer
+        faults = inp.faults & 0xFF
+        gear = _table(d.gear_table, inp.gear, 0)
+        shift = _table(d.shift_table, inp.shift_active, 1)
+        if restart:
+            obs.initialise(wcr, ww, obs.load_torque)
+            self.good_ticks = 0
+        before = self.sat.count
+        if not ok:
+            if inp.valid or not faults:
+                faults |= _INVALID
+            if gear and not shift and not self.lost:
+                obs.predict(gear)
+        elif shift or not gear:
+            obs.step_shift(wcr, ww, torque)
+            faults |= _SHIFT if shift else _NO_GEAR
+        else:
+            obs.step(wcr, ww, torque, gear)
+            if self.good_ticks < d.convergence_ticks:
+                self.good_ticks += 1
+        if clamped and ok:
+            faults |= _CLAMPED
+        if self.sat.count != before:  # an observer state left its word: cannot be trusted
+            obs.reset()
+            self.good_ticks = 0
+            status = EstimatorStatus.FAULT
+        elif self.invalid_ticks >= d.max_hold_ticks:
+            self.good_ticks = 0
+            status = EstimatorStatus.FAULT
+        elif self.good_ticks < d.convergence_ticks:
+            status = EstimatorStatus.INIT
+        elif faults:
+            status = EstimatorStatus.DEGRADED
+        else:
+            status = EstimatorStatus.OK
+        return FixedOutput(
+            load_torque=self._raw("load_torque", obs.load_torque),
+            shaft_torque=self._raw("shaft_torque", obs.shaft_torque),
+            turbine_torque=self._raw("turbine_torque", torque),
+            status=int(status),
+            faults=faults,
+            saturations=self.sat.count,
+        )
+
+    def _raw(self, name: str, value: int) -> int:
+        """A torque (torque format) to the raw value of its estimate-frame signal, saturated
+        to the DBC range (not counted: the frame's range is a property of the frame)."""
+        spec = self.design.outputs[name]
+        raw = spec.scale.apply(value)
+        return spec.raw_low if raw < spec.raw_low else spec.raw_high if raw > spec.raw_high else raw

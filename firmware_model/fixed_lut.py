@@ -1,0 +1,155 @@
+"""The turbine-torque table in integers: int16 values, trilinear interpolation in int64.
+
+Mirrors :meth:`dls_can.lut.TorqueLut.lookup` step for step: the speed ratio from the prefiltered
+speeds (one int64 division, truncating toward zero), clamping of engine speed, ratio and ATF
+temperature to the grid with the ``clamped`` flag, the cell found by one multiply and shift on
+the uniform grid (``pos = (x - start) * (1/step)`` in the cell format: index above bit 16,
+fraction below), then three linear blends ``c = a + (b - a) * f`` with the fraction in Q16.
+The values are int16 with as many fraction bits as the table's largest |value| allows.
+
+:class:`TableTorqueModel` is the float table behind a :class:`~dls_can.torque_model.TorqueModel`
+face, so the float estimator can run the very table the fixed model runs; :func:`tabulate`
+pre-evaluates any torque model on a grid (what the paper's ECU did with its network).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from dls_can.lut import Axis, TorqueLut
+from dls_can.torque_domain import ModelDomain
+from dls_can.torque_model import TorqueModel
+from firmware_model.c_semantics import INT32_MAX, INT32_MIN, div_trunc, round_shift
+from firmware_model.q_formats import Affine, FixedFormats, QFormat, affine
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Fraction bits of a cell position and of the blend fractions.
+CELL_FRAC = 16
+
+
+@dataclass(frozen=True)
+class FixedAxis:
+    """One grid axis in integers: clamp limits in the input format, and the index map."""
+
+    low: int
+    high: int
+    index: Affine  # (x - low) -> cell position in Q16 (floored: shift applied with asr)
+    last_cell: int  # count - 2: the last cell's index
+
+    def position(self, x: int) -> tuple[int, int]:
+        """(cell index, Q16 fraction) of a clamped input ``x``."""
+        pos = ((x - self.low) * self.index.mult) >> self.index.shift
+        i = pos >> CELL_FRAC
+        if i > self.last_cell:
+            i = self.last_cell
+        return i, pos - (i << CELL_FRAC)
+
+
+def _axis(axis: Axis, fmt: QFormat) -> FixedAxis:
+    low = fmt.quantise(axis.start)
+    high = fmt.quantise(axis.stop)
+    index = affine(1.0 / axis.step, 0.0, fmt.frac_bits, CELL_FRAC)
+    return FixedAxis(low, high, Affine(index.mult, 0, index.shift), axis.count - 2)
+
+
+class FixedLut:
+    """A :class:`~dls_can.lut.TorqueLut` quantised to int16 and interpolated in integers."""
+
+    def __init__(self, lut: TorqueLut, formats: FixedFormats) -> None:
+        self.source = lut
+        self.formats = formats
+        table = formats.table
+        flat = lut.values.ravel().tolist()
+        self.values: tuple[int, ...] = tuple(table.quantise(v) for v in flat)
+        self.shape = lut.shape
+        e, r, t = lut.axes
+        self.engine = _axis(e, formats.speed)
+        self.ratio = _axis(r, formats.ratio)
+        self.temperature = _axis(t, formats.temperature)
+        self.stride_r = t.count
+        self.stride_e = r.count * t.count
+        #: Shift from the blend's Q(table + 16) to the torque format.
+        self.out_shift = table.frac_bits + CELL_FRAC - formats.torque.frac_bits
+        if self.out_shift < 0:
+            raise ValueError(
+                f"Expected the table format ({table.q_name}) plus 16 blend bits to be at least as "
+                f"fine as the torque format ({formats.torque.q_name}), but it is coarser"
+            )
+
+    def ratio_of(self, engine_speed: int, turbine_speed: int) -> int:
+        """r = w_t / w_e in the ratio format (int64), edges for a stopped or reversed engine."""
+        if engine_speed > 0:
+            return div_trunc(turbine_speed * (1 << self.formats.ratio.frac_bits), engine_speed)
+        return self.ratio.high if turbine_speed > 0 else self.ratio.low
+
+    def lookup(self, engine_speed: int, turbine_speed: int, temperature: int) -> tuple[int, bool]:
+        """(T_t in the torque format, clamped) for speeds and temperature in their formats."""
+        ratio = self.ratio_of(engine_speed, turbine_speed)
+        ax_e, ax_r, ax_t = self.engine, self.ratio, self.temperature
+        clamped = False
+        if engine_speed < ax_e.low:
+            engine_speed, clamped = ax_e.low, True
+        elif engine_speed > ax_e.high:
+            engine_speed, clamped = ax_e.high, True
+        if ratio < ax_r.low:
+            ratio, clamped = ax_r.low, True
+        elif ratio > ax_r.high:
+            ratio, clamped = ax_r.high, True
+        if temperature < ax_t.low:
+            temperature, clamped = ax_t.low, True
+        elif temperature > ax_t.high:
+            temperature, clamped = ax_t.high, True
+        ie, fe = ax_e.position(engine_speed)
+        ir, fr = ax_r.position(ratio)
+        it, ft = ax_t.position(temperature)
+        v = self.values
+        sr, se = self.stride_r, self.stride_e
+        b = ie * se + ir * sr + it
+        c00 = (v[b] << CELL_FRAC) + (v[b + 1] - v[b]) * ft
+        c01 = (v[b + sr] << CELL_FRAC) + (v[b + sr + 1] - v[b + sr]) * ft
+        b += se
+        c10 = (v[b] << CELL_FRAC) + (v[b + 1] - v[b]) * ft
+        c11 = (v[b + sr] << CELL_FRAC) + (v[b + sr + 1] - v[b + sr]) * ft
+        c0 = c00 + round_shift((c01 - c00) * fr, CELL_FRAC)
+        c1 = c10 + round_shift((c11 - c10) * fr, CELL_FRAC)
+        c = c0 + round_shift((c1 - c0) * fe, CELL_FRAC)
+        out = round_shift(c, self.out_shift)
+        return min(max(out, INT32_MIN), INT32_MAX), clamped
+
+
+class TableTorqueModel:
+    """A bare :class:`~dls_can.lut.TorqueLut` as a float :class:`TorqueModel` (name ``lut``)."""
+
+    name = "lut"
+
+    def __init__(self, lut: TorqueLut) -> None:
+        self.lut = lut
+        self.domain = lut.domain
+
+    def turbine_torque(
+        self, engine_speed: float, turbine_speed: float, atf_temperature: float
+    ) -> tuple[float, bool]:
+        """One tick: (T_t [N m], clamped)."""
+        return self.lut.lookup(engine_speed, turbine_speed, atf_temperature)
+
+    def turbine_torque_batch(
+        self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
+    ) -> tuple[FloatArray, BoolArray]:
+        """Vectorised lookup."""
+        return self.lut.lookup_batch(engine_speed, turbine_speed, atf_temperature)
+
+
+def tabulate(
+    model: TorqueModel, domain: ModelDomain, shape: tuple[int, int, int] = (33, 33, 11)
+) -> TorqueLut:
+    """Pre-evaluate any torque model on a uniform (w_e, r, T_oil) grid spanning ``domain``."""
+    ranges = (domain.engine_speed, domain.speed_ratio, domain.atf_temperature)
+    axes = tuple(Axis.spanning(low, high, n) for (low, high), n in zip(ranges, shape, strict=True))
+    e, r, t = np.meshgrid(*(axis.points() for axis in axes), indexing="ij")
+    torque, _ = model.turbine_torque_batch(e.ravel(), (r * e).ravel(), t.ravel())
+    return TorqueLut((axes[0], axes[1], axes[2]), np.asarray(torque, np.float64).reshape(shape))

@@ -1,0 +1,206 @@
+"""``--arith fixed``: a drop-in for :class:`dls_can.tick.EstimatorTick` running the integer model.
+
+:class:`FixedPointTick` uses the same :class:`~dls_can.input_decoder.InputDecoder` as the float
+tick for E2E, timeouts and validity, reads the *raw* integers of the newest accepted frames
+(the decoder's ``last_payloads``, through each binding's
+:class:`~dls_can.signal_layout.SignalLayout`), runs the
+:class:`~firmware_model.fixed_estimator.FixedEstimator`, and packs its raw outputs with the same
+:class:`~dls_can.output_encoder.MessageEncoder` (counter, CRC) the float tick's encoder uses.
+``TickResult.estimate`` is the float view of the raw outputs (what a receiver of the frame would
+decode), so metrics treat both arithmetics alike; ``load_torque_std`` is not carried by the frame
+and is NaN.
+
+The torque model must be a table for an ECU: a :class:`~dls_can.lut.TorqueLut` or a model with
+one (``lut``); any other model (``static``, ``nn``) is pre-evaluated on a grid first
+(:func:`~firmware_model.fixed_lut.tabulate`), so its fixed-point T_t differs from the float
+model by that table's interpolation error as well.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import can
+
+from dls_can.input_decoder import InputDecoder
+from dls_can.lut import TorqueLut
+from dls_can.output_encoder import MessageEncoder
+from dls_can.parameters import EstimatorParameters
+from dls_can.sample import Estimate, Sample
+from dls_can.signal_layout import SignalLayout
+from dls_can.signal_map import SignalBinding, SignalMap
+from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.tick import TickResult
+from dls_can.torque_domain import ModelDomain
+from firmware_model.fixed_design import FixedDesign, build_design
+from firmware_model.fixed_estimator import FixedEstimator, FixedInput, FixedOutput
+from firmware_model.fixed_lut import tabulate
+from firmware_model.vectors import write_vectors
+
+#: Raw value passed for a gear or shift flag never received (maps to "unsupported"/"active").
+NO_RAW = -1
+
+
+def table_of(torque_model: object, params: EstimatorParameters) -> TorqueLut:
+    """The table the ECU runs for ``torque_model`` (see module doc)."""
+    if isinstance(torque_model, TorqueLut):
+        return torque_model
+    lut = getattr(torque_model, "lut", None)
+    if isinstance(lut, TorqueLut):
+        return lut
+    domain = getattr(torque_model, "domain", None)
+    if not isinstance(domain, ModelDomain):
+        conv = params.converter
+        domain = ModelDomain((conv.min_engine_speed, conv.max_engine_speed), (0.0, 1.1),
+                             (-40.0, 150.0))
+    return tabulate(torque_model, domain)  # type: ignore[arg-type]
+
+
+class FixedPointTick:
+    """The decode -> integer estimate -> encode step; same interface as ``EstimatorTick``."""
+
+    def __init__(self, signal_map: SignalMap, params: EstimatorParameters,
+                 torque_model_or_lut: object, *, record: bool = False) -> None:
+        """``record`` keeps every tick's integer inputs and outputs for :meth:`dump_vectors`."""
+        self.signal_map = signal_map
+        self.params = params
+        self.design: FixedDesign = build_design(signal_map, params,
+                                                table_of(torque_model_or_lut, params))
+        self.model = FixedEstimator(self.design)
+        self.decoder = InputDecoder(signal_map)
+        spec = signal_map.output_message
+        self.frame_id = spec.frame_id
+        self.encoder = MessageEncoder(signal_map.database, spec.name, e2e=spec.e2e or False,
+                                      fill_missing=True)
+        names = list(self.encoder.layouts)
+        self._base = [min(lay.not_available) if lay.not_available else 0
+                      for lay in self.encoder.layouts.values()]
+        outs = signal_map.outputs
+        self._slots = {n: names.index(outs[n].signal)
+                       for n in ("load_torque", "shaft_torque", "turbine_torque",
+                                 "estimator_status")}
+        faults = outs.get("estimator_faults")
+        self._faults_slot = None if faults is None else names.index(faults.signal)
+        self._outputs = {n: outs[n] for n in ("load_torque", "shaft_torque", "turbine_torque")}
+        left, right = signal_map.vehicle.driven_wheels
+        ins = signal_map.inputs
+        self._fields: list[tuple[int, SignalLayout, int]] = [
+            (ins[name].frame_id, ins[name].layout, default)
+            for name, default in (("engine_speed", 0), ("turbine_speed", 0), ("output_speed", 0),
+                                  (left, 0), (right, 0), ("atf_temperature", 0), ("gear", NO_RAW),
+                                  ("shift_active", NO_RAW))
+        ]
+        self._bindings = ins
+        self._wheels = (ins[left], ins[right])
+        self.ticks = 0
+        self.record = record
+        self.inputs: list[FixedInput] = []
+        self.outputs: list[FixedOutput] = []
+        self.times: list[float] = []
+
+    def receive(self, msg: can.Message) -> bool:
+        """Feed one received frame to the decoder; True if accepted. Never raises on bad frames."""
+        return self.decoder.feed(msg.timestamp, msg.arbitration_id, bytes(msg.data),
+                                 is_error_frame=msg.is_error_frame,
+                                 is_remote_frame=msg.is_remote_frame)
+
+    def _raws(self) -> list[int]:
+        payloads = self.decoder.last_payloads
+        raws = []
+        for frame_id, layout, default in self._fields:
+            data = payloads.get(frame_id)
+            if data is None:
+                raws.append(default)
+                continue
+            little = int.from_bytes(data, "little")
+            big = int.from_bytes(data, "big") if layout.big_endian else 0
+            raws.append(layout.extract(little, big))
+        return raws
+
+    def step(self, now: float, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """Run the integer estimator on the newest accepted raws at time ``now``; encode."""
+        sample = self.decoder.sample(now)
+        return self._run(sample, self._raws(), faults)
+
+    def step_sample(self, sample: Sample, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """The estimate half for drivers that decoded in batch: the raws are recovered from the
+        sample's SI values (exact for values that came from raws; the two driven wheels are
+        recovered as their sum, which is all the model uses)."""
+        return self._run(sample, self._raws_of(sample), faults)
+
+    def __call__(self, frames: Iterable[can.Message], now: float, *,
+                 faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """One whole tick: feed ``frames`` (those since the last tick), then :meth:`step`."""
+        for msg in frames:
+            self.receive(msg)
+        return self.step(now, faults=faults)
+
+    def _raws_of(self, sample: Sample) -> list[int]:
+        b = self._bindings
+
+        def raw(binding: SignalBinding, value: float, factor: float = 1.0) -> int:
+            if not math.isfinite(value):
+                return 0
+            lay = binding.layout
+            return round(factor * (binding.conversion.from_si(value) - lay.offset) / lay.scale)
+
+        total = raw(self._wheels[0], sample.wheel_speed, 2.0)
+        gear_raws = [r for r, g in enumerate(self.design.gear_table) if g == sample.gear]
+        shift_raws = [r for r, s in enumerate(self.design.shift_table)
+                      if s == int(sample.shift_active)]
+        return [raw(b["engine_speed"], sample.engine_speed),
+                raw(b["turbine_speed"], sample.turbine_speed),
+                raw(b["output_speed"], sample.output_speed),
+                total - total // 2, total // 2,
+                raw(b["atf_temperature"], sample.atf_temperature),
+                gear_raws[0] if gear_raws else NO_RAW,
+                shift_raws[0] if shift_raws else NO_RAW]
+
+    def _run(self, sample: Sample, raws: list[int], faults: FaultReason) -> TickResult:
+        if faults:
+            sample.faults |= faults
+        inp = FixedInput(*raws, int(sample.valid), int(sample.faults))
+        out = self.model.step(inp)
+        if self.record:
+            self.inputs.append(inp)
+            self.outputs.append(out)
+            self.times.append(sample.t)
+        packed = list(self._base)
+        slots = self._slots
+        packed[slots["load_torque"]] = out.load_torque
+        packed[slots["shaft_torque"]] = out.shaft_torque
+        packed[slots["turbine_torque"]] = out.turbine_torque
+        packed[slots["estimator_status"]] = out.status
+        if self._faults_slot is not None:
+            packed[self._faults_slot] = out.faults
+        payload = self.encoder.encode_raw(packed)
+        self.ticks += 1
+        return TickResult(sample, self._estimate(sample.t, out), self.frame_id, payload)
+
+    def _si(self, name: str, raw: int) -> float:
+        binding = self._outputs[name]
+        return binding.conversion.to_si(binding.layout.physical(raw))
+
+    def _estimate(self, t: float, out: FixedOutput) -> Estimate:
+        """The float view of the raw outputs (and of the prefiltered speeds)."""
+        speed = self.design.formats.speed
+        _, _, wcr, ww = self.model.speeds
+        return Estimate(
+            t=t,
+            load_torque=self._si("load_torque", out.load_torque),
+            shaft_torque=self._si("shaft_torque", out.shaft_torque),
+            turbine_torque=self._si("turbine_torque", out.turbine_torque),
+            output_speed=speed.to_float(wcr),
+            wheel_speed=speed.to_float(ww),
+            load_torque_std=math.nan,
+            status=EstimatorStatus(out.status),
+            faults=FaultReason(out.faults),
+        )
+
+    def dump_vectors(self, directory: Path | str) -> tuple[Path, Path]:
+        """Write the recorded ticks as test vectors (needs ``record=True``)."""
+        if not self.record:
+            raise ValueError("Expected a FixedPointTick built with record=True to dump vectors")
+        return write_vectors(directory, self.inputs, self.outputs, self.times)
