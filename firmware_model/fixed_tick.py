@@ -21,8 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
-
-import can
+from typing import Protocol
 
 from dls_can.input_decoder import InputDecoder
 from dls_can.lut import TorqueLut
@@ -38,6 +37,17 @@ from firmware_model.fixed_design import FixedDesign, build_design
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput, FixedOutput
 from firmware_model.fixed_lut import tabulate
 from firmware_model.vectors import write_vectors
+
+
+class Frame(Protocol):
+    """What the tick reads of a received frame (a ``can.Message`` has all of it)."""
+
+    timestamp: float
+    arbitration_id: int
+    data: bytearray
+    is_error_frame: bool
+    is_remote_frame: bool
+
 
 #: Raw value passed for a gear or shift flag never received (maps to "unsupported"/"active").
 NO_RAW = -1
@@ -100,7 +110,7 @@ class FixedPointTick:
         self.outputs: list[FixedOutput] = []
         self.times: list[float] = []
 
-    def receive(self, msg: can.Message) -> bool:
+    def receive(self, msg: Frame) -> bool:
         """Feed one received frame to the decoder; True if accepted. Never raises on bad frames."""
         return self.decoder.feed(msg.timestamp, msg.arbitration_id, bytes(msg.data),
                                  is_error_frame=msg.is_error_frame,
@@ -130,7 +140,7 @@ class FixedPointTick:
         recovered as their sum, which is all the model uses)."""
         return self._run(sample, self._raws_of(sample), faults)
 
-    def __call__(self, frames: Iterable[can.Message], now: float, *,
+    def __call__(self, frames: Iterable[Frame], now: float, *,
                  faults: FaultReason = FaultReason.NONE) -> TickResult:
         """One whole tick: feed ``frames`` (those since the last tick), then :meth:`step`."""
         for msg in frames:
@@ -161,7 +171,10 @@ class FixedPointTick:
     def _run(self, sample: Sample, raws: list[int], faults: FaultReason) -> TickResult:
         if faults:
             sample.faults |= faults
-        inp = FixedInput(*raws, int(sample.valid), int(sample.faults))
+        inp = FixedInput(
+            engine_speed=raws[0], turbine_speed=raws[1], output_speed=raws[2],
+            wheel_left=raws[3], wheel_right=raws[4], atf_temperature=raws[5], gear=raws[6],
+            shift_active=raws[7], valid=int(sample.valid), faults=int(sample.faults))
         out = self.model.step(inp)
         if self.record:
             self.inputs.append(inp)
