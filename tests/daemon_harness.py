@@ -1,0 +1,188 @@
+"""Test helper: a real-time sender of powertrain frames with fault injection, and a bus that can
+be unplugged, for driving the daemon over python-can's ``virtual`` bus."""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
+
+from dls_can.daemon import Daemon, DaemonSettings
+from dls_can.frame_log import FrameRecorder
+from dls_can.parameters import load_parameters
+from dls_can.signal_map import SignalMap
+from dls_can.static_converter import StaticConverterModel
+from dls_can.status import EstimatorStatus
+from dls_can.tick import EstimatorTick, TickResult
+
+
+class Sender(threading.Thread):
+    """Sends the three input messages every 10 ms (temperatures every 100 ms) on ``bus``.
+
+    Switches the test flips while it runs: ``inputs`` (send the input frames at all),
+    ``bad_crc`` (corrupt the CRC of every speeds frame), ``flood_per_s`` (frames of foreign IDs
+    per second), ``garbage`` (random IDs and payloads, input IDs included, each tick),
+    ``error_frames`` (one error frame per tick).
+    """
+
+    def __init__(self, bus: can.BusABC, signal_map: SignalMap | None = None) -> None:
+        super().__init__(daemon=True)
+        self.bus = bus
+        self.frames = PowertrainFrames(signal_map)
+        self.inputs = True
+        self.bad_crc = False
+        self.flood_per_s = 0
+        self.garbage = False
+        self.error_frames = False
+        self.sent = 0
+        self.failures = 0
+        self._stop_event = threading.Event()
+        self._random = random.Random(7)
+
+    def stop(self) -> None:
+        """End the thread."""
+        self._stop_event.set()
+        self.join(2.0)
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+            self.sent += 1
+        except can.CanError:
+            self.failures += 1
+
+    def run(self) -> None:
+        k = 0
+        next_t = time.monotonic()
+        rnd = self._random
+        while not self._stop_event.is_set():
+            if self.inputs:
+                speeds = bytearray(self.frames.speeds.encode(SPEEDS))
+                if self.bad_crc:
+                    speeds[0] ^= 0x5A
+                self._send(can.Message(arbitration_id=0x1A0, data=speeds, is_extended_id=False))
+                self._send(can.Message(arbitration_id=0x1B0, is_extended_id=False,
+                                       data=self.frames.wheels.encode(WHEELS)))
+                if k % 10 == 0:
+                    self._send(can.Message(arbitration_id=0x3A0, is_extended_id=False,
+                                           data=self.frames.temps.encode(TEMPS)))
+            for _ in range(self.flood_per_s // 100):
+                self._send(can.Message(arbitration_id=0x600 + rnd.randrange(0x100),
+                                       data=b"\x00" * 8, is_extended_id=False))
+            if self.garbage:
+                for _ in range(5):
+                    fid = rnd.choice([0x1A0, 0x1B0, 0x3A0, rnd.randrange(0x800)])
+                    data = bytes(rnd.randrange(256) for _ in range(rnd.randrange(9)))
+                    self._send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            if self.error_frames:
+                self._send(can.Message(arbitration_id=0x4, is_error_frame=True, data=b"\0" * 8,
+                                       is_extended_id=False))
+            k += 1
+            next_t += 0.01
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_t = time.monotonic()
+
+
+class Plug:
+    """Whether the pluggable bus's interface is present."""
+
+    def __init__(self) -> None:
+        self.up = True
+
+
+class PluggableBus(can.BusABC):
+    """A ``virtual`` bus that fails like a removed interface while its plug is down."""
+
+    def __init__(self, channel: str, plug: Plug, **kwargs: Any) -> None:
+        self._inner = can.Bus(interface="virtual", channel=channel)
+        self.plug = plug
+        self.channel_info = f"pluggable virtual {channel}"
+        super().__init__(channel=channel, **kwargs)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self.plug.up:
+            raise can.CanOperationError("interface went down (test)")
+        return self._inner._recv_internal(timeout)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self.plug.up:
+            raise can.CanOperationError("interface went down (test)")
+        self._inner.send(msg, timeout)
+
+    def shutdown(self) -> None:
+        self._inner.shutdown()
+        super().shutdown()
+
+
+def pluggable_factory(channel: str, plug: Plug) -> Callable[[], can.BusABC]:
+    """Opens a :class:`PluggableBus`; fails like a missing interface while the plug is down."""
+
+    def open_bus() -> can.BusABC:
+        if not plug.up:
+            raise can.CanInitializationError("no such device (test)")
+        return PluggableBus(channel, plug)
+
+    return open_bus
+
+
+@dataclass
+class TickLog:
+    """What the daemon did each tick, collected by ``on_tick``."""
+
+    results: list[TickResult] = field(default_factory=list)
+    statuses: list[EstimatorStatus] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+
+    def __call__(self, result: TickResult, status: EstimatorStatus) -> None:
+        self.results.append(result)
+        self.statuses.append(status)
+        self.times.append(time.monotonic())
+
+    def statuses_between(self, start: float, end: float) -> list[EstimatorStatus]:
+        """Statuses of the ticks run between two ``time.monotonic()`` instants."""
+        return [s for s, t in zip(self.statuses, self.times, strict=True) if start <= t < end]
+
+
+def make_daemon(open_bus: Callable[[], can.BusABC], *, recorder: FrameRecorder | None = None,
+                settings: DaemonSettings | None = None) -> tuple[Daemon, TickLog]:
+    """A daemon with the default map and static torque model, logging every tick."""
+    signal_map = SignalMap.default()
+    params = load_parameters()
+    from dls_can.estimator import Estimator
+
+    tick = EstimatorTick(signal_map, Estimator(params, StaticConverterModel(params.converter)))
+    log = TickLog()
+    daemon = Daemon(tick, open_bus, settings=settings or DaemonSettings(realtime_priority=None,
+                                                                         summary_interval_s=1.0),
+                    recorder=recorder, input_frame_ids=signal_map.input_frame_ids, on_tick=log)
+    return daemon, log
+
+
+class Running:
+    """Run a daemon in a thread for the duration of a ``with`` block."""
+
+    def __init__(self, daemon: Daemon) -> None:
+        self.daemon = daemon
+        self.summary: dict[str, Any] = {}
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        self.summary = self.daemon.run()
+
+    def __enter__(self) -> Running:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.daemon.request_stop()
+        self._thread.join(5.0)
+        assert not self._thread.is_alive(), "daemon did not stop"

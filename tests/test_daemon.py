@@ -1,0 +1,273 @@
+"""The 10 ms daemon over python-can's virtual bus: clean inputs, floods, garbage, E2E errors, a
+sender that stops, the bus going away, and SIGTERM. Deadlines are counted, not timed."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import can
+import pytest
+from daemon_harness import Plug, Running, Sender, make_daemon, pluggable_factory
+
+from dls_can.daemon import DaemonSettings, TimeBase
+from dls_can.daemon_metrics import DaemonMetrics
+from dls_can.log_reader import read_log
+from dls_can.signal_map import SignalMap
+from dls_can.status import EstimatorStatus, FaultReason
+
+OK, DEGRADED, FAULT = EstimatorStatus.OK, EstimatorStatus.DEGRADED, EstimatorStatus.FAULT
+
+
+def _virtual(channel: str):
+    return lambda: can.Bus(interface="virtual", channel=channel)
+
+
+def _decoded_finite(results: list) -> bool:
+    db = SignalMap.default().database
+    for r in results:
+        values = db.decode_message(r.frame_id, r.payload, decode_choices=False)
+        if not all(math.isfinite(float(v)) for v in values.values()):
+            return False
+    return True
+
+
+def _check_counts(summary: dict, log) -> None:
+    """Every tick sent its frame (or counted why not); nothing NaN."""
+    assert summary["ticks"] == len(log.results)
+    assert summary["frames_sent"] + summary["send_errors"] + summary["status_ticks"].get(
+        "FAULT", 0) >= summary["ticks"]
+    assert summary["nan_outputs"] == 0
+    assert all(math.isfinite(r.estimate.load_torque) for r in log.results)
+    assert _decoded_finite(log.results)
+
+
+def _wait_for(predicate, timeout: float = 5.0) -> None:
+    end = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < end, "condition not reached in time"
+        time.sleep(0.02)
+
+
+def test_clean_inputs_reach_ok_and_one_frame_per_tick() -> None:
+    channel = "dls-daemon-clean"
+    daemon, log = make_daemon(_virtual(channel))
+    listener = can.Bus(interface="virtual", channel=channel)
+    sender = Sender(can.Bus(interface="virtual", channel=channel))
+    sender.start()
+    try:
+        with Running(daemon) as run:
+            _wait_for(lambda: daemon.status is OK)
+            time.sleep(0.3)
+        summary = run.summary
+    finally:
+        sender.stop()
+    _check_counts(summary, log)
+    assert summary["frames_sent"] == summary["ticks"]
+    assert summary["rejected"] == {}
+    estimates = []
+    while (msg := listener.recv(0.0)) is not None:
+        if msg.arbitration_id == 0x2C0:
+            estimates.append(msg)
+    assert len(estimates) == summary["frames_sent"]
+    assert [bytes(m.data) for m in estimates] == [r.payload for r in log.results]
+    assert log.statuses[0] is EstimatorStatus.INIT
+    assert log.statuses[-1] is OK
+    print(f"ticks {summary['ticks']}, late {summary['late_ticks']}, skipped "
+          f"{summary['skipped_ticks']}, latency {summary['deadline_to_sent_ms']}")
+
+
+def test_flood_of_foreign_ids_garbage_and_error_frames_keep_it_running() -> None:
+    channel = "dls-daemon-flood"
+    daemon, log = make_daemon(_virtual(channel))
+    sender = Sender(can.Bus(interface="virtual", channel=channel))
+    sender.start()
+    try:
+        with Running(daemon) as run:
+            _wait_for(lambda: daemon.status is OK)
+            ticks_before = daemon.metrics.ticks
+            sender.flood_per_s = 20_000
+            sender.garbage = True
+            sender.error_frames = True
+            start = time.monotonic()
+            time.sleep(1.0)
+            sender.flood_per_s = 0
+            sender.garbage = False
+            sender.error_frames = False
+            end = time.monotonic()
+            time.sleep(0.2)
+        summary = run.summary
+    finally:
+        sender.stop()
+    _check_counts(summary, log)
+    rejected = summary["rejected"]
+    assert rejected["unknown_id"] >= 15_000  # the flood and foreign garbage, all counted
+    assert rejected["error_frame"] >= 80
+    assert sum(rejected.get(r, 0) for r in ("crc", "dlc", "counter", "counter_stale")) > 0
+    # The loop kept ticking through the flood: each period ran or was counted as skipped.
+    during = len(log.statuses_between(start, end))
+    assert during + summary["skipped_ticks"] >= 80
+    assert summary["ticks"] > ticks_before
+    assert set(log.statuses_between(start, end)) <= {OK, DEGRADED}
+    print(f"flood: {during} ticks in 1 s, late {summary['late_ticks']}, skipped "
+          f"{summary['skipped_ticks']}, drain capped {summary['drain_capped']}")
+
+
+def test_bad_crcs_degrade_with_e2e_error_then_recover() -> None:
+    channel = "dls-daemon-crc"
+    daemon, log = make_daemon(_virtual(channel))
+    sender = Sender(can.Bus(interface="virtual", channel=channel))
+    sender.start()
+    try:
+        with Running(daemon) as run:
+            _wait_for(lambda: daemon.status is OK)
+            sender.bad_crc = True
+            first_bad = len(log.results)
+            _wait_for(lambda: daemon.status is DEGRADED)
+            time.sleep(0.2)
+            sender.bad_crc = False
+            last_bad = len(log.results)
+            _wait_for(lambda: daemon.status is OK)
+        summary = run.summary
+    finally:
+        sender.stop()
+    _check_counts(summary, log)
+    degraded = [r for r in log.results[first_bad:last_bad] if r.estimate.status is DEGRADED]
+    assert degraded and all(r.estimate.faults & FaultReason.E2E_ERROR for r in degraded)
+    assert summary["rejected"]["crc"] >= 20
+
+
+def test_sender_stops_and_resumes() -> None:
+    channel = "dls-daemon-stop"
+    daemon, log = make_daemon(_virtual(channel))
+    sender = Sender(can.Bus(interface="virtual", channel=channel))
+    sender.start()
+    try:
+        with Running(daemon) as run:
+            _wait_for(lambda: daemon.status is OK)
+            sender.inputs = False
+            stopped = len(log.results)
+            _wait_for(lambda: daemon.status is not OK)
+            time.sleep(0.3)
+            resumed = len(log.results)
+            sender.inputs = True
+            _wait_for(lambda: daemon.status is OK)
+        summary = run.summary
+    finally:
+        sender.stop()
+    _check_counts(summary, log)
+    silent = [r.estimate for r in log.results[stopped:resumed]]
+    assert any(e.status is DEGRADED and e.faults & FaultReason.INPUT_TIMEOUT for e in silent)
+    assert log.statuses[-1] is OK
+
+
+def test_bus_going_away_is_fault_and_it_reconnects() -> None:
+    channel = "dls-daemon-plug"
+    plug = Plug()
+    settings = DaemonSettings(realtime_priority=None, reconnect_interval_s=0.1)
+    daemon, log = make_daemon(pluggable_factory(channel, plug), settings=settings)
+    sender = Sender(can.Bus(interface="virtual", channel=channel))
+    sender.start()
+    try:
+        with Running(daemon) as run:
+            _wait_for(lambda: daemon.status is OK)
+            plug.up = False
+            _wait_for(lambda: daemon.status is FAULT)
+            time.sleep(0.4)
+            down = len(log.results)
+            plug.up = True
+            _wait_for(lambda: daemon.status is OK)
+        summary = run.summary
+    finally:
+        sender.stop()
+    _check_counts(summary, log)
+    assert summary["bus_losses"] == 1
+    assert summary["reconnects"] == 1
+    assert summary["status_ticks"]["FAULT"] >= 20
+    faulted = [r.estimate for r, s in zip(log.results[:down], log.statuses[:down], strict=True)
+               if s is FAULT]
+    assert faulted and all(e.faults & FaultReason.BUS_OFF for e in faulted)
+
+
+def test_time_base_maps_wall_clock_and_monotonic_stamps() -> None:
+    base = TimeBase()
+    now = time.monotonic()
+    assert abs(base.to_monotonic(time.time(), now) - now) < 0.05
+    assert base.to_monotonic(now - 0.004, now) == now - 0.004
+    assert base.to_monotonic(12.5, now) == now  # a stamp on no known clock: receive time
+
+
+def test_metrics_endpoint_serves_prometheus_text() -> None:
+    metrics = DaemonMetrics()
+    metrics.record_tick(deadline_to_sent=0.00025, compute=0.0001, late=False, skipped=0,
+                        status=OK)
+    metrics.rejected = {"crc": 3}
+    port = metrics.serve(0)
+    try:
+        text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5).read()
+    finally:
+        metrics.close()
+    body = text.decode()
+    assert 'dls_can_deadline_to_sent_seconds_bucket{le="0.0003"} 1.0' in body
+    assert 'dls_can_frames_rejected_total{reason="crc"} 3.0' in body
+    assert "dls_can_status 1.0" in body
+
+
+def test_sigterm_stops_quickly_with_logs_readable(tmp_path: Path) -> None:
+    log_dir = tmp_path / "logs"
+    stats = tmp_path / "stats.json"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dls_can", "daemon", "-i", "virtual", "-c", "dls-sigterm",
+         "--log", str(log_dir), "--stats-json", str(stats), "--priority", "0"],
+        env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 20
+        while not (log_dir.exists() and any(log_dir.iterdir())):
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < end
+            time.sleep(0.05)
+        time.sleep(1.5)  # some ticks recorded, at least one flush
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(10)
+        stopped = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, proc.stderr.read() if proc.stderr else ""
+    summary = json.loads(stats.read_text())
+    files = list(log_dir.iterdir())
+    frames = [m for f in files for m in read_log(f)]
+    estimates = [m for m in frames if m.arbitration_id == 0x2C0]
+    assert len(estimates) == summary["ticks"]  # every tick's frame is in the log, none lost
+    print(f"SIGTERM to exit: {stopped * 1e3:.0f} ms (includes interpreter exit)")
+    assert stopped < 2.0
+
+
+@pytest.mark.parametrize("kill", [signal.SIGKILL])
+def test_log_survives_a_kill(tmp_path: Path, kill: int) -> None:
+    log_dir = tmp_path / "logs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dls_can", "daemon", "-i", "virtual", "-c", "dls-kill",
+         "--log", str(log_dir), "--priority", "0"], stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + 20
+        while not (log_dir.exists() and any(log_dir.iterdir())):
+            assert time.monotonic() < end
+            time.sleep(0.05)
+        time.sleep(2.5)
+        proc.send_signal(kill)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    frames = [m for f in log_dir.iterdir() for m in read_log(f)]
+    assert len([m for m in frames if m.arbitration_id == 0x2C0]) >= 50  # flushed every second
