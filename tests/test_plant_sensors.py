@@ -93,3 +93,22 @@ def test_stopped_wheel_reads_exactly_zero() -> None:
     m = suite.sample(0.5, (80.0, 0.0, 0.0, 0.0), 70.0, 6.5, 1, False, 0.0)
     assert m.wheel_speed_fl_rpm == m.output_speed_rpm == m.turbine_speed_rpm == 0.0
     assert m.engine_speed_rpm > 700.0
+
+
+def test_default_resolutions_equal_powertrain_dbc() -> None:
+    from importlib import resources
+
+    import cantools
+
+    text = resources.files("dls_can.dbc").joinpath("powertrain.dbc").read_text()
+    db = cantools.database.load_string(text, database_format="dbc")
+    scale = {s.name: s.scale for m in db.messages for s in m.signals}
+    c = SensorConfig()
+    assert c.engine_speed_resolution_rpm == scale["TCU_EngineSpeed"]
+    assert c.turbine_speed_resolution_rpm == scale["TCU_TurbineSpeed"]
+    assert c.output_speed_resolution_rpm == scale["TCU_OutputSpeed"]
+    for wheel in ("FL", "FR", "RL", "RR"):
+        assert c.wheel_speed_resolution_rpm == scale[f"ABS_WheelSpeed{wheel}"]
+    assert c.atf_temperature_resolution_degc == scale["TCU_AtfTemperature"]
+    assert c.line_pressure_resolution_bar == scale["TCU_LinePressure"]
+    assert c.throttle_resolution_pct == scale["TCU_Throttle"]
