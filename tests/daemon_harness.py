@@ -4,6 +4,7 @@ be unplugged, for driving the daemon over python-can's ``virtual`` bus."""
 from __future__ import annotations
 
 import random
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -186,3 +187,53 @@ class Running:
         self.daemon.request_stop()
         self._thread.join(5.0)
         assert not self._thread.is_alive(), "daemon did not stop"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run a :class:`Sender` on a real bus for a while (the other process of the socketcan test).
+
+    ``python tests/daemon_harness.py -i socketcan -c vcan0 --seconds 10 --pause-at 4
+    --pause-for 1 --flood 2000``: input frames for ``seconds``, none from ``pause-at`` for
+    ``pause-for`` seconds, and ``flood`` foreign-ID frames per second throughout. SIGUSR1
+    toggles the input frames off and on.
+    """
+    import argparse
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("-i", "--interface", default="socketcan")
+    parser.add_argument("-c", "--channel", default="vcan0")
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--pause-at", type=float, default=None)
+    parser.add_argument("--pause-for", type=float, default=1.0)
+    parser.add_argument("--flood", type=int, default=0)
+    args = parser.parse_args(argv)
+    bus = can.Bus(interface=args.interface, channel=args.channel)
+    sender = Sender(bus)
+    sender.flood_per_s = args.flood
+
+    def toggle(signum: int, frame: object) -> None:
+        sender.inputs = not sender.inputs
+
+    signal.signal(signal.SIGUSR1, toggle)  # the test pauses and resumes the inputs with it
+    start = time.monotonic()
+    sender.start()
+    try:
+        if args.pause_at is not None:
+            time.sleep(max(0.0, start + args.pause_at - time.monotonic()))
+            sender.inputs = False
+            time.sleep(args.pause_for)
+            sender.inputs = True
+        time.sleep(max(0.0, start + args.seconds - time.monotonic()))
+    finally:
+        sender.stop()
+        bus.shutdown()
+    print(f"sent {sender.sent} frames, {sender.failures} send failures")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    raise SystemExit(main())
