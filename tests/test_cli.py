@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from dls_can import __version__
-from dls_can.cli import COMMAND_MODULES, main
+from dls_can.cli import COMMAND_MODULES, main, plugin_commands
 
 
 def test_version(capsys: pytest.CaptureFixture[str]) -> None:
@@ -25,7 +25,9 @@ def test_console_script_help_runs() -> None:
     assert "usage: dls-can" in out
 
 
-@pytest.mark.parametrize("command", COMMAND_MODULES)
+@pytest.mark.parametrize(
+    "command", [*COMMAND_MODULES, *(c.replace("-", "_") for c in plugin_commands())]
+)
 def test_subcommand_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main([command.replace("_", "-"), "--help"])

@@ -4,6 +4,11 @@ Each subcommand ``dls-can foo-bar`` lives in ``dls_can/cli/foo_bar.py``, listed 
 :data:`COMMAND_MODULES`, and exposes ``register(subparsers)``, which adds its parser and sets
 ``func`` to a callable taking the parsed namespace and returning an exit code.
 Modules are imported only when the CLI starts, so ``import dls_can`` stays light.
+
+Commands that live in the other packages (``bench`` in ``virtual_bench``, ``export-c`` in
+``firmware_model``) are plugins: modules named by entry points in the group
+:data:`PLUGIN_GROUP` with the same ``register(subparsers)``. So ``dls_can`` never imports the
+bench or the firmware model, as python-can never imports a backend it is not asked for.
 """
 
 from __future__ import annotations
@@ -12,12 +17,21 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
 
 from dls_can import __version__
 from dls_can.errors import DlsCanError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("signals", "decode", "train", "model")
+COMMAND_MODULES: tuple[str, ...] = ("signals", "decode", "train", "model", "daemon", "replay")
+
+#: Entry-point group of subcommands provided by the other packages.
+PLUGIN_GROUP = "dls_can.commands"
+
+
+def plugin_commands() -> dict[str, str]:
+    """Installed plugin subcommands: command name -> module path."""
+    return {ep.name: ep.value for ep in entry_points(group=PLUGIN_GROUP)}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,6 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f"dls_can.cli.{name}").register(subparsers)
+    for name, module in plugin_commands().items():
+        try:
+            plugin = importlib.import_module(module)
+        except ImportError as exc:  # a broken plugin must not take the whole CLI down
+            print(f"dls-can: warning: command {name!r} unavailable: {exc}", file=sys.stderr)
+            continue
+        plugin.register(subparsers)
     return parser
 
 
