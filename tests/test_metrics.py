@@ -62,3 +62,27 @@ def test_no_step_gives_no_settling_time() -> None:
     m = accuracy_metrics(t, flat, flat + 1.0, np.zeros(t.size, bool))
     assert m.settling_time_s is None
     assert find_steps(t, flat, MetricSettings()) == []
+
+
+def test_a_ramped_step_settles_from_the_end_of_its_ramp() -> None:
+    t = np.arange(0.0, 20.0, DT)
+    tl_true = np.interp(t, [0.0, 10.0, 10.5, 20.0], [100.0, 100.0, 276.0, 276.0])
+    est = tl_true.copy()
+    est[(t >= 10.5) & (t < 10.8)] += 50.0  # still 50 N m off for 0.3 s after the ramp
+    m = accuracy_metrics(t, tl_true, est, np.zeros(t.size, bool))
+    assert len(m.steps) == 1
+    assert m.steps[0].size_nm == pytest.approx(176.0, abs=1.0)
+    assert m.steps[0].time_s == pytest.approx(10.5, abs=0.03)
+    # The 0.1 s centred mean of the error leaves the 8.8 N m band 0.03-0.05 s after the offset
+    # ends, and the settling time counts to the first tick inside.
+    assert m.settling_time_s == pytest.approx(0.35, abs=0.025)
+
+
+def test_excluded_ticks_are_neither_evaluated_nor_settled() -> None:
+    t, tl_true = _run()
+    braking = (t > 4.0) & (t < 6.0)
+    est = tl_true.copy()
+    est[braking] += 300.0  # the brake torque seen as load
+    m = accuracy_metrics(t, tl_true, est, np.zeros(t.size, bool), excluded=braking)
+    assert m.tl_max_abs_error_nm == 0.0
+    assert m.evaluated_ticks == np.count_nonzero((t >= 2.0) & ~braking)

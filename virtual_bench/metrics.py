@@ -3,19 +3,26 @@
 Definitions (also in ``docs/bench.md``):
 
 - The *evaluated* ticks are those after ``warmup_s`` (the observer converging from rest is not an
-  error of the estimate) at which the estimator sent a frame.
+  error of the estimate) at which the estimator sent a frame, except the *excluded* ones the
+  caller names: the bench excludes braking (the observer sees brake torque as load, as it must:
+  nothing on the bus tells it the brake is on) and standstill (below ``min_speed`` the wheel
+  speed carries no information about the load).
 - ``tl_rms_error_nm`` and ``tl_max_abs_error_nm``: RMS and maximum of |T_L,est - T_L,true| over
   the evaluated ticks.
 - A *step* is a change of the true T_L by more than ``step_threshold_nm`` within
-  ``step_window_s`` (a grade or surface step, a dyno load step); its size is the difference of
-  the true T_L just after and just before it.
-- *Settled* ticks are evaluated ticks at least ``settle_guard_s`` after the last step or gear
-  shift, with no shift in progress; runs of them at least ``min_window_s`` long are the *settled
-  windows*. ``tl_steady_error_pct`` = 100 * sum_w n_w |mean_w(error)| / sum_w n_w |mean_w(T_L)|:
-  the bias left when the estimate has settled, relative to the load, weighted by window length.
+  ``step_window_s`` (a grade or surface change, a dyno load step); its size is the difference of
+  the true T_L after and before it, and it *ends* when the true load has made 95 % of the change.
+- *Settled* ticks are evaluated ticks at least ``settle_guard_s`` after the last step, gear
+  shift or excluded tick, with no shift in progress; runs of them at least ``min_window_s``
+  long are the *settled windows*.
+  ``tl_steady_error_pct`` = 100 * sum_w n_w |mean_w(error)| / sum_w n_w |mean_w(T_L)|: the
+  bias left when the estimate has settled, relative to the load, weighted by window length.
   ``tl_steady_bias_nm`` is the signed mean error over all settled ticks.
-- ``settling_time_s``: for each step, the time after it until |error| stays within 5 % of the
-  step size (until the next step or the end); the worst over all steps, None without steps.
+- ``settling_time_s``: for each step, the time from its end until the error stays within 5 % of
+  the step size (until the next step, a gear shift, or the end of the run); the worst over all
+  steps, None without steps. The error is judged after a centred moving mean over
+  ``settling_smoothing_s`` (0.1 s): sensor noise above ~10 Hz (cf. the 10 Hz low-pass of the
+  paper's Table 3) is not a failure to settle, while the transient of the step is untouched.
   A step whose error never settles before the next event counts as the whole interval.
 """
 
@@ -35,11 +42,13 @@ class MetricSettings:
     """Thresholds of the metric definitions above."""
 
     warmup_s: float = 2.0
-    step_threshold_nm: float = 40.0
-    step_window_s: float = 0.1
+    step_threshold_nm: float = 50.0
+    step_window_s: float = 0.6
     settle_guard_s: float = 1.5
     min_window_s: float = 1.0
     settling_band: float = 0.05
+    settling_smoothing_s: float = 0.1
+    min_speed: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,11 +76,13 @@ class AccuracyMetrics:
 
 def find_steps(
     t: FloatArray, tl_true: FloatArray, settings: MetricSettings
-) -> list[tuple[int, int]]:
-    """Index ranges (onset, last) of the true-load steps in a run.
+) -> list[tuple[int, int, int]]:
+    """Indices (start, end, last) of the true-load steps in a run.
 
-    The onset is the tick of the steepest change inside the flagged range, so a settling time
-    is measured from when the load actually stepped.
+    A step is flagged where the true load moved by more than ``step_threshold_nm`` within
+    ``step_window_s``; ``start`` is the tick before the flagged range, ``end`` the tick at which
+    it has completed 95 % of its change (for a road-grade change over a vertical curve, the end
+    of the curve: its settling time starts there), ``last`` the last flagged tick.
     """
     if t.size < 2:
         return []
@@ -80,14 +91,18 @@ def find_steps(
     change = np.zeros_like(tl_true)
     change[lag:] = np.abs(tl_true[lag:] - tl_true[:-lag])
     flagged = np.flatnonzero(change > settings.step_threshold_nm)
-    steps: list[tuple[int, int]] = []
+    ranges: list[tuple[int, int]] = []
     for index in flagged:
-        if steps and index - steps[-1][1] <= lag:
-            steps[-1] = (steps[-1][0], int(index))
+        if ranges and index - ranges[-1][1] <= lag:
+            ranges[-1] = (ranges[-1][0], int(index))
         else:
-            steps.append((int(index) - lag, int(index)))
-    jumps = np.abs(np.diff(tl_true, prepend=tl_true[0]))
-    return [(first + int(np.argmax(jumps[first : last + 1])), last) for first, last in steps]
+            ranges.append((int(index) - lag, int(index)))
+    steps = []
+    for first, last in ranges:
+        before, after = tl_true[first], tl_true[last]
+        moved = np.abs(tl_true[first : last + 1] - before) >= 0.95 * abs(after - before)
+        steps.append((first, first + int(np.argmax(moved)), last))
+    return steps
 
 
 def accuracy_metrics(
@@ -96,6 +111,7 @@ def accuracy_metrics(
     tl_est: FloatArray,
     shift_active: BoolArray,
     settings: MetricSettings | None = None,
+    excluded: BoolArray | None = None,
 ) -> AccuracyMetrics:
     """Compute the accuracy metrics from per-tick columns (see the module docstring)."""
     settings = settings or MetricSettings()
@@ -105,6 +121,8 @@ def accuracy_metrics(
     shift_active = np.asarray(shift_active, dtype=bool)
     error = tl_est - tl_true
     evaluated = (t >= t[0] + settings.warmup_s) & np.isfinite(tl_est) if t.size else t > 0
+    excluded = np.zeros(t.size, bool) if excluded is None else np.asarray(excluded, dtype=bool)
+    evaluated &= ~excluded
     if not evaluated.any():
         nan = float("nan")
         return AccuracyMetrics(nan, nan, None, None, None, (), 0, 0)
@@ -113,9 +131,9 @@ def accuracy_metrics(
 
     step_ranges = find_steps(t, tl_true, settings)
     events = np.zeros(t.size, dtype=bool)
-    for first, last in step_ranges:
-        events[first : last + 1] = True
-    events |= shift_active
+    for start, _, last in step_ranges:
+        events[start : last + 1] = True
+    events |= shift_active | excluded
     settled = evaluated & ~shift_active & (_time_since_last(t, events) >= settings.settle_guard_s)
     steady_pct, steady_bias, windows = _steady_error(t, tl_true, error, settled, settings)
 
@@ -178,25 +196,28 @@ def _settling(
     tl_true: FloatArray,
     error: FloatArray,
     evaluated: BoolArray,
-    step_ranges: list[tuple[int, int]],
+    step_ranges: list[tuple[int, int, int]],
     shift_active: BoolArray,
     settings: MetricSettings,
 ) -> list[LoadStep]:
     steps: list[LoadStep] = []
-    for number, (first, last) in enumerate(step_ranges):
-        if not evaluated[first]:
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    width = max(1, round(settings.settling_smoothing_s / dt))
+    smoothed = np.convolve(error, np.ones(width) / width, mode="same")
+    for number, (start, end, last) in enumerate(step_ranges):
+        if not evaluated[start]:
             continue
-        end = step_ranges[number + 1][0] if number + 1 < len(step_ranges) else t.size
-        shifts = np.flatnonzero(shift_active[last + 1 : end])
+        stop = step_ranges[number + 1][0] if number + 1 < len(step_ranges) else t.size
+        shifts = np.flatnonzero(shift_active[last + 1 : stop])
         if shifts.size:  # a gear shift after the step starts a transient of its own
-            end = last + 1 + int(shifts[0])
-        size = float(tl_true[min(last + 1, t.size - 1)] - tl_true[max(first - 1, 0)])
+            stop = last + 1 + int(shifts[0])
+        size = float(tl_true[last] - tl_true[start])
         band = settings.settling_band * abs(size)
-        outside = np.flatnonzero(np.abs(error[first:end]) > band)
+        outside = np.flatnonzero(np.abs(smoothed[end:stop]) > band)
         if outside.size == 0:
             settle = 0.0
         else:
-            settle_index = min(first + int(outside[-1]) + 1, t.size - 1)
-            settle = float(t[settle_index] - t[first])
-        steps.append(LoadStep(time_s=float(t[first]), size_nm=size, settling_time_s=settle))
+            settle_index = min(end + int(outside[-1]) + 1, t.size - 1)
+            settle = float(t[settle_index] - t[end])
+        steps.append(LoadStep(time_s=float(t[end]), size_nm=size, settling_time_s=settle))
     return steps

@@ -1,0 +1,358 @@
+"""Running a scenario on the bench: plant -> bridge -> bus -> estimator -> bus -> metrics.
+
+Two clocks (issue 4):
+
+- :func:`run_in_process`: simulated time, as fast as the machine goes. The estimator's
+  :class:`~dls_can.tick.EstimatorTick` (the same one the daemon and replay drive) runs in this
+  process on a private python-can ``virtual`` bus. Sensor frames go out at their cycle times on
+  the 10 ms grid; the estimator ticks 5 ms later (half a period of bus and scheduling latency)
+  with the frames it received; its estimate frame comes back over the bus.
+- :func:`run_realtime`: wall-clock time, the simulated car paced by 10 ms absolute deadlines,
+  against an estimator elsewhere (``dls-can daemon`` or a user's ECU) on any python-can bus. The
+  newest estimate frame received is held until the next one.
+
+Both record every frame on the bus with simulated-time stamps (so the same scenario and seed give
+an identical log) and return a :class:`BenchResult`: per-tick truth and estimate columns and the
+accuracy metrics of :mod:`virtual_bench.metrics`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import can
+import numpy as np
+
+from dls_can.deadline_clock import DeadlineClock, set_timer_slack
+from dls_can.estimator import Estimator
+from dls_can.frame_log import FrameRecorder
+from dls_can.parameters import EstimatorParameters, load_parameters
+from dls_can.signal_map import SignalMap
+from dls_can.tick import EstimatorTick, TickResult
+from dls_can.torque_model import TorqueModel
+from dls_can.torque_models import make_torque_model
+from virtual_bench.bridge import DecodedEstimate, DynoBridge
+from virtual_bench.metrics import AccuracyMetrics, MetricSettings, accuracy_metrics
+from virtual_bench.scenario import Scenario
+from virtual_bench.simulator import Simulator
+from virtual_bench.truth_torque import TruthTorqueModel
+
+#: The estimator's period and its phase after the sensor frames [simulator steps of 1 ms].
+TICK_STEPS = 10
+TICK_PHASE = 5
+
+#: Per-tick columns of a result, besides the estimate: truth fields of the simulator.
+_TRUTH_COLUMNS = {
+    "tl_true": "load_torque",
+    "ts_true": "shaft_torque",
+    "tt_true": "turbine_torque",
+    "gear": "gear",
+    "shift_active": "shift_active",
+    "throttle": "throttle",
+    "brake": "brake_torque",
+    "vehicle_speed": "vehicle_speed",
+    "grade": "grade",
+    "rolling_resistance": "rolling_resistance",
+    "atf_temperature": "atf_temperature",
+    "engine_speed": "engine_speed",
+    "turbine_speed": "turbine_speed",
+}
+_ESTIMATE_COLUMNS = ("tl_est", "ts_est", "tt_est", "status", "faults")
+
+Progress = Callable[[float, float], None]
+
+
+class Tick(Protocol):
+    """What the in-process bench drives: ``EstimatorTick`` or the fixed-point tick."""
+
+    ticks: int
+
+    def __call__(self, frames: Sequence[can.Message], now: float) -> TickResult:
+        """Feed the frames since the last tick and step at ``now``."""
+        ...
+
+
+@dataclass
+class BenchResult:
+    """One scenario run: per-tick columns, accuracy metrics and bus counts."""
+
+    scenario: str
+    torque_model: str
+    seed: int | None
+    duration_s: float
+    columns: dict[str, np.ndarray]
+    accuracy: AccuracyMetrics
+    ticks: int
+    late_ticks: int
+    rejected_frames: int | None
+    rejected_by_reason: dict[str, int] = field(default_factory=dict)
+    frames_sent: int = 0
+    estimates_received: int = 0
+    wall_time_s: float = 0.0
+    clock: str = "simulated"
+
+    def summary(self) -> dict[str, Any]:
+        """The metrics as one JSON-ready row (``dls-can bench --json`` writes a list of these)."""
+        acc = self.accuracy
+        return {
+            "scenario": self.scenario,
+            "torque_model": self.torque_model,
+            "seed": self.seed,
+            "clock": self.clock,
+            "duration_s": round(self.duration_s, 3),
+            "tl_rms_error_nm": _finite(acc.tl_rms_error_nm),
+            "tl_max_abs_error_nm": _finite(acc.tl_max_abs_error_nm),
+            "tl_steady_error_pct": _finite(acc.tl_steady_error_pct),
+            "tl_steady_bias_nm": _finite(acc.tl_steady_bias_nm),
+            "settling_time_s": _finite(acc.settling_time_s),
+            "steps": [
+                {"time_s": s.time_s, "size_nm": s.size_nm, "settling_time_s": s.settling_time_s}
+                for s in acc.steps
+            ],
+            "settled_windows": acc.settled_windows,
+            "ticks": self.ticks,
+            "late_ticks": self.late_ticks,
+            "rejected_frames": self.rejected_frames,
+            "rejected_by_reason": self.rejected_by_reason,
+            "frames_sent": self.frames_sent,
+            "estimates_received": self.estimates_received,
+            "wall_time_s": round(self.wall_time_s, 3),
+        }
+
+
+def _finite(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def make_estimator_tick(
+    signal_map: SignalMap,
+    torque_model: str,
+    *,
+    params: EstimatorParameters | None = None,
+    model_dir: Path | None = None,
+) -> tuple[EstimatorTick, TruthTorqueModel | None]:
+    """The float tick with the named torque model; ``truth`` also returns its feeder."""
+    params = params or load_parameters()
+    truth = TruthTorqueModel() if torque_model == "truth" else None
+    model: TorqueModel = truth or make_torque_model(
+        torque_model, model_dir=model_dir, params=params
+    )
+    return EstimatorTick(signal_map, Estimator(params, model)), truth
+
+
+class _Columns:
+    """Per-tick rows collected into numpy columns."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list[float]] = {
+            name: [] for name in ("t", *_TRUTH_COLUMNS, *_ESTIMATE_COLUMNS)
+        }
+
+    def add(self, sim: Simulator, estimate: DecodedEstimate | None) -> None:
+        truth = sim.truth
+        rows = self.rows
+        rows["t"].append(truth.t)
+        for column, name in _TRUTH_COLUMNS.items():
+            rows[column].append(float(getattr(truth, name)))
+        if estimate is None:
+            for column in _ESTIMATE_COLUMNS:
+                rows[column].append(math.nan)
+        else:
+            rows["tl_est"].append(estimate.load_torque)
+            rows["ts_est"].append(estimate.shaft_torque)
+            rows["tt_est"].append(estimate.turbine_torque)
+            rows["status"].append(float(estimate.status))
+            rows["faults"].append(float(estimate.faults))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {name: np.asarray(values, dtype=np.float64) for name, values in self.rows.items()}
+        out["gear"] = out["gear"].astype(np.int64)
+        out["shift_active"] = out["shift_active"].astype(bool)
+        return out
+
+
+def run_in_process(
+    scenario: Scenario,
+    *,
+    torque_model: str = "static",
+    signal_map: SignalMap | None = None,
+    params: EstimatorParameters | None = None,
+    model_dir: Path | None = None,
+    seed: int | None = None,
+    record: Sequence[Path] = (),
+    progress: Progress | None = None,
+    tick: Tick | None = None,
+    settings: MetricSettings | None = None,
+) -> BenchResult:
+    """Run ``scenario`` in simulated time with the estimator in this process (see module doc).
+
+    ``tick`` replaces the float estimator's tick (e.g. the fixed-point model); the ``truth``
+    torque model then is not available.
+    """
+    signal_map = signal_map or SignalMap.default()
+    truth_feed: TruthTorqueModel | None = None
+    if tick is None:
+        tick, truth_feed = make_estimator_tick(
+            signal_map, torque_model, params=params, model_dir=model_dir
+        )
+    sim = Simulator(scenario, seed)
+    bridge = DynoBridge(signal_map, step_size=sim.step_size)
+    channel = f"dls-bench-{uuid.uuid4().hex}"
+    bench_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    dut_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    recorder = FrameRecorder(record) if record else None
+    columns = _Columns()
+    frames_sent = estimates = 0
+    latest: DecodedEstimate | None = None
+    input_ids = signal_map.input_frame_ids
+    started = time.perf_counter()
+    total_steps = round(scenario.duration / sim.step_size)
+    try:
+        for n in range(1, total_steps + 1):
+            sim.step()
+            if n % TICK_STEPS == 0:
+                for msg in bridge.frames_due(n, sim.truth, sim.measure()):
+                    bench_bus.send(msg)
+                    frames_sent += 1
+                    if recorder:
+                        recorder.write(msg)
+            if n % TICK_STEPS != TICK_PHASE:
+                continue
+            now = sim.time
+            received = _drain(dut_bus)
+            if truth_feed is not None:
+                truth_feed.update_from_frames(received, bridge.bench_database)
+            # The estimator listens to its input IDs only, as the daemon's kernel filters do.
+            result = tick([m for m in received if m.arbitration_id in input_ids], now)
+            out = result.to_message(now)
+            dut_bus.send(out)
+            for msg in _drain(bench_bus):
+                msg.channel = None  # the private bus's random name would differ run to run
+                if recorder:
+                    recorder.write(msg)
+                decoded = bridge.decode_estimate(msg)
+                if decoded is not None:
+                    latest = decoded
+                    estimates += 1
+            columns.add(sim, latest)
+            if progress is not None and n % 1000 == TICK_PHASE:
+                progress(now, scenario.duration)
+    finally:
+        bench_bus.shutdown()
+        dut_bus.shutdown()
+        if recorder:
+            recorder.close()
+    arrays = columns.arrays()
+    decoder = getattr(tick, "decoder", None)
+    rejected = dict(decoder.rejected) if decoder is not None else {}
+    return BenchResult(
+        scenario=scenario.name,
+        torque_model=torque_model,
+        seed=sim.seed,
+        duration_s=scenario.duration,
+        columns=arrays,
+        accuracy=_accuracy(arrays, settings),
+        ticks=tick.ticks,
+        late_ticks=0,  # simulated time: a tick cannot be late
+        rejected_frames=sum(rejected.values()),
+        rejected_by_reason=rejected,
+        frames_sent=frames_sent,
+        estimates_received=estimates,
+        wall_time_s=time.perf_counter() - started,
+    )
+
+
+def run_realtime(
+    scenario: Scenario,
+    bus: can.BusABC,
+    *,
+    seed: int | None = None,
+    record: Sequence[Path] = (),
+    progress: Progress | None = None,
+    signal_map: SignalMap | None = None,
+    settings: MetricSettings | None = None,
+    label: str = "external",
+    should_stop: Callable[[], bool] = lambda: False,
+) -> BenchResult:
+    """Run ``scenario`` in wall-clock time against an estimator on ``bus`` (see module doc)."""
+    signal_map = signal_map or SignalMap.default()
+    sim = Simulator(scenario, seed)
+    bridge = DynoBridge(signal_map, step_size=sim.step_size)
+    recorder = FrameRecorder(record) if record else None
+    columns = _Columns()
+    set_timer_slack(1)
+    clock = DeadlineClock(TICK_STEPS * sim.step_size)
+    frames_sent = estimates = 0
+    latest: DecodedEstimate | None = None
+    ticks_total = round(scenario.duration / (TICK_STEPS * sim.step_size))
+    wall0 = time.monotonic()
+    clock.start()
+    try:
+        tick_index = 0
+        while tick_index < ticks_total and not should_stop():
+            if clock.wait() is None:
+                continue
+            for _ in range(TICK_STEPS):
+                sim.step()
+                n = round(sim.time / sim.step_size)
+                if n % TICK_STEPS == 0:
+                    for msg in bridge.frames_due(n, sim.truth, sim.measure()):
+                        bus.send(msg)
+                        frames_sent += 1
+                        if recorder:
+                            recorder.write(msg)
+            for msg in _drain(bus):
+                # Stamp what comes back with the simulated time it arrived at.
+                msg.timestamp = sim.time
+                if recorder:
+                    recorder.write(msg)
+                decoded = bridge.decode_estimate(msg)
+                if decoded is not None:
+                    latest = decoded
+                    estimates += 1
+            columns.add(sim, latest)
+            tick_index += 1
+            if progress is not None and tick_index % 100 == 0:
+                progress(sim.time, scenario.duration)
+    finally:
+        if recorder:
+            recorder.close()
+    arrays = columns.arrays()
+    return BenchResult(
+        scenario=scenario.name,
+        torque_model=label,
+        seed=sim.seed,
+        duration_s=sim.time,
+        columns=arrays,
+        accuracy=_accuracy(arrays, settings),
+        ticks=tick_index,
+        late_ticks=clock.late_ticks,
+        rejected_frames=None,  # counted by the device under test, not visible from the bus
+        frames_sent=frames_sent,
+        estimates_received=estimates,
+        wall_time_s=time.monotonic() - wall0,
+        clock="realtime",
+    )
+
+
+def _drain(bus: can.BusABC) -> list[can.Message]:
+    """Every frame waiting on ``bus``, without blocking."""
+    frames = []
+    while (msg := bus.recv(timeout=0.0)) is not None:
+        frames.append(msg)
+    return frames
+
+
+def _accuracy(arrays: dict[str, np.ndarray], settings: MetricSettings | None) -> AccuracyMetrics:
+    settings = settings or MetricSettings()
+    excluded = (arrays["brake"] > 0.0) | (np.abs(arrays["vehicle_speed"]) < settings.min_speed)
+    return accuracy_metrics(
+        arrays["t"], arrays["tl_true"], arrays["tl_est"], arrays["shift_active"], settings,
+        excluded=excluded,
+    )

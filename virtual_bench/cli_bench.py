@@ -1,0 +1,174 @@
+"""``dls-can bench``: run scenarios on the virtual bench and report the estimator's accuracy.
+
+Registered as a plugin subcommand of ``dls-can`` (entry point group ``dls_can.commands``), so
+the runtime package never imports the bench. Without ``--realtime`` the estimator runs in this
+process in simulated time; with ``--realtime`` the simulated car runs on the wall clock against
+an estimator on the bus given by the python-can options (``dls-can daemon`` or an ECU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dls_can.cli.bus_options import add_bus_options, open_bus
+from dls_can.errors import ConfigError
+from dls_can.parameters import load_parameters
+from dls_can.signal_map import SignalMap
+from virtual_bench.bench_runner import BenchResult, run_in_process, run_realtime
+from virtual_bench.report import plot_run, write_index
+from virtual_bench.scenario import Scenario, builtin_names
+
+TORQUE_MODELS = ("truth", "static", "nn", "lut")
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``bench`` subcommand."""
+    parser = subparsers.add_parser(
+        "bench",
+        help="run scenarios on the virtual bench (simulated car + dynamometer on CAN)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="built-in scenario names")
+    parser.add_argument("--all", action="store_true", help="run every built-in scenario")
+    parser.add_argument("--scenario-file", type=Path, action="append", default=[], metavar="F",
+                        help="a scenario TOML file (repeatable)")
+    parser.add_argument("--list", action="store_true", help="list the built-in scenarios and exit")
+    parser.add_argument("--torque-model", action="append", choices=TORQUE_MODELS, metavar="M",
+                        help="truth|static|nn|lut (repeatable; default static)")
+    parser.add_argument("--model", type=Path, metavar="DIR", help="trained model for nn/lut")
+    parser.add_argument("--config", type=Path, metavar="F", help="estimator parameters (TOML)")
+    parser.add_argument("--signals", type=Path, metavar="F", help="signal-map config (TOML)")
+    parser.add_argument("--seed", type=int, help="override the scenarios' sensor-noise seed")
+    parser.add_argument("--json", type=Path, metavar="F", help="write the metrics as JSON")
+    parser.add_argument("--report", type=Path, metavar="DIR", help="write PNG plots + index.html")
+    parser.add_argument("--record", type=Path, action="append", default=[], metavar="F",
+                        help="record every bus frame (.blf, .log, .asc; repeatable); with several "
+                             "runs the scenario and model are added to the file name")
+    parser.add_argument("--realtime", action="store_true",
+                        help="wall-clock time against an estimator on the bus (-i/-c ...)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_bus_options(parser)
+    parser.set_defaults(func=run)
+
+
+def _scenarios(args: argparse.Namespace) -> list[Scenario]:
+    names = builtin_names() if args.all else list(args.scenarios)
+    scenarios = [Scenario.load(name) for name in names]
+    scenarios += [Scenario.load(path) for path in args.scenario_file]
+    if not scenarios:
+        raise ConfigError(
+            "Expected a scenario name, --all or --scenario-file, but got none "
+            f"(built in: {', '.join(builtin_names())})"
+        )
+    return scenarios
+
+
+def _record_paths(base: Sequence[Path], label: str, many: bool) -> list[Path]:
+    if not many:
+        return list(base)
+    return [p.with_name(f"{p.stem}-{label}{p.suffix}") for p in base]
+
+
+class _Progress:
+    """A tqdm progress bar in simulated seconds, one per run."""
+
+    def __init__(self, label: str, total: float, enabled: bool) -> None:
+        self._bar: Any = None
+        if enabled:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=round(total), desc=label, unit="s", leave=False,
+                             file=sys.stderr)
+
+    def __call__(self, now: float, total: float) -> None:
+        if self._bar is not None:
+            self._bar.update(round(now) - self._bar.n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the selected scenarios and print (and write) the metrics."""
+    if args.list:
+        for name in builtin_names():
+            print(f"{name:24s} {Scenario.load(name).description.splitlines()[0][:90]}")
+        return 0
+    scenarios = _scenarios(args)
+    signal_map = SignalMap.from_toml(args.signals) if args.signals else SignalMap.default()
+    params = load_parameters(args.config)
+    models = args.torque_model or ["static"]
+    results: list[BenchResult] = []
+    if args.realtime:
+        if "interface" not in args and "channel" not in args:
+            raise ConfigError("--realtime needs the estimator's bus: give -i/--interface and "
+                              "-c/--channel (e.g. -i socketcan -c vcan0)")
+        bus = open_bus(args)
+        try:
+            for scenario in scenarios:
+                progress = _Progress(scenario.name, scenario.duration, not args.quiet)
+                try:
+                    results.append(run_realtime(
+                        scenario, bus, seed=args.seed, signal_map=signal_map,
+                        record=_record_paths(args.record, scenario.name, len(scenarios) > 1),
+                        progress=progress))
+                finally:
+                    progress.close()
+        finally:
+            bus.shutdown()
+    else:
+        many = len(scenarios) * len(models) > 1
+        for scenario in scenarios:
+            for model in models:
+                label = f"{scenario.name}-{model}"
+                progress = _Progress(label, scenario.duration, not args.quiet)
+                try:
+                    results.append(run_in_process(
+                        scenario, torque_model=model, signal_map=signal_map, params=params,
+                        model_dir=args.model, seed=args.seed, progress=progress,
+                        record=_record_paths(args.record, label, many)))
+                finally:
+                    progress.close()
+    rows = [r.summary() for r in results]
+    print(format_table(rows))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+    if args.report:
+        images = [
+            plot_run(r.columns, f"{r.scenario} / {r.torque_model}",
+                     args.report / f"{r.scenario}-{r.torque_model}.png")
+            for r in results
+        ]
+        index = write_index(rows, images, args.report)
+        print(f"report: {index}")
+    return 0
+
+
+def format_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The metrics as a fixed-width text table."""
+    head = (f"{'scenario':24s} {'model':7s} {'RMS':>7s} {'max':>7s} {'steady%':>8s} "
+            f"{'settle':>7s} {'ticks':>7s} {'late':>5s} {'rej':>6s} {'wall':>6s}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['scenario']:24s} {r['torque_model']:7s} {_num(r['tl_rms_error_nm'], 7, 1)} "
+            f"{_num(r['tl_max_abs_error_nm'], 7, 1)} {_num(r['tl_steady_error_pct'], 8, 2)} "
+            f"{_num(r['settling_time_s'], 7, 2)} {r['ticks']:7d} {r['late_ticks']:5d} "
+            f"{'-' if r['rejected_frames'] is None else r['rejected_frames']:>6} "
+            f"{r['wall_time_s']:6.1f}"
+        )
+    lines.append("RMS/max: T_L error [N m]; steady%: bias in settled windows; settle: worst "
+                 "settling after a load step [s]; wall: run time [s]")
+    return "\n".join(lines)
+
+
+def _num(value: float | None, width: int, decimals: int) -> str:
+    return f"{'-':>{width}s}" if value is None else f"{value:{width}.{decimals}f}"
