@@ -201,3 +201,18 @@ def derive_formats(
         cell=QFormat("cell", "LUT cell position (index . fraction)", "cells", 32, 16),
         table=QFormat("table", "LUT turbine torque values", "N m", 16, 15 - table_int),
     )
+
+
+def format_table(formats: FixedFormats) -> str:
+    """The formats as a Markdown table: word, Q notation, fraction bits, range, resolution."""
+    lines = [
+        "| quantity | unit | word | Q | fraction bits | range | resolution |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for f in formats.all():
+        low, high = f.range
+        lines.append(
+            f"| {f.quantity} | {f.unit} | int{f.word_bits} | {f.q_name} | {f.frac_bits} | "
+            f"{low:.6g} .. {high:.6g} | {f.resolution:.3g} |"
+        )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,143 @@
+"""The fixed-point estimator against the float one, and FixedPointTick as a drop-in tick."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+from firmware_support import converter_lut, drive_frames
+
+from dls_can.arithmetic import make_tick
+from dls_can.estimator import Estimator
+from dls_can.parameters import load_parameters
+from dls_can.signal_map import SignalMap
+from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.tick import EstimatorTick
+from firmware_model.fixed_design import build_design, hold_ticks
+from firmware_model.fixed_estimator import FixedEstimator, FixedInput
+from firmware_model.fixed_lut import FixedLut, TableTorqueModel
+from firmware_model.fixed_tick import FixedPointTick
+
+PARAMS = load_parameters()
+LUT = converter_lut()
+
+
+def _both() -> tuple[FixedPointTick, EstimatorTick]:
+    sm = SignalMap.default()
+    return (FixedPointTick(sm, PARAMS, LUT, record=True),
+            EstimatorTick(sm, Estimator(PARAMS, TableTorqueModel(LUT))))
+
+
+@pytest.fixture(scope="module")
+def drive() -> dict[str, np.ndarray]:
+    fixed, float_ = _both()
+    rows: dict[str, list[float]] = {k: [] for k in ("tl_fx", "tl_fl", "ts_fx", "ts_fl", "tt_fx",
+                                                    "tt_fl", "st_fx", "st_fl", "f_fx", "f_fl")}
+    message = SignalMap.default().database.get_message_by_name("DLS_Estimate")
+    for now, frames in drive_frames():
+        a = fixed(frames, now).estimate
+        result = float_(frames, now)
+        b = result.estimate
+        # what a receiver sees of the float estimate: its frame (0.1 N m, saturated)
+        b.load_torque = message.decode(result.payload)["DLS_LoadTorque"]
+        b.shaft_torque = message.decode(result.payload)["DLS_ShaftTorque"]
+        for key, x, y in (("tl", a.load_torque, b.load_torque),
+                          ("ts", a.shaft_torque, b.shaft_torque),
+                          ("tt", a.turbine_torque, b.turbine_torque),
+                          ("st", int(a.status), int(b.status)),
+                          ("f", int(a.faults), int(b.faults))):
+            rows[f"{key}_fx"].append(x)
+            rows[f"{key}_fl"].append(y)
+    out = {k: np.asarray(v) for k, v in rows.items()}
+    out["saturations"] = np.asarray([fixed.model.sat.count])
+    return out
+
+
+def test_load_torque_matches_the_float_estimator_within_one_newton_metre(drive) -> None:
+    diff = np.abs(drive["tl_fx"] - drive["tl_fl"])
+    assert diff.max() <= 1.0, f"max |T_L fixed - float| = {diff.max():.3f} N m"
+    assert np.abs(drive["ts_fx"] - drive["ts_fl"]).max() <= 2.0
+    # T_t goes out at 1 N m resolution: the fixed raw is the float one rounded, +-1 LSB
+    assert np.abs(drive["tt_fx"] - drive["tt_fl"]).max() <= 1.0
+    assert drive["saturations"][0] == 0
+
+
+def test_every_status_path_is_taken_and_agrees_with_the_float_rules(drive) -> None:
+    st_fx, st_fl = drive["st_fx"].astype(int), drive["st_fl"].astype(int)
+    assert set(st_fx) == {s.value for s in EstimatorStatus}
+    assert (st_fx != st_fl).sum() == 0
+    seen = 0
+    for f in drive["f_fx"].astype(int):
+        seen |= f
+    for bit in (FaultReason.INPUT_TIMEOUT, FaultReason.E2E_ERROR, FaultReason.SIGNAL_INVALID,
+                FaultReason.SHIFT_IN_PROGRESS, FaultReason.MODEL_CLAMPED,
+                FaultReason.GEAR_UNSUPPORTED):
+        assert seen & bit, f"{bit!r} never raised by the drive"
+    mismatched = Counter(zip(drive["f_fx"].astype(int), drive["f_fl"].astype(int), strict=True))
+    assert all(a == b for a, b in mismatched), mismatched
+
+
+def test_hold_ticks_follow_the_float_sum() -> None:
+    assert hold_ticks(0.01, 1.0) == 100  # 100 * 0.01 summed in float is 1.0000000000000007
+    assert hold_ticks(0.25, 1.0) == 5
+
+
+def test_the_frame_decodes_to_the_estimate_and_step_sample_equals_step() -> None:
+    sm = SignalMap.default()
+    a = FixedPointTick(sm, PARAMS, LUT)
+    b = FixedPointTick(sm, PARAMS, LUT)
+    message = sm.database.get_message_by_name("DLS_Estimate")
+    for now, frames in drive_frames(6.0):
+        ra = a(frames, now)
+        for msg in frames:
+            b.receive(msg)
+        rb = b.step_sample(b.decoder.sample(now))
+        assert ra.payload == rb.payload
+        decoded = message.decode(ra.payload)
+        assert decoded["DLS_LoadTorque"] == pytest.approx(ra.estimate.load_torque, abs=1e-9)
+        assert decoded["DLS_Status"] == ra.estimate.status.name
+    assert a.ticks == 600
+
+
+def test_fixed_arithmetic_is_found_through_the_entry_point() -> None:
+    tick = make_tick("fixed", SignalMap.default(), PARAMS, TableTorqueModel(LUT))
+    assert isinstance(tick, FixedPointTick)
+
+
+def test_a_non_table_model_is_tabulated() -> None:
+    from dls_can.torque_models import make_torque_model
+
+    static = make_torque_model("static", params=PARAMS)
+    tick = FixedPointTick(SignalMap.default(), PARAMS, static)
+    we, wt, temp = 250.0, 150.0, 70.0
+    fmt = tick.design.formats
+    q, clamped = tick.design.lut.lookup(fmt.speed.quantise(we), fmt.speed.quantise(wt),
+                                        fmt.temperature.quantise(temp))
+    expected, _ = static.turbine_torque(we, wt, temp)
+    assert not clamped
+    assert fmt.torque.to_float(q) == pytest.approx(expected, rel=0.02)
+
+
+def test_integer_table_lookup_is_the_float_lookup_within_quantisation() -> None:
+    fmt = build_design(SignalMap.default(), PARAMS, LUT).formats
+    fixed = FixedLut(LUT, fmt)
+    rng = np.random.default_rng(4)
+    for we, r, temp in zip(rng.uniform(20, 700, 300), rng.uniform(-0.1, 1.1, 300),
+                           rng.uniform(0, 140, 300), strict=True):
+        q, clamped = fixed.lookup(fmt.speed.quantise(we), fmt.speed.quantise(r * we),
+                                  fmt.temperature.quantise(temp))
+        ref, ref_clamped = LUT.lookup(we, r * we, temp)
+        assert clamped == ref_clamped
+        assert abs(fmt.torque.to_float(q) - ref) <= fmt.table.resolution
+
+
+def test_garbage_raw_inputs_never_raise_and_saturate_with_a_count() -> None:
+    est = FixedEstimator(build_design(SignalMap.default(), PARAMS, LUT))
+    extreme = (-(1 << 31), (1 << 31) - 1, 0, 8190, 16383)
+    for k in range(200):
+        v = extreme[k % 5]
+        out = est.step(FixedInput(v, extreme[(k + 1) % 5], extreme[(k + 2) % 5], v, v, v,
+                                  k % 9 - 1, k % 3 - 1, k % 2, k))
+        assert 0 <= out.status <= 3 and 0 <= out.faults <= 255
+        assert -32767 <= out.load_torque <= 32767
