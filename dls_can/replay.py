@@ -246,7 +246,7 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
         recorded_payloads = [bytes(payloads[i, : dlcs[i]]) for i in recorded.tolist()]
         result_.matching_frames = sum(a == b for a, b in zip(out_payloads, recorded_payloads,
                                                              strict=True))
-    _bench_accuracy(result_, t, ids, payloads, errors)
+    _bench_accuracy(result_, signal_map, t, ids, payloads, errors)
     return result_
 
 
@@ -257,9 +257,28 @@ def _message(t: float, frame_id: int, data: bytes) -> Any:
                        data=data)
 
 
-def _bench_accuracy(result: ReplayResult, t: np.ndarray, ids: np.ndarray, payloads: np.ndarray,
-                    errors: np.ndarray) -> None:
-    """Accuracy against the bench's truth frames, when the log has them (else nothing)."""
+def _sent_load_torque(result: ReplayResult, signal_map: SignalMap) -> np.ndarray:
+    """T_L [N m] as the estimate frames carry it (quantised; NaN where "not available")."""
+    binding = signal_map.outputs["load_torque"]
+    layout = binding.layout
+    frames = np.frombuffer(b"".join(p.ljust(8, b"\0")[:8] for p in result.payloads),
+                           dtype=np.uint8).reshape(-1, 8)
+    raw = _vector_extract(layout, frames)
+    conversion = binding.conversion
+    values = (raw * layout.scale + layout.offset) * conversion.scale + conversion.offset
+    if layout.not_available:
+        values[np.isin(raw, np.array(sorted(layout.not_available)))] = np.nan
+    return values
+
+
+def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+                    payloads: np.ndarray, errors: np.ndarray) -> None:
+    """Accuracy against the bench's truth frames, when the log has them (else nothing).
+
+    As in ``dls-can bench``: the estimate as its frame carries it against the true load, here
+    the latest ``BENCH_TruthTorques`` frame at or before each tick (the bench reads the plant's
+    truth at the tick itself, so figures differ by the truth frame's 0.1 N m resolution and age).
+    """
     bench = load_shipped_dbc("bench.dbc")
     message = bench.get_message_by_name("BENCH_TruthTorques")
     truth_rows = np.flatnonzero((ids == message.frame_id) & ~errors)
@@ -279,8 +298,9 @@ def _bench_accuracy(result: ReplayResult, t: np.ndarray, ids: np.ndarray, payloa
                                 "installed: no accuracy metrics")
         return
     cols = result.columns
-    metrics = accuracy_metrics(tick_t[usable], tl_true_frames[latest[usable]],
-                               cols["load_torque"][usable], cols["shift_active"][usable])
+    sent = _sent_load_torque(result, signal_map)
+    metrics = accuracy_metrics(tick_t[usable], tl_true_frames[latest[usable]], sent[usable],
+                               cols["shift_active"][usable])
     result.accuracy = asdict(metrics)
 
 

@@ -3,6 +3,7 @@ equal to driving the tick by hand; damaged logs reported by file and position; -
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -172,3 +173,23 @@ def test_parquet_without_pyarrow_is_a_clear_error(daemon_log, tmp_path: Path, ca
 def test_unknown_arithmetic_is_a_clear_error(capsys) -> None:
     assert main(["replay", str(DATA / "powertrain_1s.blf"), "--arith", "decimal"]) == 1
     assert "Expected --arith one of" in capsys.readouterr().err
+
+
+def test_bench_recording_replays_to_its_frames_and_its_metrics(tmp_path: Path) -> None:
+    bench_runner = pytest.importorskip("virtual_bench.bench_runner")
+    from virtual_bench.scenario import Scenario
+
+    scenario = dataclasses.replace(Scenario.load("grade-step"), duration=20.0)
+    path = tmp_path / "bench.blf"
+    bench = bench_runner.run_in_process(scenario, record=[path])
+    result = replay_file(path)
+    assert result.tick_source == "log"
+    assert result.recorded_frames == bench.ticks
+    assert result.matching_frames == bench.ticks  # the bench's estimator frames, bit for bit
+    assert result.accuracy is not None
+    # Same metric function; the truth comes from the 0.1 N m truth frames instead of the plant.
+    assert result.accuracy["tl_rms_error_nm"] == pytest.approx(bench.accuracy.tl_rms_error_nm,
+                                                               rel=0.05)
+    assert result.accuracy["tl_steady_error_pct"] == pytest.approx(
+        bench.accuracy.tl_steady_error_pct, abs=0.5)
+    assert len(result.accuracy["steps"]) == len(bench.accuracy.steps)
