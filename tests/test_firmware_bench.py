@@ -1,0 +1,84 @@
+"""The fixed-point model on the virtual bench: against the float estimator, and the C on its runs.
+
+Each scenario runs in simulated time with the float tick and the fixed tick fed the same frames
+(the same torque table in both); the estimate frames' T_L must agree within 1 N m, and the C
+harness must reproduce the fixed model's outputs on the run's vectors byte for byte. The short
+upshift scenario runs by default, every built-in scenario with ``-m slow``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from firmware_support import build_harness, converter_lut, gcc, run_harness
+
+from dls_can.estimator import Estimator
+from dls_can.parameters import load_parameters
+from dls_can.signal_map import SignalMap
+from dls_can.tick import EstimatorTick, TickResult
+from firmware_model.c_codegen import write_c
+from firmware_model.fixed_lut import TableTorqueModel
+from firmware_model.fixed_tick import FixedPointTick
+from virtual_bench.bench_runner import run_in_process
+from virtual_bench.scenario import Scenario, builtin_names
+
+PARAMS = load_parameters()
+LUT = converter_lut()
+
+
+class SideBySide:
+    """The float and the fixed tick on the same frames (the bench sees the float one)."""
+
+    def __init__(self) -> None:
+        sm = SignalMap.default()
+        self.fixed = FixedPointTick(sm, PARAMS, LUT, record=True)
+        self.float = EstimatorTick(sm, Estimator(PARAMS, TableTorqueModel(LUT)))
+        self.decoder = self.float.decoder
+        self.message = sm.database.get_message_by_name("DLS_Estimate")
+        self.ticks = 0
+        self.diff: list[float] = []
+        self.status_same = 0
+
+    def __call__(self, frames: list, now: float) -> TickResult:
+        a = self.fixed(frames, now)
+        b = self.float(frames, now)
+        self.ticks += 1
+        seen = self.message.decode(b.payload, decode_choices=False)
+        self.diff.append(abs(a.estimate.load_torque - seen["DLS_LoadTorque"]))
+        self.status_same += a.estimate.status == b.estimate.status
+        return b
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory: pytest.TempPathFactory) -> Path | None:
+    if gcc() is None:
+        return None
+    out = tmp_path_factory.mktemp("c")
+    write_c(FixedPointTick(SignalMap.default(), PARAMS, LUT).design, out)
+    return build_harness(out)
+
+
+def _check(name: str, harness: Path | None, tmp_path: Path) -> None:
+    both = SideBySide()
+    run_in_process(Scenario.load(name), tick=both)
+    diff = np.asarray(both.diff)
+    assert diff.max() <= 1.0, f"{name}: max |T_L fixed - float| = {diff.max():.3f} N m"
+    assert both.status_same >= 0.97 * both.ticks
+    assert both.fixed.model.sat.count == 0
+    if harness is None:
+        pytest.skip("gcc is not installed: fixed vs float checked, C not")
+    inputs, outputs = both.fixed.dump_vectors(tmp_path / name)
+    assert run_harness(harness, inputs, tmp_path / "c.csv") == outputs.read_text("ascii")
+
+
+def test_upshift_fixed_matches_float_and_c_matches_python(harness: Path | None,
+                                                          tmp_path: Path) -> None:
+    _check("upshift-1-2", harness, tmp_path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in builtin_names() if n != "upshift-1-2"])
+def test_every_bench_scenario(name: str, harness: Path | None, tmp_path: Path) -> None:
+    _check(name, harness, tmp_path)
