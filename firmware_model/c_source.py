@@ -275,14 +275,22 @@ static int32_t lut_lookup(int32_t we, int32_t wt, int32_t temp, int32_t *clamped
     int64_t r;
     int64_t ie, ir, it, fe, fr, ft, b;
     int64_t c00, c01, c10, c11, c;
+    *clamped = 0;
     if (we > 0) {
-        r = ((int64_t)wt * ((int64_t)1 << RATIO_FRAC)) / we;
+        int64_t num = (int64_t)wt * ((int64_t)1 << RATIO_FRAC);
+        if (num < AX_LOW[1] * we) {
+            r = AX_LOW[1];
+            *clamped = 1;
+        } else if (num > AX_HIGH[1] * we) {
+            r = AX_HIGH[1];
+            *clamped = 1;
+        } else {
+            r = num / we;
+        }
     } else {
         r = wt > 0 ? AX_HIGH[1] : AX_LOW[1];
     }
-    *clamped = 0;
     e = clamp_axis(0, e, clamped);
-    r = clamp_axis(1, r, clamped);
     t = clamp_axis(2, t, clamped);
     fe = axis_position(0, e, &ie);
     fr = axis_position(1, r, &ir);

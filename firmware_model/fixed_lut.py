@@ -1,7 +1,8 @@
 """The turbine-torque table in integers: int16 values, trilinear interpolation in int64.
 
 Mirrors :meth:`dls_can.lut.TorqueLut.lookup` step for step: the speed ratio from the prefiltered
-speeds (one int64 division, truncating toward zero), clamping of engine speed, ratio and ATF
+speeds (limits checked exactly by cross-multiplying, then one int64 division truncating toward
+zero), clamping of engine speed, ratio and ATF
 temperature to the grid with the ``clamped`` flag, the cell found by one multiply and shift on
 the uniform grid (``pos = (x - start) * (1/step)`` in the cell format: index above bit 16,
 fraction below), then three linear blends ``c = a + (b - a) * f`` with the fraction in Q16.
@@ -81,25 +82,32 @@ class FixedLut:
                 f"fine as the torque format ({formats.torque.q_name}), but it is coarser"
             )
 
-    def ratio_of(self, engine_speed: int, turbine_speed: int) -> int:
-        """r = w_t / w_e in the ratio format (int64), edges for a stopped or reversed engine."""
-        if engine_speed > 0:
-            return div_trunc(turbine_speed * (1 << self.formats.ratio.frac_bits), engine_speed)
-        return self.ratio.high if turbine_speed > 0 else self.ratio.low
+    def ratio_of(self, engine_speed: int, turbine_speed: int) -> tuple[int, bool]:
+        """(r = w_t / w_e in the ratio format, clamped) with r limited to the ratio axis.
+
+        The clamp decision compares the exact quotient with the axis limits by cross-multiplying
+        (``w_t 2^f < low w_e``), so a tiny negative turbine speed is clamped as in the float
+        lookup, where a truncating division would give 0. A stopped or reversed engine maps to
+        an edge without the flag, as in the float lookup.
+        """
+        ax = self.ratio
+        if engine_speed <= 0:
+            return (ax.high if turbine_speed > 0 else ax.low), False
+        num = turbine_speed * (1 << self.formats.ratio.frac_bits)
+        if num < ax.low * engine_speed:
+            return ax.low, True
+        if num > ax.high * engine_speed:
+            return ax.high, True
+        return div_trunc(num, engine_speed), False
 
     def lookup(self, engine_speed: int, turbine_speed: int, temperature: int) -> tuple[int, bool]:
         """(T_t in the torque format, clamped) for speeds and temperature in their formats."""
-        ratio = self.ratio_of(engine_speed, turbine_speed)
+        ratio, clamped = self.ratio_of(engine_speed, turbine_speed)
         ax_e, ax_r, ax_t = self.engine, self.ratio, self.temperature
-        clamped = False
         if engine_speed < ax_e.low:
             engine_speed, clamped = ax_e.low, True
         elif engine_speed > ax_e.high:
             engine_speed, clamped = ax_e.high, True
-        if ratio < ax_r.low:
-            ratio, clamped = ax_r.low, True
-        elif ratio > ax_r.high:
-            ratio, clamped = ax_r.high, True
         if temperature < ax_t.low:
             temperature, clamped = ax_t.low, True
         elif temperature > ax_t.high:
