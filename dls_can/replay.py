@@ -8,8 +8,9 @@ estimate frames bit for bit:
   records the estimator's), the ticks run at their timestamps, and the fault bits only a driver
   knows (``DEADLINE_MISSED``, ``BUS_OFF``) are taken from each recorded frame. Otherwise the ticks
   run on a grid of ``observer.dt`` from the first frame (``tick_source="grid"``).
-* **Frames per tick.** A frame belongs to the first tick at or after its timestamp, which is the
-  window the daemon drains into (it places every frame in ``(previous tick, this tick]``).
+* **Frames per tick.** A frame belongs to the first tick at or after its timestamp (within
+  1 us: the bench stamps frames sent at a tick with the tick's time), which is the window the
+  daemon drains into (it places every frame in ``(previous tick + 10 us, this tick]``).
   Frames of input messages go through the tick's decoder one by one, as on the bus; frames the
   decoder would only count (unknown IDs, error and remote frames) are counted in one pass, and the
   estimate frames themselves are not fed (the daemon does not receive its own frames).
@@ -37,18 +38,26 @@ from typing import Any
 import numpy as np
 
 from dls_can.arithmetic import Tick, TickSpec
+from dls_can.batch_decoder import REASONS, BatchDecoder
+from dls_can.batch_sampler import BatchSampler
 from dls_can.blf_columns import read_columns
 from dls_can.dbc_files import load_shipped_dbc
 from dls_can.log_reader import LogColumns
 from dls_can.signal_layout import SignalLayout, layout_of
 from dls_can.signal_map import SignalMap
 from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.tick import EstimatorTick, TickResult
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
 DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
 
 #: Where the bench's accuracy-metric function lives (imported only when a log has truth frames).
 BENCH_METRICS_MODULE = "virtual_bench.metrics"
+
+#: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends
+#: at a tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon
+#: keeps every frame at least ``dls_can.daemon.WINDOW_MARGIN`` (10 us) after the previous tick.
+SAME_INSTANT_S = 1e-6
 
 #: Gaps without frames longer than this [s] are reported.
 GAP_REPORT_S = 1.0
@@ -193,49 +202,22 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     else:
         tick_times = _grid(t[~is_estimate], period, max_gap_s)
         driver = [0] * tick_times.size
-    frame_tick = np.searchsorted(tick_times, t, side="left")
+    frame_tick = np.searchsorted(tick_times, t - SAME_INSTANT_S, side="left")
     fed = frame_tick < tick_times.size  # frames after the last tick were never ticked
-    feed = np.isin(ids, np.array(sorted(signal_map.input_frame_ids), dtype=np.int64))
-    feed &= ~errors & ~remotes & fed
-    counted: Counter[str] = Counter()
-    others = fed & ~feed & ~is_estimate
-    counted["error_frame"] = int(np.count_nonzero(others & errors))
-    counted["remote_frame"] = int(np.count_nonzero(others & remotes & ~errors))
-    counted["unknown_id"] = int(np.count_nonzero(others & ~errors & ~remotes))
-
-    rows = np.flatnonzero(feed)
-    blob = np.ascontiguousarray(payloads[rows]).tobytes()
-    lengths = dlcs[rows].tolist()
-    frame_t = t[rows].tolist()
-    frame_id = ids[rows].tolist()
-    bounds = np.searchsorted(frame_tick[rows], np.arange(tick_times.size + 1), side="left").tolist()
-    decoder = getattr(tick, "decoder", None)
-    feed_one = decoder.feed if decoder is not None else None
-    receive = tick.receive
-    out_rows: list[tuple[float, ...]] = []
-    out_payloads: list[bytes] = []
-    step = tick.step
-    for k, now in enumerate(tick_times.tolist()):
-        for j in range(bounds[k], bounds[k + 1]):
-            data = blob[8 * j: 8 * j + lengths[j]]
-            if feed_one is not None:
-                feed_one(frame_t[j], frame_id[j], data)
-            else:
-                receive(_message(frame_t[j], frame_id[j], data))
-        result = step(now, faults=FaultReason(driver[k]))
-        e = result.estimate
-        s = result.sample
-        out_rows.append((e.t, e.load_torque, e.shaft_torque, e.turbine_torque, e.load_torque_std,
-                         e.output_speed, e.wheel_speed, s.gear, s.shift_active, int(e.status),
-                         int(e.faults)))
-        out_payloads.append(result.payload)
+    fed_mask = fed & ~is_estimate
+    if isinstance(tick, EstimatorTick):
+        out_rows, out_payloads, rejected = _run_batch(
+            tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
+            tick_times, driver)
+    else:
+        out_rows, out_payloads, rejected = _run_per_frame(
+            tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
+            tick_times, driver)
     table = np.array(out_rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
     cols = {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}
     for name in ("gear", "status", "faults"):
         cols[name] = cols[name].astype(np.int64)
     cols["shift_active"] = cols["shift_active"].astype(bool)
-    rejected = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
-    rejected.update(counted)
     result_ = ReplayResult(
         path=str(columns.path), tick_source="log" if use_log else "grid", columns=cols,
         payloads=out_payloads, frames=len(columns),
@@ -250,11 +232,69 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     return result_
 
 
-def _message(t: float, frame_id: int, data: bytes) -> Any:
+_Rows = tuple[list[tuple[float, ...]], list[bytes], Counter[str]]
+
+
+def _row(result: TickResult) -> tuple[float, ...]:
+    e, s = result.estimate, result.sample
+    return (e.t, e.load_torque, e.shaft_torque, e.turbine_torque, e.load_torque_std,
+            e.output_speed, e.wheel_speed, s.gear, s.shift_active, int(e.status), int(e.faults))
+
+
+def _run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+               payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray, remotes: np.ndarray,
+               frame_tick: np.ndarray, fed: np.ndarray, tick_times: np.ndarray,
+               driver: list[int]) -> _Rows:
+    """Fast path: batch decode, batch samples, then the tick's estimate-and-encode per tick."""
+    batch = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors,
+                                            remote_frames=remotes)
+    ticks = int(tick_times.size)
+    never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
+    samples = BatchSampler(signal_map).samples(batch, never, tick_times)
+    codes = np.bincount(batch.reason[fed].astype(np.int64), minlength=len(REASONS))
+    rejected = Counter({REASONS[c]: int(n) for c, n in enumerate(codes.tolist()) if c and n})
+    step = tick.step_sample
+    rows: list[tuple[float, ...]] = []
+    frames: list[bytes] = []
+    none = FaultReason.NONE
+    for sample, faults in zip(samples, driver, strict=True):
+        result = step(sample, faults=FaultReason(faults) if faults else none)
+        rows.append(_row(result))
+        frames.append(result.payload)
+    return rows, frames, rejected
+
+
+def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+                   payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray,
+                   remotes: np.ndarray, frame_tick: np.ndarray, fed: np.ndarray,
+                   tick_times: np.ndarray, driver: list[int]) -> _Rows:
+    """Any tick implementation: every frame through ``tick.receive`` as the daemon does."""
     import can
 
-    return can.Message(timestamp=t, arbitration_id=frame_id, is_extended_id=frame_id > 0x7FF,
-                       data=data)
+    rows_fed = np.flatnonzero(fed)
+    blob = np.ascontiguousarray(payloads[rows_fed]).tobytes()
+    lengths = dlcs[rows_fed].tolist()
+    frame_t = t[rows_fed].tolist()
+    frame_id = ids[rows_fed].tolist()
+    flags = list(zip(errors[rows_fed].tolist(), remotes[rows_fed].tolist(), strict=True))
+    bounds = np.searchsorted(frame_tick[rows_fed], np.arange(tick_times.size + 1),
+                             side="left").tolist()
+    receive = tick.receive
+    rows: list[tuple[float, ...]] = []
+    frames: list[bytes] = []
+    for k, now in enumerate(tick_times.tolist()):
+        for j in range(bounds[k], bounds[k + 1]):
+            error, remote = flags[j]
+            receive(can.Message(timestamp=frame_t[j], arbitration_id=frame_id[j],
+                                is_extended_id=frame_id[j] > 0x7FF, is_error_frame=error,
+                                is_remote_frame=remote, dlc=lengths[j],
+                                data=None if remote else blob[8 * j: 8 * j + lengths[j]]))
+        result = tick.step(now, faults=FaultReason(driver[k]))
+        rows.append(_row(result))
+        frames.append(result.payload)
+    decoder = getattr(tick, "decoder", None)
+    rejected: Counter[str] = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
+    return rows, frames, rejected
 
 
 def _sent_load_torque(result: ReplayResult, signal_map: SignalMap) -> np.ndarray:

@@ -19,7 +19,7 @@ from dls_can.blf_columns import read_columns
 from dls_can.cli import main
 from dls_can.frame_log import FrameRecorder
 from dls_can.log_reader import read_log_columns
-from dls_can.replay import replay_file, replay_files
+from dls_can.replay import replay_columns, replay_file, replay_files
 from dls_can.status import EstimatorStatus
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -193,3 +193,38 @@ def test_bench_recording_replays_to_its_frames_and_its_metrics(tmp_path: Path) -
     assert result.accuracy["tl_steady_error_pct"] == pytest.approx(
         bench.accuracy.tl_steady_error_pct, abs=0.5)
     assert len(result.accuracy["steps"]) == len(bench.accuracy.steps)
+
+
+class _OpaqueTick:
+    """Wraps an EstimatorTick so replay takes its per-frame path (as for a plugin tick)."""
+
+    def __init__(self) -> None:
+        self.inner = TickSpec().build()
+        self.decoder = self.inner.decoder
+
+    @property
+    def ticks(self) -> int:
+        return self.inner.ticks
+
+    def receive(self, msg: can.Message) -> bool:
+        return self.inner.receive(msg)
+
+    def step(self, now: float, *, faults=None):
+        return self.inner.step(now, faults=faults)
+
+
+def test_batch_path_equals_feeding_every_frame(daemon_log) -> None:
+    """Batch decode + batch samples give the per-frame decoder's Samples, tick for tick."""
+    path = daemon_log[0]
+    spec = TickSpec()
+    signal_map = spec.signal_map()
+    columns = read_columns(path)
+    fast = replay_columns(columns, spec.build(signal_map), signal_map, period=0.01)
+    slow = replay_columns(columns, _OpaqueTick(), signal_map, period=0.01)
+    assert fast.payloads == slow.payloads
+    for name in fast.columns:
+        assert np.array_equal(fast.columns[name], slow.columns[name], equal_nan=True), name
+    unknown = slow.rejected.pop("unknown_id", 0)
+    assert fast.rejected.pop("unknown_id", 0) == unknown
+    assert fast.rejected == slow.rejected
+    assert sum(fast.rejected.values()) > 0  # garbage, bad CRCs: something was rejected
