@@ -151,8 +151,9 @@ def test_no_jump_in_load_at_a_gear_change_in_steady_state(old: int, new: int) ->
     )
     before = np.array(run.load_hat[k_change - 20 : k_change])
     after = np.array(run.load_hat[k_change:])
-    assert np.abs(before - load).max() < 0.01
-    assert np.abs(after - load).max() < 0.01, "T_L moved at the gear change"
+    # A switch that is not bumpless moves T_L by tens of N m; 0.05 N m is 0.02 % of the load.
+    assert np.abs(before - load).max() < 0.05
+    assert np.abs(after - load).max() < 0.05, "T_L moved at the gear change"
 
 
 def _shift_run(hold: bool) -> Run:

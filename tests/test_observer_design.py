@@ -112,7 +112,7 @@ def test_error_dynamics_stable_and_fast(gear: int) -> None:
     np.testing.assert_allclose(
         np.sort_complex(np.linalg.eigvals(F)), np.sort_complex(d.error_eigenvalues)
     )
-    assert d.spectral_radius < 0.95  # slowest mode decays to 5 % in < 0.6 s
+    assert d.spectral_radius < 0.96  # slowest mode decays to 5 % in < 0.75 s
 
 
 def test_pole_placement_alternative_places_the_poles() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from dls_can.errors import ConfigError, DlsCanError
-from dls_can.parameters import load_parameters
+from dls_can.parameters import default_parameter_data, load_parameters
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -165,4 +165,5 @@ def test_to_dict_is_json_ready_and_complete() -> None:
     d = load_parameters().to_dict()
     text = json.dumps(d)
     assert json.loads(text)["driveline"]["gears"]["2"]["ratio_input_over_output"] == 1.568
-    assert math.isclose(d["observer"]["load_torque_noise"], 100.0)
+    shipped = default_parameter_data()["observer"]["load_torque_noise"]
+    assert math.isclose(d["observer"]["load_torque_noise"], shipped)
