@@ -48,9 +48,16 @@ def arithmetic_names() -> list[str]:
 
 
 def make_tick(arith: str, signal_map: SignalMap, params: EstimatorParameters,
-              torque_model: TorqueModel) -> Tick:
-    """The tick implementation called ``arith`` for this signal map, parameters and model."""
+              torque_model: TorqueModel, **options: Any) -> Tick:
+    """The tick implementation called ``arith`` for this signal map, parameters and model.
+
+    ``options`` go to a plugin's factory as keywords (e.g. ``record=True`` for the fixed-point
+    tick's test vectors); the float tick takes none.
+    """
     if arith == "float":
+        if options:
+            raise ConfigError(f"--arith float: expected no tick options, but got {sorted(options)}"
+                              " (test vectors come from --arith fixed)")
         return EstimatorTick(signal_map, Estimator(params, torque_model))
     found = [ep for ep in entry_points(group=ARITHMETIC_GROUP) if ep.name == arith]
     if not found:
@@ -64,7 +71,7 @@ def make_tick(arith: str, signal_map: SignalMap, params: EstimatorParameters,
     except ImportError as exc:
         raise ConfigError(f'--arith {arith}: entry point "{found[0].value}" cannot be imported: '
                           f"{exc}") from exc
-    tick: Tick = factory(signal_map, params, torque_model)
+    tick: Tick = factory(signal_map, params, torque_model, **options)
     return tick
 
 
@@ -81,6 +88,7 @@ class TickSpec:
     torque_model: str = "static"
     model_dir: str | None = None
     arith: str = "float"
+    record_vectors: bool = False  # plugin ticks that can: keep per-tick vectors (dump_vectors)
 
     def signal_map(self) -> SignalMap:
         """The signal map this spec names."""
@@ -96,4 +104,5 @@ class TickSpec:
         model = make_torque_model(self.torque_model,
                                   model_dir=Path(self.model_dir) if self.model_dir else None,
                                   params=params)
-        return make_tick(self.arith, signal_map or self.signal_map(), params, model)
+        options = {"record": True} if self.record_vectors else {}
+        return make_tick(self.arith, signal_map or self.signal_map(), params, model, **options)

@@ -42,6 +42,7 @@ from dls_can.batch_decoder import REASONS, BatchDecoder
 from dls_can.batch_sampler import BatchSampler
 from dls_can.blf_columns import read_columns
 from dls_can.dbc_files import load_shipped_dbc
+from dls_can.errors import ConfigError
 from dls_can.log_reader import LogColumns
 from dls_can.signal_layout import SignalLayout, layout_of
 from dls_can.signal_map import SignalMap
@@ -345,26 +346,39 @@ def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, 
 
 
 def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",
-                max_gap_s: float = 10.0) -> ReplayResult:
-    """Read and replay one log with a fresh tick built from ``spec``."""
+                max_gap_s: float = 10.0, vectors_dir: Path | None = None) -> ReplayResult:
+    """Read and replay one log with a fresh tick built from ``spec``.
+
+    ``vectors_dir``: write the tick's test vectors there (``spec.record_vectors`` and a tick
+    with ``dump_vectors``, i.e. ``--arith fixed``), in a folder named after the log.
+    """
     spec = spec or TickSpec()
     signal_map = spec.signal_map()
     tick = spec.build(signal_map)
     columns = read_columns(path)
-    return replay_columns(columns, tick, signal_map, period=spec.parameters().observer.dt,
-                          tick_source=tick_source, max_gap_s=max_gap_s)
+    result = replay_columns(columns, tick, signal_map, period=spec.parameters().observer.dt,
+                            tick_source=tick_source, max_gap_s=max_gap_s)
+    if vectors_dir is not None:
+        dump = getattr(tick, "dump_vectors", None)
+        if dump is None:
+            raise ConfigError(f"--dump-vectors: the {spec.arith!r} tick writes no test vectors "
+                              "(use --arith fixed)")
+        dump(Path(vectors_dir) / Path(path).stem)
+    return result
 
 
-def _replay_job(job: tuple[str, TickSpec, str, float]) -> ReplayResult:
-    path, spec, tick_source, max_gap_s = job
-    return replay_file(path, spec, tick_source=tick_source, max_gap_s=max_gap_s)
+def _replay_job(job: tuple[str, TickSpec, str, float, Path | None]) -> ReplayResult:
+    path, spec, tick_source, max_gap_s, vectors_dir = job
+    return replay_file(path, spec, tick_source=tick_source, max_gap_s=max_gap_s,
+                       vectors_dir=vectors_dir)
 
 
 def replay_files(paths: list[str], spec: TickSpec | None = None, *, jobs: int = 1,
-                 tick_source: str = "auto", max_gap_s: float = 10.0) -> list[ReplayResult]:
+                 tick_source: str = "auto", max_gap_s: float = 10.0,
+                 vectors_dir: Path | None = None) -> list[ReplayResult]:
     """Replay each log independently (each from the estimator's start state), in input order."""
     spec = spec or TickSpec()
-    work = [(str(p), spec, tick_source, max_gap_s) for p in paths]
+    work = [(str(p), spec, tick_source, max_gap_s, vectors_dir) for p in paths]
     if jobs <= 1 or len(work) <= 1:
         return [_replay_job(w) for w in work]
     context = multiprocessing.get_context("spawn")  # no forked copies of onnxruntime threads

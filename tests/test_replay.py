@@ -228,3 +228,19 @@ def test_batch_path_equals_feeding_every_frame(daemon_log) -> None:
     assert fast.rejected.pop("unknown_id", 0) == unknown
     assert fast.rejected == slow.rejected
     assert sum(fast.rejected.values()) > 0  # garbage, bad CRCs: something was rejected
+
+
+def test_fixed_arithmetic_replays_and_dumps_vectors(tmp_path: Path) -> None:
+    from importlib.metadata import entry_points
+
+    if not [ep for ep in entry_points(group="dls_can.arithmetic") if ep.name == "fixed"]:
+        pytest.skip("firmware_model's fixed-point tick is not installed")
+    log = DATA / "powertrain_1s.blf"
+    out = tmp_path / "vectors"
+    assert main(["replay", str(log), "--arith", "fixed", "--dump-vectors", str(out),
+                 "--json", str(tmp_path / "s.json")]) == 0
+    report = json.loads((tmp_path / "s.json").read_text())["logs"][0]
+    assert report["ticks"] == 101
+    rows = (out / "powertrain_1s" / "inputs.csv").read_text().splitlines()
+    assert len(rows) == 1 + 101
+    assert main(["replay", str(log), "--dump-vectors", str(out)]) == 1  # float has none

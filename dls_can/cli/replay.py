@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -47,6 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "log if it has estimate frames (auto, default)")
     parser.add_argument("--max-gap", type=float, default=10.0, metavar="S",
                         help="grid ticks pause after S seconds without frames (default 10)")
+    parser.add_argument("--dump-vectors", type=Path, metavar="DIR",
+                        help="with --arith fixed: write each log's per-tick integer test "
+                             "vectors (inputs.csv, outputs.csv) to DIR/LOGNAME/")
     parser.set_defaults(func=run)
 
 
@@ -97,8 +101,9 @@ def run(args: argparse.Namespace) -> int:
     out: Path | None = args.out
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         raise ConfigError(f'Expected --out to end in ".csv" or ".parquet", but got "{out}"')
-    results = replay_files(list(args.logs), tick_spec(args), jobs=args.jobs,
-                           tick_source=args.ticks, max_gap_s=args.max_gap)
+    spec = dataclasses.replace(tick_spec(args), record_vectors=args.dump_vectors is not None)
+    results = replay_files(list(args.logs), spec, jobs=args.jobs, tick_source=args.ticks,
+                           max_gap_s=args.max_gap, vectors_dir=args.dump_vectors)
     if out is not None:
         (write_parquet if out.suffix.lower() == ".parquet" else write_csv)(out, results)
     summaries = [r.summary() for r in results]
