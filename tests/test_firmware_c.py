@@ -122,28 +122,36 @@ def test_c_is_bit_identical_on_random_raw_inputs(harness: Path, tmp_path: Path,
     assert run_harness(harness, path, tmp_path / "c.csv") == _python_outputs(inputs)
 
 
-def test_export_c_command_writes_compilable_code(tmp_path: Path,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.fixture(scope="module")
+def trained_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small trained model directory (network, LUT, manifest) on synthetic dyno data."""
     from synthetic_dyno import synthetic_dyno
 
-    from dls_can.cli import main
     from dls_can.model_builder import build_model
     from dls_can.training import TrainingConfig
 
+    base = tmp_path_factory.mktemp("model")
     data = synthetic_dyno(samples=200, seed=6)
-    csv = write_dyno_csv(tmp_path / "dyno.csv", data.engine_speed, data.turbine_speed,
+    csv = write_dyno_csv(base / "dyno.csv", data.engine_speed, data.turbine_speed,
                          data.atf_temperature, data.turbine_torque)
-    build_model(csv, tmp_path / "model", TrainingConfig(restarts=1, seed=1), lut_shape=(9, 7, 5),
+    build_model(csv, base / "model", TrainingConfig(restarts=1, seed=1), lut_shape=(9, 7, 5),
                 params=PARAMS, progress=None)
+    return base / "model"
+
+
+def test_export_c_command_writes_compilable_code(trained_model: Path, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from dls_can.cli import main
+
     out = tmp_path / "c"
-    assert main(["export-c", "--out", str(out), "--model", str(tmp_path / "model")]) == 0
+    assert main(["export-c", "--out", str(out), "--model", str(trained_model)]) == 0
     printed = capsys.readouterr().out.split()
     assert [Path(p).name for p in printed] == [*C_FILES, "FORMATS.md"]
     assert "Q11.20" in (out / "FORMATS.md").read_text(encoding="utf-8")
     exe = build_harness(out)
     from dls_can.lut_model import LutTorqueModel
 
-    tick = FixedPointTick(SignalMap.default(), PARAMS, LutTorqueModel(tmp_path / "model"),
+    tick = FixedPointTick(SignalMap.default(), PARAMS, LutTorqueModel(trained_model),
                           record=True)
     for now, frames in drive_frames(8.0):
         tick(frames, now)
@@ -157,3 +165,20 @@ def test_export_c_without_a_model_names_what_is_missing(
 
     assert main(["export-c", "--out", str(tmp_path / "c"), "--model", str(tmp_path)]) == 1
     assert str(tmp_path) in capsys.readouterr().err
+
+
+def test_replay_dump_vectors_then_export_c_agree_on_a_recorded_log(
+        trained_model: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from dls_can.cli import main
+
+    log = Path(__file__).parent / "data" / "powertrain_1s.log"
+    vectors = tmp_path / "vectors"
+    assert main(["replay", str(log), "--arith", "fixed", "--torque-model", "lut", "--model",
+                 str(trained_model), "--dump-vectors", str(vectors)]) == 0
+    assert main(["export-c", "--out", str(tmp_path / "c"), "--model", str(trained_model)]) == 0
+    capsys.readouterr()
+    exe = build_harness(tmp_path / "c")
+    inputs = vectors / "powertrain_1s" / "inputs.csv"
+    expected = (vectors / "powertrain_1s" / "outputs.csv").read_text("ascii")
+    assert expected.count("\n") > 50
+    assert run_harness(exe, inputs, tmp_path / "c.csv") == expected
