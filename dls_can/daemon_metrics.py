@@ -16,6 +16,7 @@ per tick for it). Every ``summary_interval`` seconds the daemon logs :meth:`summ
 from __future__ import annotations
 
 import bisect
+import resource
 from collections import Counter
 from collections.abc import Iterator, Mapping
 from typing import Any
@@ -69,6 +70,11 @@ class LatencyHistogram:
             out.append((repr(bound), running))
         out.append(("+Inf", running + self.counts[-1]))
         return out
+
+
+def max_rss_mb() -> float:
+    """Peak resident set size of this process [MB] (Linux reports ``ru_maxrss`` in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 class DaemonMetrics:
@@ -125,6 +131,7 @@ class DaemonMetrics:
             "deadline_to_sent_ms": {"median": 1e3 * d.percentile(50),
                                     "p99": 1e3 * d.percentile(99)},
             "compute_ms": {"median": 1e3 * c.percentile(50), "p99": 1e3 * c.percentile(99)},
+            "max_rss_mb": max_rss_mb(),
         }
 
     def summary_line(self) -> str:
