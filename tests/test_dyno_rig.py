@@ -1,0 +1,90 @@
+"""The virtual torque-converter rig, and the shipped default model made from it."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dls_can.cli import main
+from dls_can.dyno_data import read_dyno_csv
+from dls_can.errors import ConfigError
+from dls_can.torque_models import default_model_dir, make_torque_model
+from virtual_bench.dyno_rig import SweepRanges, dyno_sweep
+from virtual_bench.plant.engine import EngineMap
+from virtual_bench.plant.parameters import PlantParameters
+from virtual_bench.plant.torque_converter import make_converter
+
+
+def test_sweep_covers_the_ranges_within_the_engines_torque() -> None:
+    result = dyno_sweep(300, seed=4)
+    rpm = result.engine_speed * 30 / np.pi
+    ratio = result.turbine_speed / result.engine_speed
+    assert rpm.min() >= 800 and rpm.max() <= 4500
+    assert ratio.min() >= 0.0 and ratio.max() <= 1.08 and ratio.max() > 1.0
+    assert result.atf_temperature.min() < 35 and result.atf_temperature.max() > 75
+    params = PlantParameters()
+    engine, converter = EngineMap(params.engine), make_converter(params.converter)
+    for we, wt, oil in zip(result.engine_speed, result.turbine_speed, result.atf_temperature,
+                           strict=True):
+        t_p = converter.steady_torques(we, wt, oil)[0]
+        assert engine.torque(we, 0.0) <= t_p <= engine.torque(we, 100.0)
+    # The transducer averages its noise down to well under 1 N m.
+    assert np.std(result.turbine_torque - result.true_turbine_torque) < 1.0
+
+
+def test_sweep_is_reproducible_and_sees_the_degraded_plant() -> None:
+    a, b = dyno_sweep(50, seed=2), dyno_sweep(50, seed=2)
+    np.testing.assert_array_equal(a.turbine_torque, b.turbine_torque)
+    weak = dyno_sweep(50, seed=2, overrides={"converter.torque_loss_factor": 0.2})
+    # The loss is on the turbine side only: the same pump-torque points, 20 % less driving T_t
+    # (in overrun the loss adds to the drag instead).
+    np.testing.assert_array_equal(weak.engine_speed, a.engine_speed)
+    driving = a.true_turbine_torque > 0
+    np.testing.assert_allclose(weak.true_turbine_torque[driving],
+                               0.8 * a.true_turbine_torque[driving], rtol=1e-9)
+    assert (weak.true_turbine_torque[~driving] <= a.true_turbine_torque[~driving]).all()
+
+
+def test_bad_sweep_requests_are_refused() -> None:
+    with pytest.raises(ConfigError, match="at least 10"):
+        dyno_sweep(3)
+    with pytest.raises(ConfigError, match='"speed_ratio" low < high'):
+        SweepRanges(speed_ratio=(1.0, 0.5))
+    with pytest.raises(ConfigError, match="torque_los"):
+        dyno_sweep(20, overrides={"converter.torque_los": 0.1})
+
+
+def test_dyno_sweep_command_writes_a_csv_train_reads(tmp_path: Path) -> None:
+    out = tmp_path / "sweep.csv"
+    assert main(["dyno-sweep", "--out", str(out), "--points", "40", "--seed", "3"]) == 0
+    data = read_dyno_csv(out)
+    assert len(data.engine_speed) == 40
+
+
+def test_shipped_model_loads_and_matches_its_manifest() -> None:
+    directory = default_model_dir()
+    manifest = json.loads((directory / "manifest.json").read_text())
+    data = directory / manifest["data"]["file"]
+    assert hashlib.sha256(data.read_bytes()).hexdigest() == manifest["data"]["sha256"]
+    assert manifest["training"]["heldout"]["relative_error_pct"] <= 3.0
+    for name in ("nn", "lut"):
+        torque, clamped = make_torque_model(name).turbine_torque(200.0, 180.0, 50.0)
+        assert not clamped and 0.0 < torque < 200.0
+
+
+@pytest.mark.slow
+def test_shipped_model_is_reproduced_by_its_documented_command(tmp_path: Path) -> None:
+    """docs/torque-model.md: the two commands that made dls_can/data/."""
+    sweep = tmp_path / "dyno_sweep.csv"
+    assert main(["dyno-sweep", "--out", str(sweep), "--points", "1000", "--seed", "1"]) == 0
+    shipped = default_model_dir()
+    assert sweep.read_bytes().splitlines()[2:] == (
+        shipped / "dyno_sweep.csv").read_bytes().splitlines()[2:]
+    assert main(["train", "--data", str(sweep), "--out", str(tmp_path), "--seed", "1",
+                 "--hidden", "12,4", "--restarts", "10"]) == 0
+    for name in ("turbine_torque.onnx", "turbine_torque_lut.npz"):
+        assert (tmp_path / name).read_bytes() == (shipped / name).read_bytes(), name

@@ -1,0 +1,83 @@
+"""``dls-can dyno-sweep``: measure the bench's torque converter on a virtual test rig.
+
+Writes the dyno CSV that ``dls-can train`` reads (``docs/torque-model.md``). ``--set KEY=VALUE``
+applies plant overrides, e.g. ``--set converter.torque_loss_factor=0.2`` to sweep a degraded
+converter, retrain on it, and rerun the bench with the new model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from dls_can.dyno_data import write_dyno_csv
+from dls_can.errors import ConfigError
+from virtual_bench.dyno_rig import SweepRanges, dyno_sweep
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``dyno-sweep`` subcommand."""
+    parser = subparsers.add_parser(
+        "dyno-sweep",
+        help="measure the bench's torque converter on a virtual test rig (CSV for train)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--out", type=Path, required=True, metavar="F.csv", help="CSV to write")
+    parser.add_argument("--points", type=int, default=600, metavar="N",
+                        help="operating points (default 600)")
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="sweep and noise seed")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="plant parameter override, e.g. converter.torque_loss_factor=0.2")
+    parser.add_argument("--engine-speed", type=_range, metavar="LO,HI",
+                        help="engine speed range [rpm] (default 800,4500)")
+    parser.add_argument("--speed-ratio", type=_range, metavar="LO,HI",
+                        help="turbine/engine speed ratio range (default 0,1.08)")
+    parser.add_argument("--atf-temperature", type=_range, metavar="LO,HI",
+                        help="ATF temperature range [degC] (default 30,80)")
+    parser.set_defaults(func=run)
+
+
+def _range(text: str) -> tuple[float, float]:
+    try:
+        low, high = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI, but got {text!r}") from None
+    return low, high
+
+
+def _overrides(items: list[str]) -> dict[str, Any]:
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set: expected KEY=VALUE, but got {item!r}")
+        try:
+            overrides[key.strip()] = float(value)
+        except ValueError:
+            overrides[key.strip()] = value.strip()
+    return overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    """Sweep and write the CSV."""
+    defaults = SweepRanges()
+    ranges = SweepRanges(
+        engine_speed_rpm=args.engine_speed or defaults.engine_speed_rpm,
+        speed_ratio=args.speed_ratio or defaults.speed_ratio,
+        atf_temperature_degc=args.atf_temperature or defaults.atf_temperature_degc,
+    )
+    result = dyno_sweep(args.points, seed=args.seed, ranges=ranges,
+                        overrides=_overrides(args.set))
+    command = "dls-can dyno-sweep " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    path = write_dyno_csv(
+        args.out, result.engine_speed, result.turbine_speed, result.atf_temperature,
+        result.turbine_torque,
+        comments=[f"virtual bench torque-converter rig: {command}",
+                  f"points={args.points} seed={args.seed} overrides={_overrides(args.set)}"],
+    )
+    print(f"wrote {args.points} operating points to {path}")
+    return 0
