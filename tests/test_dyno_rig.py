@@ -88,3 +88,24 @@ def test_shipped_model_is_reproduced_by_its_documented_command(tmp_path: Path) -
                  "--hidden", "12,4", "--restarts", "10"]) == 0
     for name in ("turbine_torque.onnx", "turbine_torque_lut.npz"):
         assert (tmp_path / name).read_bytes() == (shipped / name).read_bytes(), name
+
+
+@pytest.mark.slow
+def test_an_unseen_loss_is_fixed_by_sweeping_the_degraded_plant_and_retraining(
+    tmp_path: Path,
+) -> None:
+    """Issue 5's workflow: sweep the degraded plant, retrain, rerun the bench."""
+    from virtual_bench.bench_runner import run_in_process
+    from virtual_bench.scenario import Scenario
+
+    scenario = Scenario.load("torque-loss-20")
+    before = run_in_process(scenario, torque_model="nn").summary()["tl_steady_error_pct"]
+    sweep = tmp_path / "degraded.csv"
+    assert main(["dyno-sweep", "--out", str(sweep), "--points", "600", "--seed", "2",
+                 "--set", "converter.torque_loss_factor=0.2"]) == 0
+    assert main(["train", "--data", str(sweep), "--out", str(tmp_path / "model"), "--seed", "2",
+                 "--hidden", "12,4", "--restarts", "4"]) == 0
+    after = run_in_process(scenario, torque_model="nn",
+                           model_dir=tmp_path / "model").summary()["tl_steady_error_pct"]
+    assert before > 15.0
+    assert after < 2.5

@@ -96,6 +96,7 @@ class BenchResult:
     estimates_received: int = 0
     wall_time_s: float = 0.0
     clock: str = "simulated"
+    arith: str = "float"
 
     def summary(self) -> dict[str, Any]:
         """The metrics as one JSON-ready row (``dls-can bench --json`` writes a list of these)."""
@@ -105,6 +106,7 @@ class BenchResult:
             "torque_model": self.torque_model,
             "seed": self.seed,
             "clock": self.clock,
+            "arith": self.arith,
             "duration_s": round(self.duration_s, 3),
             "tl_rms_error_nm": _finite(acc.tl_rms_error_nm),
             "tl_max_abs_error_nm": _finite(acc.tl_max_abs_error_nm),

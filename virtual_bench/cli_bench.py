@@ -15,10 +15,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from dls_can.arithmetic import make_tick
 from dls_can.cli.bus_options import add_bus_options, open_bus
 from dls_can.errors import ConfigError
-from dls_can.parameters import load_parameters
+from dls_can.parameters import EstimatorParameters, load_parameters
 from dls_can.signal_map import SignalMap
+from dls_can.torque_models import make_torque_model
 from virtual_bench.bench_runner import BenchResult, run_in_process, run_realtime
 from virtual_bench.report import plot_run, write_index
 from virtual_bench.scenario import Scenario, builtin_names
@@ -50,6 +52,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--record", type=Path, action="append", default=[], metavar="F",
                         help="record every bus frame (.blf, .log, .asc; repeatable); with several "
                              "runs the scenario and model are added to the file name")
+    parser.add_argument("--arith", default="float", metavar="A",
+                        help="estimator arithmetic: float, or fixed (the firmware model's "
+                             "bit-true integer tick; not with the truth torque model)")
     parser.add_argument("--realtime", action="store_true",
                         help="wall-clock time against an estimator on the bus (-i/-c ...)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -133,7 +138,9 @@ def run(args: argparse.Namespace) -> int:
                     results.append(run_in_process(
                         scenario, torque_model=model, signal_map=signal_map, params=params,
                         model_dir=args.model, seed=args.seed, progress=progress,
-                        record=_record_paths(args.record, label, many)))
+                        record=_record_paths(args.record, label, many),
+                        tick=_plugin_tick(args, signal_map, params, model)))
+                    results[-1].arith = args.arith
                 finally:
                     progress.close()
     rows = [r.summary() for r in results]
@@ -150,6 +157,18 @@ def run(args: argparse.Namespace) -> int:
         index = write_index(rows, images, args.report)
         print(f"report: {index}")
     return 0
+
+
+def _plugin_tick(args: argparse.Namespace, signal_map: SignalMap, params: EstimatorParameters,
+                 model: str) -> Any:
+    """The --arith tick for one run (None: the bench's own float tick)."""
+    if args.arith == "float":
+        return None
+    if model == "truth":
+        raise ConfigError(f"--arith {args.arith}: expected a torque model static, nn or lut, but "
+                          "got truth (the true turbine torque is not a function of the speeds)")
+    torque = make_torque_model(model, model_dir=args.model, params=params)
+    return make_tick(args.arith, signal_map, params, torque)
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
