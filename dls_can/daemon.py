@@ -27,6 +27,7 @@ loop at the next wake-up (the sleep is interrupted), the logs are flushed and cl
 
 from __future__ import annotations
 
+import errno
 import logging
 import math
 import signal
@@ -57,6 +58,10 @@ CAN_ERR_BUSOFF = 0x40
 #: Smallest distance [s] kept between a frame and the previous tick (so replay, which assigns a
 #: frame to the first tick at or after it, puts it in the same tick after rounding in a log).
 WINDOW_MARGIN = 1e-5
+
+#: errno values of a failed send that mean the interface is down or gone (then: reconnect).
+GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.EPIPE,
+                         errno.ENETUNREACH})
 
 #: Exceptions that mean the bus is unusable (python-can wraps OS errors in CanOperationError).
 BUS_FAILURES = (can.CanError, OSError)
@@ -122,6 +127,7 @@ class Daemon:
         self.timebase = TimeBase()
         self._log_offset = self.timebase.offset
         self._stop = False
+        self._stop_requested_at: float | None = None
         self._last_now = -math.inf
         self._next_reconnect = 0.0
         self._bus_off_seen = False
@@ -129,6 +135,8 @@ class Daemon:
     # -- control ---------------------------------------------------------------------------
     def request_stop(self, *_args: Any) -> None:
         """Ask the loop to end at its next wake-up (safe from a signal handler or a thread)."""
+        if not self._stop:
+            self._stop_requested_at = time.monotonic()
         self._stop = True
 
     def install_signal_handlers(self) -> None:
@@ -239,12 +247,12 @@ class Daemon:
             try:
                 bus.send(msg)
                 m.frames_sent += 1
-            except can.CanOperationError as exc:
+            except BUS_FAILURES as exc:
                 m.send_errors += 1
-                self._lose_bus(exc, now)
-            except BUS_FAILURES as exc:  # e.g. the transmit queue is full: count, go on
-                m.send_errors += 1
-                LOG.debug("send failed: %s", exc)
+                if _interface_gone(exc):
+                    self._lose_bus(exc, now)
+                else:  # e.g. the transmit queue is full or no ACK yet: count, go on
+                    LOG.debug("send failed: %s", exc)
         sent_ns = time.monotonic_ns()
         status = EstimatorStatus.FAULT if self.bus is None else estimate.status
         if self.recorder is not None:
@@ -310,7 +318,17 @@ class Daemon:
             self.bus = None
         if self.recorder is not None:
             self.recorder.close()
+        if self._stop_requested_at is not None:
+            self.metrics.stop_latency_ms = 1e3 * (time.monotonic() - self._stop_requested_at)
         LOG.info("stopped: %s", self.metrics.summary_line())
+
+
+def _interface_gone(exc: BaseException) -> bool:
+    """Whether a send failure means the interface is down or gone (not a full queue)."""
+    code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
+    if code is None and isinstance(exc.__cause__, OSError):
+        code = exc.__cause__.errno
+    return code in GONE_ERRNOS
 
 
 def _filters_in_kernel(bus: can.BusABC) -> bool:

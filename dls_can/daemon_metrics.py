@@ -93,6 +93,7 @@ class DaemonMetrics:
         self.bus_losses = 0
         self.reconnects = 0
         self.nan_outputs = 0
+        self.stop_latency_ms: float | None = None  # stop request to bus closed and logs flushed
         self.status = EstimatorStatus.INIT
         self.status_ticks: Counter[str] = Counter()
         self.rejected: Mapping[str, int] = {}
@@ -132,6 +133,7 @@ class DaemonMetrics:
                                     "p99": 1e3 * d.percentile(99)},
             "compute_ms": {"median": 1e3 * c.percentile(50), "p99": 1e3 * c.percentile(99)},
             "max_rss_mb": max_rss_mb(),
+            "stop_latency_ms": self.stop_latency_ms,
         }
 
     def summary_line(self) -> str:
