@@ -44,8 +44,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--torque-model", action="append", choices=TORQUE_MODELS, metavar="M",
                         help="truth|static|nn|lut (repeatable; default static)")
     parser.add_argument("--model", type=Path, metavar="DIR", help="trained model for nn/lut")
-    parser.add_argument("--config", type=Path, metavar="F", help="estimator parameters (TOML)")
-    parser.add_argument("--signals", type=Path, metavar="F", help="signal-map config (TOML)")
+    parser.add_argument("--config", type=Path, metavar="F",
+                        help="signal-map TOML (default: powertrain.dbc), as for daemon and replay")
+    parser.add_argument("--params", type=Path, metavar="F",
+                        help="estimator-parameter TOML (default: the shipped parameters)")
     parser.add_argument("--seed", type=int, help="override the scenarios' sensor-noise seed")
     parser.add_argument("--json", type=Path, metavar="F", help="write the metrics as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="write PNG plots + index.html")
@@ -107,8 +109,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:24s} {Scenario.load(name).description.splitlines()[0][:90]}")
         return 0
     scenarios = _scenarios(args)
-    signal_map = SignalMap.from_toml(args.signals) if args.signals else SignalMap.default()
-    params = load_parameters(args.config)
+    signal_map = SignalMap.from_toml(args.config) if args.config else SignalMap.default()
+    params = load_parameters(args.params)
     models = args.torque_model or ["static"]
     results: list[BenchResult] = []
     if args.realtime:
