@@ -54,9 +54,17 @@ def _status(msg: can.Message) -> EstimatorStatus:
                                                  decode_choices=False)["DLS_Status"]))
 
 
+def _faults(msg: can.Message) -> FaultReason:
+    return FaultReason(int(DB.decode_message(0x2C0, bytes(msg.data),
+                                             decode_choices=False)["DLS_FaultReason"]))
+
+
 def _collect_until(bus: can.BusABC, into: list[can.Message], status: EstimatorStatus | None,
-                   *, timeout: float = 120.0, at_least: float = 0.0) -> None:
-    """Collect estimate frames until one has ``status`` (None: for ``at_least`` seconds)."""
+                   *, timeout: float = 120.0, at_least: float = 0.0,
+                   fault: FaultReason = FaultReason.NONE) -> None:
+    """Collect estimate frames until one has ``status`` (and the ``fault`` bit, if given; None:
+    for ``at_least`` seconds). A late tick in the slow VM is DEGRADED with DEADLINE_MISSED
+    alone, hence ``fault``."""
     start = time.monotonic()
     end = start + timeout
     while time.monotonic() < end:
@@ -68,7 +76,8 @@ def _collect_until(bus: can.BusABC, into: list[can.Message], status: EstimatorSt
         if msg is None or msg.arbitration_id != 0x2C0:
             continue
         into.append(msg)
-        if status is not None and _status(msg) is status and time.monotonic() - start >= at_least:
+        if (status is not None and _status(msg) is status and time.monotonic() - start >= at_least
+                and (not fault or _faults(msg) & fault)):
             return
         if status is None and time.monotonic() - start >= at_least:
             return
@@ -94,7 +103,7 @@ def test_daemon_on_vcan0_with_a_sender_in_another_process(tmp_path: Path) -> Non
         _collect_until(listener, frames, OK)  # converged with the sender running
         marks["ok"] = len(frames)
         sender.send_signal(signal.SIGUSR1)  # pause the inputs
-        _collect_until(listener, frames, DEGRADED)
+        _collect_until(listener, frames, DEGRADED, fault=FaultReason.INPUT_TIMEOUT)
         marks["degraded"] = len(frames) - 1
         sender.send_signal(signal.SIGUSR1)  # resume
         _collect_until(listener, frames, OK)
