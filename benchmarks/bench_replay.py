@@ -4,9 +4,9 @@ over the same file, in the same run. Goals: at most 10 s, and at least 5x the st
 
 The log is a bench recording (``virtual_bench.bench_runner.run_in_process`` of the 300 s real
 trip: input frames, bench truth frames and the estimator's frames, about 610 frames/s) tiled to
-the requested length, written to ``--cache`` (made afresh each run).
+the requested length, written to a fresh temporary directory (or ``--cache``).
 
-Run: ``/tmp/venv/bin/python benchmarks/bench_replay.py [--minutes 60] [--cache DIR]``. Prints
+Run: ``/tmp/venv/bin/python benchmarks/bench_replay.py [--minutes 60]``. Prints
 figures, asserts nothing.
 """
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 import time
 from pathlib import Path
 
@@ -46,6 +47,8 @@ def make_log(cache: Path, minutes: float) -> Path:
     print("simulating the 300 s real trip on the bench ...")
     run_in_process(Scenario.load("real-trip"), record=[trip])
     columns = read_columns(trip)
+    if columns.error is not None:
+        raise SystemExit(f"the bench recording is damaged: {columns.error}")
     tiles = math.ceil(minutes * 60.0 / TRIP_S)
     print(f"writing {tiles} x {len(columns)} frames to {path} ...")
     start = float(columns.timestamps[0])
@@ -113,9 +116,17 @@ def main() -> None:
     """Build (or reuse) the log, time both, print the figures."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--minutes", type=float, default=60.0)
-    parser.add_argument("--cache", type=Path, default=Path("/tmp/dls-can-bench-replay"))
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="where to write the logs (default: a fresh temporary directory, "
+                             "removed at the end; two runs never share files)")
     args = parser.parse_args()
-    path = make_log(args.cache, args.minutes)
+    with tempfile.TemporaryDirectory(prefix="dls-can-bench-replay-") as tmp:
+        run(args, args.cache or Path(tmp))
+
+
+def run(args: argparse.Namespace, cache: Path) -> None:
+    """Make the log in ``cache``, time replay and the straightforward loop, print figures."""
+    path = make_log(cache, args.minutes)
     size_mb = path.stat().st_size / 1e6
 
     t0 = time.perf_counter()
