@@ -3,8 +3,9 @@
 Each run gets one PNG of four panels sharing the time axis: true and estimated driving load
 T_L (paper Figs. 7-11, 15), the estimation error with the +-5 % band of the load, the turbine
 torque the observer used against the true one (Fig. 14), and the inputs (vehicle speed,
-throttle, gear, grade). Rendering uses matplotlib's non-interactive Agg backend, so it works on a
-machine without a display.
+throttle, gear, grade). Braking and standstill, which the metrics leave out, are shaded.
+Rendering uses matplotlib's non-interactive Agg backend, so it works on a machine without a
+display.
 """
 
 from __future__ import annotations
@@ -77,6 +78,14 @@ def plot_run(columns: Columns, title: str, path: Path) -> Path:
     gear_lines = ax_gear.get_legend_handles_labels()
     ax_in.legend(lines[0] + gear_lines[0], lines[1] + gear_lines[1], loc="best")
 
+    if "brake" in columns:
+        # Braking and standstill are not scored (docs/bench.md): shade them.
+        excluded = (columns["brake"] > 0.0) | (np.abs(columns["vehicle_speed"]) < 1.0)
+        for ax in (ax_load, ax_err):
+            ax.fill_between(t, 0, 1, where=excluded, color="tab:gray", alpha=0.15, lw=0,
+                            transform=ax.get_xaxis_transform(),
+                            label="braking / standstill (not scored)")
+        ax_load.legend(loc="best")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     path.parent.mkdir(parents=True, exist_ok=True)
