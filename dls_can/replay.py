@@ -333,16 +333,24 @@ def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, 
     try:
         # Optional and by name: dls_can must not depend on the bench (the lead is moving the
         # metric function into dls_can; until then it is used where installed).
-        accuracy_metrics = importlib.import_module(BENCH_METRICS_MODULE).accuracy_metrics
+        metrics_module = importlib.import_module(BENCH_METRICS_MODULE)
     except ImportError:
         result.accuracy_note = ("the log has bench truth frames, but virtual_bench is not "
                                 "installed: no accuracy metrics")
         return
     cols = result.columns
     sent = _sent_load_torque(result, signal_map)
-    metrics = accuracy_metrics(tick_t[usable], tl_true_frames[latest[usable]], sent[usable],
-                               cols["shift_active"][usable])
+    settings = metrics_module.MetricSettings()
+    # Standstill is excluded as the bench does (from the measured wheel speed); braking is not on
+    # the bus, so braking ticks stay in: figures differ from the bench's where the car brakes.
+    speed = np.abs(cols["wheel_speed"]) * signal_map.vehicle.tire_radius_m
+    standstill = ~(speed >= getattr(settings, "min_speed", 0.0))
+    metrics = metrics_module.accuracy_metrics(
+        tick_t[usable], tl_true_frames[latest[usable]], sent[usable], cols["shift_active"][usable],
+        settings, excluded=standstill[usable])
     result.accuracy = asdict(metrics)
+    result.accuracy_note = ("standstill excluded as in dls-can bench; braking is not on the bus "
+                            "and is not excluded")
 
 
 def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",
