@@ -179,6 +179,51 @@ class _Columns:
         return out
 
 
+class _BenchSide:
+    """The bench's end of the bus: publishes the car's frames, collects the estimates."""
+
+    def __init__(self, sim: Simulator, signal_map: SignalMap, bus: can.BusABC,
+                 record: Sequence[Path]) -> None:
+        self.sim = sim
+        self.bus = bus
+        self.bridge = DynoBridge(signal_map, step_size=sim.step_size)
+        self.recorder = FrameRecorder(record) if record else None
+        self.columns = _Columns()
+        self.frames_sent = 0
+        self.estimates = 0
+        self.latest: DecodedEstimate | None = None
+
+    def publish(self, step_index: int) -> None:
+        """Send (and record) the frames due at simulator step ``step_index``."""
+        for msg in self.bridge.frames_due(step_index, self.sim.truth, self.sim.measure()):
+            self.bus.send(msg)
+            self.frames_sent += 1
+            if self.recorder:
+                self.recorder.write(msg)
+
+    def collect(self, *, stamp: float | None = None) -> None:
+        """Record every frame received and keep the newest estimate; then log one row.
+
+        ``stamp`` replaces the frames' timestamps (wall-clock arrivals on simulated time).
+        """
+        for msg in _drain(self.bus):
+            msg.channel = None  # a private bus's random name would differ run to run
+            if stamp is not None:
+                msg.timestamp = stamp
+            if self.recorder:
+                self.recorder.write(msg)
+            decoded = self.bridge.decode_estimate(msg)
+            if decoded is not None:
+                self.latest = decoded
+                self.estimates += 1
+        self.columns.add(self.sim, self.latest)
+
+    def close(self) -> None:
+        """Flush and close the recording."""
+        if self.recorder:
+            self.recorder.close()
+
+
 def run_in_process(
     scenario: Scenario,
     *,
@@ -204,14 +249,10 @@ def run_in_process(
             signal_map, torque_model, params=params, model_dir=model_dir
         )
     sim = Simulator(scenario, seed)
-    bridge = DynoBridge(signal_map, step_size=sim.step_size)
     channel = f"dls-bench-{uuid.uuid4().hex}"
     bench_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     dut_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    recorder = FrameRecorder(record) if record else None
-    columns = _Columns()
-    frames_sent = estimates = 0
-    latest: DecodedEstimate | None = None
+    bench = _BenchSide(sim, signal_map, bench_bus, record)
     input_ids = signal_map.input_frame_ids
     started = time.perf_counter()
     total_steps = round(scenario.duration / sim.step_size)
@@ -219,38 +260,24 @@ def run_in_process(
         for n in range(1, total_steps + 1):
             sim.step()
             if n % TICK_STEPS == 0:
-                for msg in bridge.frames_due(n, sim.truth, sim.measure()):
-                    bench_bus.send(msg)
-                    frames_sent += 1
-                    if recorder:
-                        recorder.write(msg)
+                bench.publish(n)
             if n % TICK_STEPS != TICK_PHASE:
                 continue
             now = sim.time
             received = _drain(dut_bus)
             if truth_feed is not None:
-                truth_feed.update_from_frames(received, bridge.bench_database)
+                truth_feed.update_from_frames(received, bench.bridge.bench_database)
             # The estimator listens to its input IDs only, as the daemon's kernel filters do.
             result = tick([m for m in received if m.arbitration_id in input_ids], now)
-            out = result.to_message(now)
-            dut_bus.send(out)
-            for msg in _drain(bench_bus):
-                msg.channel = None  # the private bus's random name would differ run to run
-                if recorder:
-                    recorder.write(msg)
-                decoded = bridge.decode_estimate(msg)
-                if decoded is not None:
-                    latest = decoded
-                    estimates += 1
-            columns.add(sim, latest)
+            dut_bus.send(result.to_message(now))
+            bench.collect()
             if progress is not None and n % 1000 == TICK_PHASE:
                 progress(now, scenario.duration)
     finally:
         bench_bus.shutdown()
         dut_bus.shutdown()
-        if recorder:
-            recorder.close()
-    arrays = columns.arrays()
+        bench.close()
+    arrays = bench.columns.arrays()
     decoder = getattr(tick, "decoder", None)
     rejected = dict(decoder.rejected) if decoder is not None else {}
     return BenchResult(
@@ -264,8 +291,8 @@ def run_in_process(
         late_ticks=0,  # simulated time: a tick cannot be late
         rejected_frames=sum(rejected.values()),
         rejected_by_reason=rejected,
-        frames_sent=frames_sent,
-        estimates_received=estimates,
+        frames_sent=bench.frames_sent,
+        estimates_received=bench.estimates,
         wall_time_s=time.perf_counter() - started,
     )
 
@@ -285,18 +312,14 @@ def run_realtime(
     """Run ``scenario`` in wall-clock time against an estimator on ``bus`` (see module doc)."""
     signal_map = signal_map or SignalMap.default()
     sim = Simulator(scenario, seed)
-    bridge = DynoBridge(signal_map, step_size=sim.step_size)
-    recorder = FrameRecorder(record) if record else None
-    columns = _Columns()
+    bench = _BenchSide(sim, signal_map, bus, record)
     set_timer_slack(1)
     clock = DeadlineClock(TICK_STEPS * sim.step_size)
-    frames_sent = estimates = 0
-    latest: DecodedEstimate | None = None
     ticks_total = round(scenario.duration / (TICK_STEPS * sim.step_size))
     wall0 = time.monotonic()
     clock.start()
+    tick_index = 0
     try:
-        tick_index = 0
         while tick_index < ticks_total and not should_stop():
             if clock.wait() is None:
                 continue
@@ -304,28 +327,15 @@ def run_realtime(
                 sim.step()
                 n = round(sim.time / sim.step_size)
                 if n % TICK_STEPS == 0:
-                    for msg in bridge.frames_due(n, sim.truth, sim.measure()):
-                        bus.send(msg)
-                        frames_sent += 1
-                        if recorder:
-                            recorder.write(msg)
-            for msg in _drain(bus):
-                # Stamp what comes back with the simulated time it arrived at.
-                msg.timestamp = sim.time
-                if recorder:
-                    recorder.write(msg)
-                decoded = bridge.decode_estimate(msg)
-                if decoded is not None:
-                    latest = decoded
-                    estimates += 1
-            columns.add(sim, latest)
+                    bench.publish(n)
+            # Stamp what came back with the simulated time it arrived at.
+            bench.collect(stamp=sim.time)
             tick_index += 1
             if progress is not None and tick_index % 100 == 0:
                 progress(sim.time, scenario.duration)
     finally:
-        if recorder:
-            recorder.close()
-    arrays = columns.arrays()
+        bench.close()
+    arrays = bench.columns.arrays()
     return BenchResult(
         scenario=scenario.name,
         torque_model=label,
@@ -336,8 +346,8 @@ def run_realtime(
         ticks=tick_index,
         late_ticks=clock.late_ticks,
         rejected_frames=None,  # counted by the device under test, not visible from the bus
-        frames_sent=frames_sent,
-        estimates_received=estimates,
+        frames_sent=bench.frames_sent,
+        estimates_received=bench.estimates,
         wall_time_s=time.monotonic() - wall0,
         clock="realtime",
     )
