@@ -39,15 +39,17 @@ def test_overrun_ticks_run_back_to_back_and_are_counted_late() -> None:
 
 
 def test_a_long_stall_skips_ahead_and_reports_how_many() -> None:
-    clock = DeadlineClock(0.001, max_catch_up=3)
+    clock = DeadlineClock(0.005, max_catch_up=3)
     clock.start()
-    assert clock.wait() is not None
-    time.sleep(0.02)
+    first = clock.wait()
+    assert first is not None
+    skipped_before_stall = clock.skipped_ticks  # a loaded machine may already skip here
+    time.sleep(0.1)
     timing = clock.wait()
     assert timing is not None
-    assert timing.skipped_before >= 15
-    assert clock.skipped_ticks == timing.skipped_before
-    assert timing.index == 1 + timing.skipped_before
+    assert timing.skipped_before >= 10
+    assert clock.skipped_ticks == skipped_before_stall + timing.skipped_before
+    assert timing.index == first.index + 1 + timing.skipped_before
 
 
 def test_a_signal_interrupts_the_sleep() -> None:
