@@ -248,7 +248,7 @@ def test_sigterm_stops_quickly_with_logs_readable(tmp_path: Path) -> None:
     frames = [m for f in files for m in read_log(f)]
     estimates = [m for m in frames if m.arbitration_id == 0x2C0]
     assert len(estimates) == summary["ticks"]  # every tick's frame is in the log, none lost
-    print(f"SIGTERM to exit: {stopped * 1e3:.0f} ms (includes interpreter exit); signal to "
+    print(f"SIGTERM to process exit: {stopped * 1e3:.0f} ms; signal to "
           f"logs closed: {summary['stop_latency_ms']:.1f} ms")
     assert summary["stop_latency_ms"] is not None
     assert stopped < 2.0

@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -51,6 +53,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--check-config", action="store_true",
                         help="load config, parameters and model, print them, and exit")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--no-fast-exit", dest="fast_exit", action="store_false",
+                        help="return to the caller when stopped instead of ending the process "
+                             "at once (for running the command in-process)")
     parser.set_defaults(func=run)
 
 
@@ -114,4 +119,11 @@ def run(args: argparse.Namespace) -> int:
         metrics.close()
     if args.stats_json:
         args.stats_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    if args.fast_exit:
+        # Everything is flushed and closed; skip the interpreter's teardown of the numeric
+        # libraries (about 0.25 s), so that a stop request ends the process within 100 ms.
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
