@@ -27,7 +27,8 @@ class Sender(threading.Thread):
     """Sends the three input messages every 10 ms (temperatures every 100 ms) on ``bus``.
 
     Switches the test flips while it runs: ``inputs`` (send the input frames at all),
-    ``bad_crc`` (corrupt the CRC of every speeds frame), ``flood_per_s`` (frames of foreign IDs
+    ``bad_crc`` (corrupt the CRC of every speeds frame), ``counter_jump`` (the speeds frame's
+    alive counter jumps by 5 every frame), ``flood_per_s`` (frames of foreign IDs
     per second), ``garbage`` (random IDs and payloads, input IDs included, each tick),
     ``error_frames`` (one error frame per tick).
     """
@@ -38,6 +39,7 @@ class Sender(threading.Thread):
         self.frames = PowertrainFrames(signal_map)
         self.inputs = True
         self.bad_crc = False
+        self.counter_jump = False
         self.flood_per_s = 0
         self.garbage = False
         self.error_frames = False
@@ -64,7 +66,10 @@ class Sender(threading.Thread):
         rnd = self._random
         while not self._stop_event.is_set():
             if self.inputs:
-                speeds = bytearray(self.frames.speeds.encode(SPEEDS))
+                counter = None
+                if self.counter_jump:  # every frame's alive counter 5 ahead: all rejected
+                    counter = (self.frames.speeds.counter + 4) % 16
+                speeds = bytearray(self.frames.speeds.encode(SPEEDS, counter=counter))
                 if self.bad_crc:
                     speeds[0] ^= 0x5A
                 self._send(can.Message(arbitration_id=0x1A0, data=speeds, is_extended_id=False))

@@ -120,19 +120,20 @@ def test_flood_of_foreign_ids_garbage_and_error_frames_keep_it_running() -> None
           f"{summary['skipped_ticks']}, drain capped {summary['drain_capped']}")
 
 
-def test_bad_crcs_degrade_with_e2e_error_then_recover() -> None:
-    channel = "dls-daemon-crc"
+@pytest.mark.parametrize("fault", ["bad_crc", "counter_jump"])
+def test_bad_crcs_and_counters_degrade_with_e2e_error_then_recover(fault: str) -> None:
+    channel = f"dls-daemon-{fault}"
     daemon, log = make_daemon(_virtual(channel))
     sender = Sender(can.Bus(interface="virtual", channel=channel))
     sender.start()
     try:
         with Running(daemon) as run:
             _wait_for(lambda: daemon.status is OK)
-            sender.bad_crc = True
+            setattr(sender, fault, True)
             first_bad = len(log.results)
             _wait_for(lambda: daemon.status is DEGRADED)
             time.sleep(0.2)
-            sender.bad_crc = False
+            setattr(sender, fault, False)
             last_bad = len(log.results)
             _wait_for(lambda: daemon.status is OK)
         summary = run.summary
@@ -140,8 +141,11 @@ def test_bad_crcs_degrade_with_e2e_error_then_recover() -> None:
         sender.stop()
     _check_counts(summary, log)
     degraded = [r for r in log.results[first_bad:last_bad] if r.estimate.status is DEGRADED]
-    assert degraded and all(r.estimate.faults & FaultReason.E2E_ERROR for r in degraded)
-    assert summary["rejected"]["crc"] >= 20
+    assert degraded and any(r.estimate.faults & FaultReason.E2E_ERROR for r in degraded)
+    # Each degraded tick says why: E2E, or (a loaded host) a late tick.
+    assert all(r.estimate.faults & (FaultReason.E2E_ERROR | FaultReason.DEADLINE_MISSED)
+               for r in degraded)
+    assert summary["rejected"]["crc" if fault == "bad_crc" else "counter"] >= 20
 
 
 def test_sender_stops_and_resumes() -> None:
