@@ -18,16 +18,14 @@ estimate frames bit for bit:
   (in grid mode ticks stop ``max_gap_s`` after the last frame and resume at the next), and
   corrupt or truncated files are reported by file and position; everything readable is replayed.
 * **Bench truth.** Where the log holds the bench's ``BENCH_TruthTorques`` frames, the accuracy
-  metrics of ``dls-can bench`` are computed from the replayed estimates and the true load (the
-  metric function still lives in ``virtual_bench.metrics``, imported only then, guarded:
-  ``dls_can`` does not depend on the bench).
+  metrics of ``dls-can bench`` (:mod:`dls_can.accuracy`) are computed from the replayed
+  estimates and the true load.
 
 :func:`replay_files` runs many logs, in parallel processes with ``jobs > 1``.
 """
 
 from __future__ import annotations
 
-import importlib
 import math
 import multiprocessing
 from collections import Counter
@@ -37,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from dls_can.accuracy import MetricSettings, accuracy_metrics
 from dls_can.arithmetic import Tick, TickSpec
 from dls_can.batch_decoder import REASONS, BatchDecoder
 from dls_can.batch_sampler import BatchSampler
@@ -53,7 +52,6 @@ from dls_can.tick import EstimatorTick, TickResult
 DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
 
 #: Where the bench's accuracy-metric function lives (imported only when a log has truth frames).
-BENCH_METRICS_MODULE = "virtual_bench.metrics"
 
 #: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends
 #: at a tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon
@@ -330,27 +328,31 @@ def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, 
     tick_t = result.columns["t"]
     latest = np.searchsorted(t[truth_rows], tick_t, side="right") - 1
     usable = latest >= 0
-    try:
-        # Optional and by name: dls_can must not depend on the bench (the lead is moving the
-        # metric function into dls_can; until then it is used where installed).
-        metrics_module = importlib.import_module(BENCH_METRICS_MODULE)
-    except ImportError:
-        result.accuracy_note = ("the log has bench truth frames, but virtual_bench is not "
-                                "installed: no accuracy metrics")
-        return
     cols = result.columns
     sent = _sent_load_torque(result, signal_map)
-    settings = metrics_module.MetricSettings()
+    settings = MetricSettings()
     # Standstill is excluded as the bench does (from the measured wheel speed); braking is not on
     # the bus, so braking ticks stay in: figures differ from the bench's where the car brakes.
     speed = np.abs(cols["wheel_speed"]) * signal_map.vehicle.tire_radius_m
-    standstill = ~(speed >= getattr(settings, "min_speed", 0.0))
-    metrics = metrics_module.accuracy_metrics(
+    excluded = ~(speed >= settings.min_speed) | _braking(bench, ids, errors, payloads, t, tick_t)
+    metrics = accuracy_metrics(
         tick_t[usable], tl_true_frames[latest[usable]], sent[usable], cols["shift_active"][usable],
-        settings, excluded=standstill[usable])
+        settings, excluded=excluded[usable])
     result.accuracy = asdict(metrics)
-    result.accuracy_note = ("standstill excluded as in dls-can bench; braking is not on the bus "
-                            "and is not excluded")
+    result.accuracy_note = "standstill and braking excluded, as in dls-can bench"
+
+
+def _braking(bench: Any, ids: np.ndarray, errors: np.ndarray, payloads: np.ndarray,
+             t: np.ndarray, tick_t: np.ndarray) -> np.ndarray:
+    """Per tick: the newest ``BENCH_TruthRoad`` frame at or before it says the brake is on."""
+    message = bench.get_message_by_name("BENCH_TruthRoad")
+    rows = np.flatnonzero((ids == message.frame_id) & ~errors)
+    if rows.size == 0:
+        return np.zeros(tick_t.size, dtype=bool)
+    layout = layout_of(message, message.get_signal_by_name("BENCH_BrakeTorque"))
+    brake = _vector_extract(layout, payloads[rows]) * layout.scale + layout.offset
+    latest = np.searchsorted(t[rows], tick_t, side="right") - 1
+    return (latest >= 0) & (brake[np.maximum(latest, 0)] > 0.0)
 
 
 def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",

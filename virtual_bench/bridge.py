@@ -183,6 +183,7 @@ def _truth_values(message: str, truth: PlantTruth) -> dict[str, float | None]:
             "BENCH_RoadGrade": 100.0 * truth.grade,
             "BENCH_RollingResistance": truth.rolling_resistance,
             "BENCH_VehicleMass": truth.mass,
+            "BENCH_BrakeTorque": truth.brake_torque,
         }
     if message == "BENCH_ScenarioTime":
         return {"BENCH_ScenarioTime": truth.t}
