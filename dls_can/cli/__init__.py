@@ -34,29 +34,44 @@ def plugin_commands() -> dict[str, str]:
     return {ep.name: ep.value for ep in entry_points(group=PLUGIN_GROUP)}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every registered subcommand."""
+def command_modules() -> dict[str, str]:
+    """Every subcommand: command name -> module path, built-in ones first."""
+    modules = {name.replace("_", "-"): f"dls_can.cli.{name}" for name in COMMAND_MODULES}
+    modules.update(plugin_commands())
+    return modules
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser; with ``argv`` naming a subcommand, only that one's module is loaded.
+
+    Importing every subcommand would load onnxruntime, matplotlib and the simulator into a
+    daemon that needs none of them (~40 MB of RSS); ``--help`` without a command lists them all.
+    """
     parser = argparse.ArgumentParser(
         prog="dls-can",
         description="Driving-load torque estimation from CAN bus signals.",
     )
     parser.add_argument("--version", action="version", version=f"dls-can {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(f"dls_can.cli.{name}").register(subparsers)
-    for name, module in plugin_commands().items():
+    modules = command_modules()
+    chosen = next((a for a in (argv or ()) if not a.startswith("-")), None)
+    if chosen in modules:
+        modules = {chosen: modules[chosen]}
+    for name, module in modules.items():
         try:
-            plugin = importlib.import_module(module)
+            command = importlib.import_module(module)
         except ImportError as exc:  # a broken plugin must not take the whole CLI down
             print(f"dls-can: warning: command {name!r} unavailable: {exc}", file=sys.stderr)
             continue
-        plugin.register(subparsers)
+        command.register(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``dls-can`` console script; returns the exit code."""
-    parser = build_parser()
+    if argv is None:
+        argv = sys.argv[1:]
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
