@@ -13,7 +13,7 @@ Two clocks (issue 4):
 
 Both record every frame on the bus with simulated-time stamps (so the same scenario and seed give
 an identical log) and return a :class:`BenchResult`: per-tick truth and estimate columns and the
-accuracy metrics of :mod:`virtual_bench.metrics`.
+accuracy metrics of :mod:`dls_can.accuracy`.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from typing import Any, Protocol
 import can
 import numpy as np
 
+from dls_can.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
 from dls_can.deadline_clock import DeadlineClock, set_timer_slack
 from dls_can.estimator import Estimator
 from dls_can.frame_log import FrameRecorder
@@ -38,7 +39,6 @@ from dls_can.tick import EstimatorTick, TickResult
 from dls_can.torque_model import TorqueModel
 from dls_can.torque_models import make_torque_model
 from virtual_bench.bridge import DecodedEstimate, DynoBridge
-from virtual_bench.metrics import AccuracyMetrics, MetricSettings, accuracy_metrics
 from virtual_bench.scenario import Scenario
 from virtual_bench.simulator import Simulator
 from virtual_bench.truth_torque import TruthTorqueModel

@@ -1,4 +1,4 @@
-"""Accuracy metrics of a bench run: the estimate against the simulator's truth, per tick.
+"""Accuracy metrics: the estimate against the true load, per tick (dls-can bench and replay).
 
 Definitions (also in ``docs/bench.md``):
 
