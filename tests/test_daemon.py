@@ -115,7 +115,10 @@ def test_flood_of_foreign_ids_garbage_and_error_frames_keep_it_running() -> None
     during = len(log.statuses_between(start, end))
     assert during + summary["skipped_ticks"] >= 80
     assert summary["ticks"] > ticks_before
-    assert set(log.statuses_between(start, end)) <= {OK, DEGRADED}
+    # Garbage on the input IDs spends the messages' error budgets, so they may turn invalid
+    # (DEGRADED); invalid for longer than observer.max_hold_time (1 s) is FAULT by the estimator's
+    # rules, which the end of this 1 s flood can just reach: judge the first 0.8 s.
+    assert set(log.statuses_between(start, start + 0.8)) <= {OK, DEGRADED}
     print(f"flood: {during} ticks in 1 s, late {summary['late_ticks']}, skipped "
           f"{summary['skipped_ticks']}, drain capped {summary['drain_capped']}")
 

@@ -84,7 +84,7 @@ def test_bench_frames_without_e2e() -> None:
     encoder = MessageEncoder(db, "BENCH_TruthRoad")
     assert encoder.e2e is None
     data = encoder.encode({"BENCH_RoadGrade": -3.25, "BENCH_RollingResistance": 0.015,
-                           "BENCH_VehicleMass": 1250.0})
+                           "BENCH_VehicleMass": 1250.0, "BENCH_BrakeTorque": 0.0})
     decoded = db.decode_message(0x701, data)
     assert decoded["BENCH_RoadGrade"] == pytest.approx(-3.25)
     assert decoded["BENCH_RollingResistance"] == pytest.approx(0.015)
