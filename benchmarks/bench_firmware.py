@@ -33,13 +33,14 @@ import numpy as np
 
 from dls_can.estimator import Estimator
 from dls_can.lut import TorqueLut
+from dls_can.lut_model import TableTorqueModel
 from dls_can.parameters import EstimatorParameters, load_parameters
 from dls_can.signal_map import SignalMap
 from dls_can.tick import EstimatorTick, TickResult
 from dls_can.torque_domain import ModelDomain
 from dls_can.torque_models import default_model_dir, make_torque_model
 from firmware_model.c_codegen import CFLAGS, write_c
-from firmware_model.fixed_lut import TableTorqueModel, tabulate
+from firmware_model.fixed_lut import tabulate
 from firmware_model.fixed_tick import FixedPointTick, table_of
 from virtual_bench.bench_runner import run_in_process
 from virtual_bench.scenario import Scenario, builtin_names

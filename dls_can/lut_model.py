@@ -12,24 +12,25 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from dls_can.lut import load_lut
+from dls_can.lut import TorqueLut, load_lut
 from dls_can.model_bundle import ModelBundle, check_lut_matches, load_bundle
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
-class LutTorqueModel:
-    """:class:`~dls_can.torque_model.TorqueModel` ``lut``: a model directory's verified table."""
+class TableTorqueModel:
+    """A :class:`~dls_can.lut.TorqueLut` as a :class:`~dls_can.torque_model.TorqueModel` ``lut``.
+
+    The bare table, e.g. one made in a test or by the firmware model's ``tabulate``; a shipped or
+    trained model is loaded through :class:`LutTorqueModel`, which verifies it first.
+    """
 
     name = "lut"
 
-    def __init__(self, bundle: ModelBundle | Path | str) -> None:
-        """Load and verify the model directory (or use an already verified bundle)."""
-        self.bundle = bundle if isinstance(bundle, ModelBundle) else load_bundle(bundle)
-        self.lut = load_lut(self.bundle.lut_path)
-        check_lut_matches(self.bundle, self.lut)
-        self.domain = self.lut.domain
+    def __init__(self, lut: TorqueLut) -> None:
+        self.lut = lut
+        self.domain = lut.domain
 
     def turbine_torque(
         self, engine_speed: float, turbine_speed: float, atf_temperature: float
@@ -42,3 +43,14 @@ class LutTorqueModel:
     ) -> tuple[FloatArray, BoolArray]:
         """Vectorised lookup: (T_t [N m], clamped) arrays."""
         return self.lut.lookup_batch(engine_speed, turbine_speed, atf_temperature)
+
+
+class LutTorqueModel(TableTorqueModel):
+    """:class:`~dls_can.torque_model.TorqueModel` ``lut``: a model directory's verified table."""
+
+    def __init__(self, bundle: ModelBundle | Path | str) -> None:
+        """Load and verify the model directory (or use an already verified bundle)."""
+        self.bundle = bundle if isinstance(bundle, ModelBundle) else load_bundle(bundle)
+        lut = load_lut(self.bundle.lut_path)
+        check_lut_matches(self.bundle, lut)
+        super().__init__(lut)

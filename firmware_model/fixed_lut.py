@@ -8,8 +8,9 @@ the uniform grid (``pos = (x - start) * (1/step)`` in the cell format: index abo
 fraction below), then three linear blends ``c = a + (b - a) * f`` with the fraction in Q16.
 The values are int16 with as many fraction bits as the table's largest |value| allows.
 
-:class:`TableTorqueModel` is the float table behind a :class:`~dls_can.torque_model.TorqueModel`
-face, so the float estimator can run the very table the fixed model runs; :func:`tabulate`
+:class:`dls_can.lut_model.TableTorqueModel` puts the float table behind a
+:class:`~dls_can.torque_model.TorqueModel` face, so the float estimator can run the very table
+the fixed model runs; :func:`tabulate`
 pre-evaluates any torque model on a grid (what the paper's ECU did with its network).
 """
 
@@ -18,16 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
 from dls_can.lut import Axis, TorqueLut
 from dls_can.torque_domain import ModelDomain
 from dls_can.torque_model import TorqueModel
 from firmware_model.c_semantics import INT32_MAX, INT32_MIN, div_trunc, round_shift
 from firmware_model.q_formats import Affine, FixedFormats, QFormat, affine
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Fraction bits of a cell position and of the blend fractions.
 CELL_FRAC = 16
@@ -128,28 +125,6 @@ class FixedLut:
         c = c0 + round_shift((c1 - c0) * fe, CELL_FRAC)
         out = round_shift(c, self.out_shift)
         return min(max(out, INT32_MIN), INT32_MAX), clamped
-
-
-class TableTorqueModel:
-    """A bare :class:`~dls_can.lut.TorqueLut` as a float :class:`TorqueModel` (name ``lut``)."""
-
-    name = "lut"
-
-    def __init__(self, lut: TorqueLut) -> None:
-        self.lut = lut
-        self.domain = lut.domain
-
-    def turbine_torque(
-        self, engine_speed: float, turbine_speed: float, atf_temperature: float
-    ) -> tuple[float, bool]:
-        """One tick: (T_t [N m], clamped)."""
-        return self.lut.lookup(engine_speed, turbine_speed, atf_temperature)
-
-    def turbine_torque_batch(
-        self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
-    ) -> tuple[FloatArray, BoolArray]:
-        """Vectorised lookup."""
-        return self.lut.lookup_batch(engine_speed, turbine_speed, atf_temperature)
 
 
 def tabulate(

@@ -10,13 +10,14 @@ from firmware_support import converter_lut, drive_frames
 
 from dls_can.arithmetic import make_tick
 from dls_can.estimator import Estimator
+from dls_can.lut_model import TableTorqueModel
 from dls_can.parameters import load_parameters
 from dls_can.signal_map import SignalMap
 from dls_can.status import EstimatorStatus, FaultReason
 from dls_can.tick import EstimatorTick
 from firmware_model.fixed_design import build_design, hold_ticks
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput
-from firmware_model.fixed_lut import FixedLut, TableTorqueModel
+from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_tick import FixedPointTick
 
 PARAMS = load_parameters()
