@@ -1,9 +1,8 @@
 """The driving-load estimator: speed prefilter -> turbine-torque model -> gear-scheduled observer.
 
 :class:`Estimator` is what the 10 ms tick calls: ``step(sample)`` once per period, in plain
-floats. ``run_batch(samples)`` gives the same numbers for a replay, evaluating the torque model
-once for the whole batch (a neural model is much faster that way). The status rules (see
-``docs/estimator.md``), worst first:
+floats (``step_values`` is the same on plain values, for replay's column-wise samples). The
+status rules (see ``docs/estimator.md``), worst first:
 
 * FAULT: inputs invalid for longer than ``observer.max_hold_time``, or the state went non-finite.
 * INIT: fewer fixed-gear ticks with valid inputs since start (or since a FAULT) than the slowest
@@ -19,9 +18,6 @@ The estimator never reads a clock or a bus; it assumes it is called every ``obse
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-
-import numpy as np
 
 from dls_can.observer import GearScheduledObserver
 from dls_can.observer_design import GearDesign, design_observer, design_shift_observer
@@ -31,17 +27,21 @@ from dls_can.sample import Estimate, Sample
 from dls_can.status import EstimatorStatus, FaultReason
 from dls_can.torque_model import TorqueModel
 
-_HOLD_FAULTS = FaultReason.SHIFT_IN_PROGRESS
-_NO_GEAR = FaultReason.GEAR_UNSUPPORTED
-_CLAMPED = FaultReason.MODEL_CLAMPED
-_INVALID = FaultReason.SIGNAL_INVALID
+# Fault bits and status numbers as plain ints: IntFlag arithmetic costs ~0.3 us an operation.
+_HOLD_FAULTS = int(FaultReason.SHIFT_IN_PROGRESS)
+_NO_GEAR = int(FaultReason.GEAR_UNSUPPORTED)
+_CLAMPED = int(FaultReason.MODEL_CLAMPED)
+_INVALID = int(FaultReason.SIGNAL_INVALID)
+_INIT, _OK, _DEGRADED, _FAULT = (int(s) for s in (EstimatorStatus.INIT, EstimatorStatus.OK,
+                                                  EstimatorStatus.DEGRADED, EstimatorStatus.FAULT))
 
 #: Speeds beyond this magnitude [rad/s] (95,000 rpm) are treated as invalid, not filtered: a
 #: sanity bound that keeps garbage from overflowing the filters, whatever the signal layer let by.
 MAX_PLAUSIBLE_SPEED = 1.0e4
 
-#: Result of the front half of a tick (prefilter and outage bookkeeping).
-_Front = tuple[bool, bool, bool, float, float, float, float, float, float]
+#: What :meth:`Estimator.step_values` returns: T_L, T_s, T_t, w_cr, w_w, T_L std [N m, rad/s],
+#: status and fault bits as ints.
+StepValues = tuple[float, float, float, float, float, float, int, int]
 
 
 class Estimator:
@@ -88,48 +88,38 @@ class Estimator:
 
     def step(self, sample: Sample) -> Estimate:
         """One tick: prefilter the speeds, estimate T_t, update the observer, rate the result."""
-        front = self._front(sample)
-        _, _, _, we, wt, _, _, atf, _ = front
-        torque, clamped = self.torque_model.turbine_torque(we, wt, atf)
-        return self._back(sample, front, torque, clamped)
+        load, shaft, torque, wcr, ww, std, status, faults = self.step_values(
+            sample.engine_speed, sample.turbine_speed, sample.output_speed, sample.wheel_speed,
+            sample.atf_temperature, sample.gear, sample.shift_active, sample.valid,
+            int(sample.faults))
+        return Estimate(t=sample.t, load_torque=load, shaft_torque=shaft, turbine_torque=torque,
+                        output_speed=wcr, wheel_speed=ww, load_torque_std=std,
+                        status=_STATUSES[status], faults=_fault_reason(faults))
 
-    def run_batch(self, samples: Sequence[Sample]) -> list[Estimate]:
-        """Replay: the same numbers as calling :meth:`step` on each sample, continuing from the
-        current state, with the torque model evaluated once for the batch."""
-        fronts = [self._front(s) for s in samples]
-        if not fronts:
-            return []
-        columns = np.array([(f[3], f[4], f[7]) for f in fronts], dtype=float)
-        torques, clamped = self.torque_model.turbine_torque_batch(
-            columns[:, 0], columns[:, 1], columns[:, 2]
-        )
-        return [
-            self._back(s, f, float(t), bool(c))
-            for s, f, t, c in zip(samples, fronts, torques.tolist(), clamped.tolist(), strict=True)
-        ]
+    def step_values(self, engine_speed: float, turbine_speed: float, output_speed: float,
+                    wheel_speed: float, atf_temperature: float, gear: int, shift_active: bool,
+                    valid: bool, faults: int) -> StepValues:
+        """:meth:`step` on plain values, returning plain values (no objects built).
 
-    def _front(self, sample: Sample) -> _Front:
-        """Prefilter and outage bookkeeping: (ok, restart, lost, we, wt, wcr, ww, atf, outage)."""
-        inputs = (
-            sample.engine_speed,
-            sample.turbine_speed,
-            sample.output_speed,
-            sample.wheel_speed,
-        )
-        finite = all(abs(v) < MAX_PLAUSIBLE_SPEED for v in inputs)  # False for NaN too
-        ok = sample.valid and finite
-        restart = False
+        The one implementation of a tick: :meth:`step` wraps it, replay calls it directly for
+        its column-wise samples. Inputs are a :class:`Sample`'s fields (``faults`` as int bits);
+        returns (T_L, T_s, T_t, w_cr, w_w, T_L std, status as int, fault bits as int).
+        """
         fe, ft, fo, fw = self._filters
+        limit = MAX_PLAUSIBLE_SPEED
+        ok = (valid and abs(engine_speed) < limit and abs(turbine_speed) < limit
+              and abs(output_speed) < limit and abs(wheel_speed) < limit)  # False for NaN too
+        restart = False
         if ok:
             restart = self._lost
             self._lost = False
             self._invalid_time = 0.0
-            if math.isfinite(sample.atf_temperature):
-                self._atf = sample.atf_temperature
-            we = fe.update(sample.engine_speed)
-            wt = ft.update(sample.turbine_speed)
-            wcr = fo.update(sample.output_speed)
-            ww = fw.update(sample.wheel_speed)
+            if math.isfinite(atf_temperature):
+                self._atf = atf_temperature
+            we = fe.update(engine_speed)
+            wt = ft.update(turbine_speed)
+            wcr = fo.update(output_speed)
+            ww = fw.update(wheel_speed)
         else:
             self._invalid_time += self.dt
             if self._invalid_time > self._max_hold and not self._lost:
@@ -139,56 +129,52 @@ class Estimator:
                 for f in self._filters:
                     f.reset()
             we, wt, wcr, ww = fe.predict(), ft.predict(), fo.predict(), fw.predict()
-        return ok, restart, self._lost, we, wt, wcr, ww, self._atf, self._invalid_time
+        torque, clamped = self.torque_model.turbine_torque(we, wt, self._atf)
 
-    def _back(self, sample: Sample, front: _Front, torque: float, clamped: bool) -> Estimate:
-        """Observer update and status for one tick, given the torque model's answer."""
-        ok, restart, lost, _, _, wcr, ww, _, invalid_time = front
         obs = self._observer
-        faults = FaultReason(sample.faults)
-        gear = sample.gear
+        decay = self._decay
         if restart:
             obs.initialise(wcr, ww, obs.load_torque)
             self._good_ticks = 0
         if not ok:
-            if sample.valid or not faults:  # a non-finite speed, or invalid without a reason
+            if valid or not faults:  # a non-finite speed, or invalid without a reason
                 faults |= _INVALID
-            if gear in self._decay and not sample.shift_active and not lost:
+            if gear in decay and not shift_active and not self._lost:
                 obs.predict(gear)
             self._excess_var += self._hold_var
-        elif sample.shift_active or gear not in self._decay:
+        elif shift_active or gear not in decay:
             obs.step_shift(wcr, ww, torque)
-            faults |= _HOLD_FAULTS if sample.shift_active else _NO_GEAR
+            faults |= _HOLD_FAULTS if shift_active else _NO_GEAR
             self._excess_var += self._hold_var
         else:
             obs.step(wcr, ww, torque, gear)
-            self._excess_var *= self._decay[gear]
+            self._excess_var *= decay[gear]
             self._good_ticks += 1
             self._last_gear = gear
         if clamped and ok:
             faults |= _CLAMPED
-        load = obs.load_torque
-        if not math.isfinite(load) or not math.isfinite(obs.shaft_torque):
+        if not (math.isfinite(obs.load_torque) and math.isfinite(obs.shaft_torque)):
             obs.reset()
             self._good_ticks = 0
-            status = EstimatorStatus.FAULT
-        elif invalid_time > self._max_hold:
+            status = _FAULT
+        elif self._invalid_time > self._max_hold:
             self._good_ticks = 0
-            status = EstimatorStatus.FAULT
+            status = _FAULT
         elif self._good_ticks < self.convergence_ticks:
-            status = EstimatorStatus.INIT
+            status = _INIT
         elif faults:
-            status = EstimatorStatus.DEGRADED
+            status = _DEGRADED
         else:
-            status = EstimatorStatus.OK
-        return Estimate(
-            t=sample.t,
-            load_torque=obs.load_torque,
-            shaft_torque=obs.shaft_torque,
-            turbine_torque=torque,
-            output_speed=wcr,
-            wheel_speed=ww,
-            load_torque_std=math.sqrt(self._load_var[self._last_gear] + self._excess_var),
-            status=status,
-            faults=faults,
-        )
+            status = _OK
+        return (obs.load_torque, obs.shaft_torque, torque, wcr, ww,
+                math.sqrt(self._load_var[self._last_gear] + self._excess_var), status, faults)
+
+
+#: Status by its number (EstimatorStatus values are 0..3).
+_STATUSES = tuple(sorted(EstimatorStatus, key=int))
+#: Every combination of the 8 fault bits, built once (the tick needs no enum construction).
+_FAULT_REASONS = tuple(FaultReason(bits) for bits in range(256))
+
+
+def _fault_reason(bits: int) -> FaultReason:
+    return _FAULT_REASONS[bits] if 0 <= bits < 256 else FaultReason(bits)

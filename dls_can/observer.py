@@ -25,18 +25,22 @@ from __future__ import annotations
 from dls_can.observer_design import GearDesign, ShiftDesign
 
 
-def _flatten(d: GearDesign) -> tuple[float, ...]:
-    ad = [float(v) for v in d.Ad.reshape(-1)]
-    bd = [float(v) for v in d.Bd.reshape(-1)]
-    lg = [float(v) for v in d.L.reshape(-1)]
-    return tuple(ad + bd + lg)
+def _model(d: GearDesign) -> tuple[float, ...]:
+    """Ad (row by row) then Bd as 20 plain floats: what the tick unpacks into locals."""
+    return tuple(float(v) for v in (*d.Ad.reshape(-1), *d.Bd.reshape(-1)))
+
+
+def _gain(d: GearDesign) -> tuple[float, ...]:
+    """L (4 x 2, row by row) as 8 plain floats."""
+    return tuple(float(v) for v in d.L.reshape(-1))
 
 
 class GearScheduledObserver:
     """State x = [w_cr, w_w, T_s, T_L] as four floats; one design per gear, one for shifts."""
 
     __slots__ = (
-        "_gears",
+        "_models",
+        "_gains",
         "_shift",
         "output_speed",
         "wheel_speed",
@@ -49,7 +53,8 @@ class GearScheduledObserver:
     )
 
     def __init__(self, designs: dict[int, GearDesign], shift: ShiftDesign) -> None:
-        self._gears = {gear: _flatten(d) for gear, d in designs.items()}
+        self._models = {gear: _model(d) for gear, d in designs.items()}
+        self._gains = {gear: _gain(d) for gear, d in designs.items()}
         s = shift
         self._shift = (
             float(s.Ad[0, 0]),
@@ -68,7 +73,7 @@ class GearScheduledObserver:
     @property
     def gears(self) -> frozenset[int]:
         """The gears with a design."""
-        return frozenset(self._gears)
+        return frozenset(self._models)
 
     def reset(self) -> None:
         """Forget the state; the next measurement initialises it (T_s = T_L = 0)."""
@@ -104,21 +109,17 @@ class GearScheduledObserver:
         """
         if not self.initialised:
             self.initialise(output_speed, wheel_speed)
-        gains = self._gears[gear]
-        model = self._gears[self._interval_gear] if self._interval_gear else gains
         (
             a00, a01, a02, a03, a10, a11, a12, a13,
             a20, a21, a22, a23, a30, a31, a32, a33,
-            b0, b1, b2, b3, *_,
-        ) = model  # fmt: skip
-        l00, l01, l10, l11, l20, l21, l30, l31 = gains[20:]
-        x0, x1, x2, x3, u = (
-            self.output_speed,
-            self.wheel_speed,
-            self.shaft_torque,
-            self.load_torque,
-            self._u,
-        )
+            b0, b1, b2, b3,
+        ) = self._models[self._interval_gear or gear]  # fmt: skip
+        l00, l01, l10, l11, l20, l21, l30, l31 = self._gains[gear]
+        x0 = self.output_speed
+        x1 = self.wheel_speed
+        x2 = self.shaft_torque
+        x3 = self.load_torque
+        u = self._u
         p0 = a00 * x0 + a01 * x1 + a02 * x2 + a03 * x3 + b0 * u
         p1 = a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * u
         p2 = a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * u
@@ -164,8 +165,8 @@ class GearScheduledObserver:
         (
             a00, a01, a02, a03, a10, a11, a12, a13,
             a20, a21, a22, a23, a30, a31, a32, a33,
-            b0, b1, b2, b3, *_,
-        ) = self._gears[gear]  # fmt: skip
+            b0, b1, b2, b3,
+        ) = self._models[gear]  # fmt: skip
         x0, x1, x2, x3, u = (
             self.output_speed,
             self.wheel_speed,

@@ -223,25 +223,30 @@ def _varied_samples() -> list[Sample]:
     return samples
 
 
-def test_run_batch_gives_the_same_numbers_as_stepping() -> None:
+def test_step_values_is_step_on_plain_values() -> None:
     samples = _varied_samples()
     stepped = Estimator(PARAMS, STATIC)
     one_by_one: list[Estimate] = [stepped.step(s) for s in samples]
-    batched = Estimator(PARAMS, STATIC)
-    first = batched.run_batch(samples[:333])
-    rest = batched.run_batch(samples[333:])
-    assert first + rest == one_by_one
+    plain = Estimator(PARAMS, STATIC)
+    values = [plain.step_values(s.engine_speed, s.turbine_speed, s.output_speed, s.wheel_speed,
+                                s.atf_temperature, s.gear, s.shift_active, s.valid, int(s.faults))
+              for s in samples]
+    as_tuples = [(e.load_torque, e.shaft_torque, e.turbine_torque, e.output_speed, e.wheel_speed,
+                  e.load_torque_std, int(e.status), int(e.faults)) for e in one_by_one]
+    assert values == as_tuples
+    assert all(type(v[6]) is int and type(v[7]) is int for v in values)
     statuses = {e.status for e in one_by_one}
     assert statuses == set(EstimatorStatus)  # the sequence exercises every status
+    assert all(type(e.status) is EstimatorStatus and type(e.faults) is FaultReason
+               for e in one_by_one)
 
 
 def test_reset_starts_afresh() -> None:
     samples = _varied_samples()[:250]
     est = Estimator(PARAMS, STATIC)
-    first = est.run_batch(samples)
+    first = [est.step(s) for s in samples]
     est.reset()
-    assert est.run_batch(samples) == first
-    assert est.run_batch([]) == []
+    assert [est.step(s) for s in samples] == first
 
 
 @settings(max_examples=60, deadline=None)
