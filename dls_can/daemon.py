@@ -3,7 +3,9 @@
 Each tick, on an absolute monotonic deadline (:class:`~dls_can.deadline_clock.DeadlineClock`):
 
 1. drain the bus without blocking (every frame that has arrived, at most
-   ``max_frames_per_tick`` so a flood cannot starve the loop; the rest wait for the next tick),
+   ``max_frames_per_tick`` so a flood cannot starve the loop; the rest wait for the next tick);
+   the clock wakes ``spin_s`` (0.5 ms) before the deadline and drains the bus while it waits
+   for it, so at the deadline only the last few frames are left to read,
 2. put each frame's timestamp on the loop's monotonic time base and into the window
    ``(previous tick, this tick]``, and feed it to the tick's decoder,
 3. run the tick (:class:`~dls_can.tick.EstimatorTick`, the same code replay and the bench run)
@@ -75,6 +77,7 @@ class DaemonSettings:
     late_threshold_s: float = 0.002
     max_catch_up: int = 10
     max_frames_per_tick: int = 5000
+    spin_s: float = 0.0005  # busy-wait (draining the bus) this long before each deadline
     reconnect_interval_s: float = 0.5
     summary_interval_s: float = 5.0
     realtime_priority: int | None = 50
@@ -128,7 +131,7 @@ class Daemon:
         self._log_offset = self.timebase.offset
         self._stop = False
         self._stop_requested_at: float | None = None
-        self._last_now = -math.inf
+        self._last_now = -math.inf  # the previous tick's time: frames are placed after it
         self._next_reconnect = 0.0
         self._bus_off_seen = False
 
@@ -198,7 +201,7 @@ class Daemon:
                  s.period_s * 1e3, "set" if slack else "unavailable",
                  f"priority {s.realtime_priority}" if realtime else "not permitted (or off)")
         clock = DeadlineClock(s.period_s, late_threshold_s=s.late_threshold_s,
-                              max_catch_up=s.max_catch_up)
+                              max_catch_up=s.max_catch_up, spin_s=s.spin_s)
         start = time.monotonic()
         self._connect(start, raise_errors=s.require_bus_at_start)
         next_summary = start + s.summary_interval_s
@@ -206,7 +209,7 @@ class Daemon:
         clock.start()
         try:
             while not self._stop:
-                timing = clock.wait()
+                timing = clock.wait(self._drain if self.bus is not None else None)
                 if timing is None or self._stop:
                     continue
                 self._run_tick(timing.deadline_ns, timing.late, timing.skipped_before)
@@ -230,6 +233,7 @@ class Daemon:
                 started_ns / 1e9):
             m.reconnects += 1 if m.bus_losses else 0
         now = self._drain()
+        self._last_now = now
         faults = FaultReason.NONE
         if late or skipped:
             faults |= FaultReason.DEADLINE_MISSED
@@ -271,7 +275,12 @@ class Daemon:
         return dict(decoder.rejected) if decoder is not None else {}
 
     def _drain(self) -> float:
-        """Read every waiting frame, feed it with its timestamp in this tick's window."""
+        """Read every waiting frame, feed it with its timestamp in this tick's window.
+
+        Returns the time the drain ended. Called at each tick and, while the clock spins before
+        the deadline, repeatedly before it; every frame is placed in ``(previous tick + margin,
+        drain end]``, so replay puts it in the same tick.
+        """
         bus = self.bus
         frames: list[can.Message] = []
         if bus is not None:
@@ -288,7 +297,6 @@ class Daemon:
                 self._lose_bus(exc, time.monotonic())
         now = time.monotonic()
         if not frames:
-            self._last_now = now
             return now
         self.metrics.frames_received += len(frames)
         low = min(self._last_now + WINDOW_MARGIN, now)
@@ -306,7 +314,6 @@ class Daemon:
                 msg.timestamp += offset
         if recorder is not None:
             recorder.write_many(frames)
-        self._last_now = now
         return now
 
     def _shutdown(self) -> None:

@@ -9,6 +9,13 @@ process may use it (root or ``CAP_SYS_NICE``); without it the loop still runs, o
 jitter. Where ctypes or libc lack these calls, it falls back to ``time.sleep`` on the remaining
 time, which on Python 3.11 is itself a ``clock_nanosleep`` with a relative delay.
 
+The timer's own wake-up latency (~150 us median on a 2-core VM, even with SCHED_FIFO and 1 ns
+slack) would land after every deadline. With ``spin_s`` > 0 the clock sleeps until ``spin_s``
+before the deadline and then polls the clock until the deadline itself, calling the caller's
+``while_spinning`` (the daemon drains the bus there, so that work also moves before the
+deadline): the wake-up latency is spent early, at the cost of about ``spin_s - latency`` of CPU
+per period (~0.35 ms of 10 ms with the daemon's default 0.5 ms).
+
 A tick that wakes more than ``late_threshold`` after its deadline is *late*: it is counted and
 reported. Ticks whose deadline passed while the previous tick was still running are run back to
 back (the estimator is a fixed-step discrete-time system, so each tick stands for one period);
@@ -22,6 +29,7 @@ import ctypes
 import ctypes.util
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 CLOCK_MONOTONIC = 1
@@ -98,10 +106,14 @@ class DeadlineClock:
         *,
         late_threshold_s: float = 0.002,
         max_catch_up: int = 10,
+        spin_s: float = 0.0,
     ) -> None:
+        if not 0.0 <= spin_s < period_s:
+            raise ValueError(f"Expected spin_s in [0, {period_s}) s, but got {spin_s}")
         self.period_ns = round(period_s * 1e9)
         self.late_threshold_ns = round(late_threshold_s * 1e9)
         self.max_catch_up = max_catch_up
+        self.spin_ns = round(spin_s * 1e9)
         self._t0_ns: int | None = None
         self._next_index = 0
         self.late_ticks = 0
@@ -118,21 +130,29 @@ class DeadlineClock:
             raise RuntimeError("DeadlineClock.start() was not called")
         return self._t0_ns + index * self.period_ns
 
-    def wait(self) -> TickTiming | None:
+    def wait(self, while_spinning: Callable[[], object] | None = None) -> TickTiming | None:
         """Sleep until the next deadline (not at all if it has passed) and describe the tick.
 
-        Returns None when a signal interrupted the sleep before the deadline, so the caller can
-        look at its stop flag; calling again resumes the wait for the same tick.
+        With ``spin_s`` the last stretch before the deadline is a busy wait that calls
+        ``while_spinning`` (if given) between clock reads. Returns None when a signal interrupted
+        the sleep, so the caller can look at its stop flag; calling again resumes the wait for the
+        same tick.
         """
         if self._t0_ns is None:
             self.start()
         deadline = self.deadline_ns(self._next_index)
         now = time.monotonic_ns()
         if now < deadline:
-            sleep_until_ns(deadline)
-            now = time.monotonic_ns()
-            if now < deadline:
-                return None
+            wake = deadline - self.spin_ns
+            if now < wake:
+                sleep_until_ns(wake)
+                now = time.monotonic_ns()
+                if now < wake:
+                    return None
+            while now < deadline:
+                if while_spinning is not None:
+                    while_spinning()
+                now = time.monotonic_ns()
         skipped = 0
         due = (now - deadline) // self.period_ns  # further ticks already due after this one
         if due > self.max_catch_up:

@@ -145,9 +145,11 @@ def test_bad_crcs_and_counters_degrade_with_e2e_error_then_recover(fault: str) -
     _check_counts(summary, log)
     degraded = [r for r in log.results[first_bad:last_bad] if r.estimate.status is DEGRADED]
     assert degraded and any(r.estimate.faults & FaultReason.E2E_ERROR for r in degraded)
-    # Each degraded tick says why: E2E, or (a loaded host) a late tick.
-    assert all(r.estimate.faults & (FaultReason.E2E_ERROR | FaultReason.DEADLINE_MISSED)
-               for r in degraded)
+    # Each degraded tick says why: E2E; a timeout when the tick at 3 cycles after the last good
+    # frame comes before the third rejected frame (the error limit) is read; or (a loaded host)
+    # a late tick.
+    why = FaultReason.E2E_ERROR | FaultReason.INPUT_TIMEOUT | FaultReason.DEADLINE_MISSED
+    assert all(r.estimate.faults & why for r in degraded)
     assert summary["rejected"]["crc" if fault == "bad_crc" else "counter"] >= 20
 
 

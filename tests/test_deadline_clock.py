@@ -75,3 +75,28 @@ def test_sleep_until_past_deadline_returns_at_once() -> None:
 
 def test_timer_slack_is_accepted_on_linux() -> None:
     assert set_timer_slack(1)
+
+
+def test_spin_polls_before_the_deadline_and_never_returns_early() -> None:
+    clock = DeadlineClock(0.005, spin_s=0.001)
+    clock.start()
+    polls: list[int] = []
+    with_polls = 0
+    for _ in range(20):
+        first = len(polls)
+        timing = clock.wait(lambda: polls.append(time.monotonic_ns()))
+        assert timing is not None
+        assert timing.started_ns >= timing.deadline_ns
+        # this tick's polls fell in the spin window, from 1 ms before the deadline until the
+        # clock read that ended the wait
+        mine = polls[first:]
+        assert all(timing.deadline_ns - 1_000_000 <= p <= timing.started_ns for p in mine)
+        with_polls += bool(mine)
+    assert with_polls >= 10  # a wake-up later than 1 ms after the sleep's end skips the spin
+
+
+def test_spin_longer_than_the_period_is_refused() -> None:
+    import pytest
+
+    with pytest.raises(ValueError, match=r"spin_s in \[0, 0.01\) s, but got 0.02"):
+        DeadlineClock(0.01, spin_s=0.02)

@@ -47,6 +47,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="seconds between summary log lines (default 5)")
     parser.add_argument("--priority", type=int, default=50, metavar="P",
                         help="SCHED_FIFO priority to request (default 50; 0: do not ask)")
+    parser.add_argument("--spin-us", type=float, default=500.0, metavar="US",
+                        help="wake this long before each deadline and busy-wait, draining the "
+                             "bus, so the timer's wake-up latency is spent early (default 500; "
+                             "0: sleep to the deadline)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument("--stats-json", type=Path, metavar="F",
                         help="write the final metrics summary as JSON")
@@ -107,7 +111,10 @@ def run(args: argparse.Namespace) -> int:
     if args.metrics_port is not None:
         port = metrics.serve(args.metrics_port)
         logging.getLogger("dls_can.daemon").info("metrics on http://127.0.0.1:%d/", port)
-    settings = DaemonSettings(period_s=params.observer.dt,
+    if not 0.0 <= args.spin_us * 1e-6 < params.observer.dt:
+        raise ConfigError(f"Expected --spin-us in [0, {params.observer.dt * 1e6:g}) us (the "
+                          f"tick period), but got {args.spin_us:g}")
+    settings = DaemonSettings(period_s=params.observer.dt, spin_s=args.spin_us * 1e-6,
                               summary_interval_s=args.summary_interval,
                               realtime_priority=args.priority or None)
     daemon = Daemon(tick, lambda: open_bus(args), settings=settings, recorder=recorder,
