@@ -87,7 +87,7 @@ def advance_health(health: MessageHealth, timestamps: np.ndarray, reasons: np.nd
     good_t = timestamps[good_rows]
     goods_before = np.zeros(timestamps.size + 1, dtype=np.int64)  # goods among frames [0, i)
     np.cumsum(good, out=goods_before[1:])
-    frames_before_query = np.searchsorted(frame_query, np.arange(n_queries), side="right")
+    frames_before_query = count_at_most(frame_query, n_queries)
     goods_at_query = goods_before[frames_before_query]
 
     # Good frames that time the message out: more than timeout_s after the previous good one.
@@ -123,39 +123,37 @@ def advance_health(health: MessageHealth, timestamps: np.ndarray, reasons: np.nd
     place = place[order]
     kind = np.concatenate([np.where(good[frame_rows], _GAP_GOOD, _BAD),
                            np.full(stale_rows.size, _STALE_QUERY)])[order]
-    row = np.concatenate([frame_rows, stale_rows])[order]
+    when = np.concatenate([timestamps[frame_rows], query_times[stale_rows]])[order]
+    code = np.concatenate([reasons[frame_rows], np.zeros(stale_rows.size, reasons.dtype)])[order]
     goods_at = np.concatenate([goods_before[frame_rows], goods_at_query[stale_rows]])[order]
+    newest_at = good_t[np.maximum(goods_at - 1, 0)] if good_t.size else np.zeros(place.size)
 
-    segments = place.size + 1
-    seg_valid = np.zeros(segments, dtype=bool)
-    seg_streak = np.zeros(segments, dtype=np.int64)
-    seg_cause = np.zeros(segments, dtype=np.int8)
-    seg_goods = np.zeros(segments, dtype=np.int64)
+    # (valid, good_streak, cause code, goods so far) at the start of each run between events.
+    runs: list[tuple[bool, int, int, int]] = []
     query_valid: list[bool] = []
     query_cause: list[int] = []
-    times = timestamps.tolist()
-    codes = reasons.tolist()
     goods_seen = 0
-    good_times = good_t.tolist()
-    for s, (k, r, g) in enumerate(zip(kind.tolist(), row.tolist(), goods_at.tolist(),
-                                      strict=True)):
-        seg_valid[s], seg_streak[s] = health.valid, health.good_streak
-        seg_cause[s], seg_goods[s] = _CAUSE_CODE[health.cause], goods_seen
+    for k, c, t, g, newest_good in zip(kind.tolist(), code.tolist(), when.tolist(),
+                                       goods_at.tolist(), newest_at.tolist(), strict=True):
+        runs.append((health.valid, health.good_streak, _CAUSE_CODE[health.cause], goods_seen))
         if g > goods_seen:
-            _ordinary_goods(health, g - goods_seen, good_times[g - 1])
+            _ordinary_goods(health, g - goods_seen, newest_good)
             goods_seen = g
         if k == _BAD:
-            health.bad(reason_names[codes[r]])
+            health.bad(reason_names[c])
         elif k == _GAP_GOOD:
-            health.good(times[r])
+            health.good(t)
             goods_seen += 1
         else:
-            query_valid.append(health.is_valid(float(query_times[r])))
+            query_valid.append(health.is_valid(t))
             query_cause.append(_CAUSE_CODE[health.cause])
-    seg_valid[-1], seg_streak[-1] = health.valid, health.good_streak
-    seg_cause[-1], seg_goods[-1] = _CAUSE_CODE[health.cause], goods_seen
+    runs.append((health.valid, health.good_streak, _CAUSE_CODE[health.cause], goods_seen))
     if good_t.size > goods_seen:
-        _ordinary_goods(health, good_t.size - goods_seen, good_times[-1])
+        _ordinary_goods(health, good_t.size - goods_seen, float(good_t[-1]))
+    seg_valid = np.array([r[0] for r in runs], dtype=bool)
+    seg_streak = np.array([r[1] for r in runs], dtype=np.int64)
+    seg_cause = np.array([r[2] for r in runs], dtype=np.int8)
+    seg_goods = np.array([r[3] for r in runs], dtype=np.int64)
 
     # Ordinary queries: valid if the run started valid or its goods reached recovery_frames.
     all_query_place = np.arange(n_queries) + frames_before_query
@@ -167,6 +165,16 @@ def advance_health(health: MessageHealth, timestamps: np.ndarray, reasons: np.nd
         valid[stale_rows] = np.array(query_valid, dtype=bool)
         cause[stale_rows] = np.array(query_cause, dtype=np.int8)
     return HealthTrace(valid=valid, cause=cause)
+
+
+def count_at_most(index: np.ndarray, n: int) -> np.ndarray:
+    """For each ``k`` in ``range(n)`` how many entries of ``index`` are ``<= k`` (int64).
+
+    ``np.searchsorted(sorted_index, np.arange(n), side="right")`` without the binary searches
+    (a histogram and its running sum, about twice as fast on replay's columns).
+    """
+    counts = np.bincount(np.clip(index, 0, n), minlength=n + 1)
+    return np.cumsum(counts[:n])
 
 
 def _ordinary_goods(health: MessageHealth, count: int, newest: float) -> None:

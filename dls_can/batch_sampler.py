@@ -2,26 +2,54 @@
 
 Replay's fast path. :class:`~dls_can.batch_decoder.BatchDecoder` gives every frame's verdict and
 value in one vectorised pass (equal to :class:`~dls_can.input_decoder.InputDecoder` frame by
-frame, a property test holds it to that). What it cannot vectorise is each message's health
-(timeouts, the leaky error bucket, the recovery hysteresis), which is sequential: here the very
-same :class:`~dls_can.timeouts.MessageHealth` objects are driven with each frame's verdict
-(``good(t)`` / ``bad(reason)``) and asked ``is_valid(now)`` at each tick, exactly as
-``InputDecoder.feed`` and ``InputDecoder.sample`` do; the newest accepted value of each signal at
-each tick is found by ``searchsorted``. A test holds the Samples equal to the per-frame decoder's.
+frame, a property test holds it to that). Each message's health (timeouts, the leaky error
+bucket, the recovery hysteresis) is sequential: :func:`~dls_can.batch_health.advance_health`
+drives the very same :class:`~dls_can.timeouts.MessageHealth` objects with each frame's verdict
+and asks for validity at each tick, exactly as ``InputDecoder.feed`` and ``InputDecoder.sample``
+do, with Python only at the few exceptional events; the newest accepted value of each signal at
+each tick is found by ``searchsorted``. :meth:`BatchSampler.columns` gives the result as
+per-tick columns (what replay's tick loop reads), :meth:`BatchSampler.samples` as Samples. A test
+holds the Samples equal to the per-frame decoder's.
 """
 
 from __future__ import annotations
 
-import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from dls_can.batch_decoder import REASONS, BatchResult
+from dls_can.batch_health import CAUSES, advance_health, count_at_most
 from dls_can.input_decoder import _CAUSE_FAULT
 from dls_can.sample import Sample
 from dls_can.signal_map import SignalMap
 from dls_can.status import FaultReason
 from dls_can.timeouts import MessageHealth
+
+
+@dataclass(slots=True)
+class SampleColumns:
+    """The Samples of consecutive ticks as columns of plain Python values, one entry per tick.
+
+    Field for field what :class:`~dls_can.sample.Sample` holds, except ``faults``: the int value
+    of the :class:`~dls_can.status.FaultReason` bits (0 when valid).
+    """
+
+    t: list[float]
+    engine_speed: list[float]
+    turbine_speed: list[float]
+    output_speed: list[float]
+    wheel_speed: list[float]
+    atf_temperature: list[float]
+    gear: list[int]
+    shift_active: list[bool]
+    throttle: list[float]
+    valid: list[bool]
+    faults: list[int]
+
+    def __len__(self) -> int:
+        """Number of ticks."""
+        return len(self.t)
 
 
 class BatchSampler:
@@ -40,79 +68,101 @@ class BatchSampler:
         # the fault bits are OR-ed, so asking once per message gives the decoder's answer).
         self._required = list({signal_map.inputs[name].frame_id: None
                                for name in signal_map.required_inputs})
-        self._cause = {cause: int(bit) for cause, bit in _CAUSE_FAULT.items()}
+        # FaultReason bit of each batch_health cause code (None counts as a timeout, as in
+        # InputDecoder.sample's ``health.cause or "timeout"``).
+        self._cause_bits = np.array([int(_CAUSE_FAULT[cause or "timeout"]) for cause in CAUSES],
+                                    dtype=np.int64)
 
-    def _latest(self, result: BatchResult, name: str, frame_tick: np.ndarray,
-                ticks: int) -> list[float]:
-        """Newest accepted value of ``name`` at each tick (NaN before the first)."""
+    def _latest(self, result: BatchResult, name: str, frame_tick: np.ndarray, ticks: int,
+                newest_row: dict[int, np.ndarray]) -> np.ndarray:
+        """Newest accepted value of ``name`` at each tick (NaN before the first).
+
+        ``newest_row`` caches, per rows array (a message's signals share one), the index of the
+        newest of those rows fed by each tick (-1 before the first).
+        """
         rows = result.index.get(name)
         if rows is None or rows.size == 0:
-            return [math.nan] * ticks
-        where = np.searchsorted(frame_tick[rows], np.arange(ticks), side="right") - 1
-        values = np.where(where >= 0, result.values[name][np.maximum(where, 0)], np.nan)
-        return values.tolist()
+            return np.full(ticks, np.nan)
+        where = newest_row.get(id(rows))
+        if where is None:
+            where = newest_row[id(rows)] = count_at_most(frame_tick[rows], ticks) - 1
+        return np.where(where >= 0, result.values[name][np.maximum(where, 0)], np.nan)
 
-    def samples(self, result: BatchResult, frame_tick: np.ndarray,
-                tick_times: np.ndarray) -> list[Sample]:
-        """The Sample of each tick; frame ``i`` is fed before tick ``frame_tick[i]``.
+    def _faults(self, result: BatchResult, frame_tick: np.ndarray,
+                tick_times: np.ndarray) -> np.ndarray:
+        """FaultReason bits of the required messages at each tick; feeds every input's health.
+
+        Frames with ``frame_tick >= len(tick_times)`` are never fed; error and remote frames and
+        IDs other than the inputs never touch a message's health. Messages no required input
+        comes from are fed but never asked (as ``InputDecoder.sample`` never asks them).
+        """
+        ticks = int(tick_times.size)
+        ids = result.ids
+        reason = result.reason
+        fed = ((frame_tick < ticks) & (reason != REASONS.index("error_frame"))
+               & (reason != REASONS.index("remote_frame")))
+        no_queries = np.empty(0, dtype=np.float64)
+        bits = np.zeros(ticks, dtype=np.int64)
+        for fid, health in self.health.items():
+            rows = np.flatnonzero((ids == fid) & fed)
+            asked = fid in self._required
+            trace = advance_health(health, result.timestamps[rows], result.reason[rows],
+                                   frame_tick[rows], tick_times if asked else no_queries)
+            if asked:
+                bits |= np.where(trace.valid, 0, self._cause_bits[trace.cause])
+        return bits
+
+    def columns(self, result: BatchResult, frame_tick: np.ndarray,
+                tick_times: np.ndarray) -> SampleColumns:
+        """The Sample of each tick as columns; frame ``i`` is fed before tick ``frame_tick[i]``.
 
         ``frame_tick`` must be non-decreasing over the frames (they are in time order); frames
         with ``frame_tick >= len(tick_times)`` are never fed, error and remote frames and IDs
-        other than the inputs never touch a message's health.
+        other than the inputs never touch a message's health. The health objects keep their
+        state, so a second call continues where the first ended, as the per-frame decoder would.
         """
+        tick_times = np.asarray(tick_times, dtype=np.float64)
         ticks = int(tick_times.size)
-        columns = {name: self._latest(result, name, frame_tick, ticks)
-                   for name in self.signal_map.inputs}
-        nan_column = [math.nan] * ticks
-        left, right = self.signal_map.vehicle.driven_wheels
-        engine = columns.get("engine_speed", nan_column)
-        turbine = columns.get("turbine_speed", nan_column)
-        output = columns.get("output_speed", nan_column)
-        fl, fr = columns.get(left, nan_column), columns.get(right, nan_column)
-        atf = columns.get("atf_temperature", nan_column)
-        gear = columns.get("gear", nan_column)
-        shift = columns.get("shift_active", nan_column)
-        throttle = columns.get("throttle", nan_column)
+        nan_column = np.full(ticks, np.nan)
+        inputs = self.signal_map.inputs
+        newest_row: dict[int, np.ndarray] = {}
 
-        ids = result.ids
-        health_rows = np.flatnonzero(np.isin(ids, np.array(sorted(self.health), dtype=np.int64))
-                                     & (result.reason != REASONS.index("error_frame"))
-                                     & (result.reason != REASONS.index("remote_frame"))
-                                     & (frame_tick < ticks))
-        event_t = result.timestamps[health_rows].tolist()
-        event_id = ids[health_rows].tolist()
-        event_reason = result.reason[health_rows].tolist()
-        bounds = np.searchsorted(frame_tick[health_rows], np.arange(ticks + 1),
-                                 side="left").tolist()
-        health = self.health
-        required = [health[fid] for fid in self._required]
-        cause_bit = self._cause
-        timeout_bit = int(FaultReason.INPUT_TIMEOUT)
+        def latest(name: str) -> np.ndarray:
+            if name not in inputs:
+                return nan_column
+            return self._latest(result, name, frame_tick, ticks, newest_row)
+
+        left, right = self.signal_map.vehicle.driven_wheels
+        gear = latest("gear")
+        shift = latest("shift_active")
+        bits = self._faults(result, frame_tick, tick_times)
+        return SampleColumns(
+            t=tick_times.tolist(),
+            engine_speed=latest("engine_speed").tolist(),
+            turbine_speed=latest("turbine_speed").tolist(),
+            output_speed=latest("output_speed").tolist(),
+            wheel_speed=(0.5 * (latest(left) + latest(right))).tolist(),
+            atf_temperature=latest("atf_temperature").tolist(),
+            gear=np.where(np.isnan(gear), 0.0, gear).astype(np.int64).tolist(),
+            shift_active=(~np.isnan(shift) & (shift != 0.0)).tolist(),
+            throttle=latest("throttle").tolist(),
+            valid=(bits == 0).tolist(),
+            faults=bits.tolist(),
+        )
+
+    def samples(self, result: BatchResult, frame_tick: np.ndarray,
+                tick_times: np.ndarray) -> list[Sample]:
+        """The Sample of each tick (:meth:`columns` as objects; same arguments and state)."""
+        c = self.columns(result, frame_tick, tick_times)
         none = FaultReason.NONE
+        flags: dict[int, FaultReason] = {}
         out: list[Sample] = []
-        for k, now in enumerate(tick_times.tolist()):
-            for j in range(bounds[k], bounds[k + 1]):
-                code = event_reason[j]
-                if code == 0:
-                    health[event_id[j]].good(event_t[j])
-                else:
-                    health[event_id[j]].bad(REASONS[code])
-            bits = 0
-            for h in required:
-                if not h.is_valid(now):
-                    bits |= cause_bit.get(h.cause or "timeout", timeout_bit)
-            g, s = gear[k], shift[k]
-            out.append(Sample(
-                t=now,
-                engine_speed=engine[k],
-                turbine_speed=turbine[k],
-                output_speed=output[k],
-                wheel_speed=0.5 * (fl[k] + fr[k]),
-                atf_temperature=atf[k],
-                gear=0 if math.isnan(g) else int(g),
-                shift_active=False if math.isnan(s) else s != 0.0,
-                throttle=throttle[k],
-                valid=bits == 0,
-                faults=FaultReason(bits) if bits else none,
-            ))
+        for t, engine, turbine, output, wheel, atf, gear, shift, throttle, valid, bits in zip(
+                c.t, c.engine_speed, c.turbine_speed, c.output_speed, c.wheel_speed,
+                c.atf_temperature, c.gear, c.shift_active, c.throttle, c.valid, c.faults,
+                strict=True):
+            faults = none if not bits else flags.get(bits) or flags.setdefault(
+                bits, FaultReason(bits))
+            out.append(Sample(t, engine, turbine, output, wheel, atf, gear, shift, throttle,
+                              valid, faults))
         return out

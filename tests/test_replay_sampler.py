@@ -4,13 +4,14 @@ any mix of good, damaged, stale, missing and foreign frames and any tick times."
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
-from dls_can.batch_decoder import BatchDecoder
+from dls_can.batch_decoder import BatchDecoder, BatchResult
 from dls_can.batch_sampler import BatchSampler
 from dls_can.input_decoder import InputDecoder
 from dls_can.sample import Sample
@@ -63,7 +64,9 @@ def _per_frame(frames: list[tuple[float, int, bytes, bool]], ticks: list[float])
     return samples
 
 
-def _batch(frames: list[tuple[float, int, bytes, bool]], ticks: list[float]) -> list[Sample]:
+def _decoded(frames: list[tuple[float, int, bytes, bool]],
+             ticks: list[float]) -> tuple[BatchResult, np.ndarray, np.ndarray]:
+    """(batch-decoded frames, tick each frame is fed before, tick times) as replay makes them."""
     n = len(frames)
     t = np.array([f[0] for f in frames], dtype=float)
     ids = np.array([f[1] for f in frames], dtype=np.int64)
@@ -75,7 +78,11 @@ def _batch(frames: list[tuple[float, int, bytes, bool]], ticks: list[float]) -> 
     result = BatchDecoder(_MAP).decode(t, ids, payloads, dlcs, error_frames=errors)
     tick_times = np.array(ticks, dtype=float)
     frame_tick = np.searchsorted(tick_times, t, side="left")
-    return BatchSampler(_MAP).samples(result, frame_tick, tick_times)
+    return result, frame_tick, tick_times
+
+
+def _batch(frames: list[tuple[float, int, bytes, bool]], ticks: list[float]) -> list[Sample]:
+    return BatchSampler(_MAP).samples(*_decoded(frames, ticks))
 
 
 def _same(a: Sample, b: Sample) -> bool:
@@ -118,3 +125,47 @@ def test_steady_stream_becomes_valid() -> None:
     got = _batch(frames, ticks)
     assert got[-1].valid and not got[0].valid
     assert all(_same(a, b) for a, b in zip(_per_frame(frames, ticks), got, strict=True))
+
+
+def _bits(x: object) -> object:
+    """A float's bit pattern (so 0.0 and -0.0 differ and NaN equals NaN); anything else as is."""
+    return struct.pack("<d", x) if isinstance(x, float) else x
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    ops=st.lists(st.tuples(st.sampled_from(_KINDS),
+                           st.sampled_from([0.0, 0.001, 0.004, 0.01, 0.011, 0.03, 0.05, 0.2])),
+                 min_size=1, max_size=150),
+    tick_step=st.sampled_from([0.01, 0.007, 0.023]),
+)
+def test_columns_equal_samples_field_by_field(ops, tick_step) -> None:
+    frames = _stream(ops)
+    if not frames:
+        return
+    ticks = [0.003 + k * tick_step for k in range(int((frames[-1][0] + 0.1) / tick_step) + 1)]
+    result, frame_tick, tick_times = _decoded(frames, ticks)
+    sampler = BatchSampler(_MAP)
+    columns = sampler.columns(result, frame_tick, tick_times)
+    samples = BatchSampler(_MAP).samples(result, frame_tick, tick_times)
+    reference = _per_frame(frames, ticks)
+    assert len(columns) == len(samples) == len(reference) == len(ticks)
+    for name in Sample.__slots__:  # type: ignore[attr-defined]
+        column = getattr(columns, name)
+        if name == "faults":
+            assert column == [int(s.faults) for s in samples] == [int(s.faults) for s in reference]
+            assert all(type(v) is int for v in column)
+            continue
+        assert [_bits(v) for v in column] == [_bits(getattr(s, name)) for s in samples], name
+        assert [_bits(v) for v in column] == [_bits(getattr(s, name)) for s in reference], name
+        assert all(type(v) is type(getattr(s, name)) for v, s in zip(column, reference,
+                                                                     strict=True)), name
+    # The health objects end where the per-frame decoder's do (counts, last reason, cause).
+    decoder = InputDecoder(_MAP)
+    j = 0
+    for now in ticks:
+        while j < len(frames) and frames[j][0] <= now:
+            decoder.feed(frames[j][0], frames[j][1], frames[j][2], is_error_frame=frames[j][3])
+            j += 1
+        decoder.sample(now)
+    assert {h.name: h.state() for h in sampler.health.values()} == decoder.message_states()
