@@ -61,6 +61,21 @@ class MessageEncoder:
         self._plan = tuple(_pack_plan(layout) for layout in self.layouts.values())
         self._any_big = any(layout.big_endian for layout in self.layouts.values())
 
+    @property
+    def plan(self) -> tuple[tuple[Any, ...], ...]:
+        """What the packer reads, one tuple per signal in :attr:`layouts` order.
+
+        Each is ``(name, lsb, mask, big_endian, scale, offset, low, high, raw_min, raw_max,
+        sna)``: ``low``/``high`` the DBC range (infinite where undeclared), ``sna`` the "not
+        available" raw or None. Read-only; for the batch encoder.
+        """
+        return self._plan
+
+    def raw_for(self, slot: int, value: float | None) -> int:
+        """The raw value signal ``slot`` (in :attr:`layouts` order) carries for ``value``."""
+        name, *plan = self._plan[slot]
+        return self._raw(name, plan, value)
+
     def encode(self, values: Mapping[str, float | None], *, counter: int | None = None) -> bytes:
         """Encode ``values`` (signal name -> physical value); advances the alive counter.
 
@@ -163,6 +178,32 @@ class OutputEncoder:
     def message_name(self) -> str:
         """Name of the estimate message."""
         return self._message.name
+
+    @property
+    def message_encoder(self) -> MessageEncoder:
+        """The estimate message's packer; its ``counter`` is the frame's alive counter."""
+        return self._message
+
+    @property
+    def fixed_raws(self) -> tuple[int, ...]:
+        """Raws of every signal before the estimate is filled in ("not available" or 0)."""
+        return tuple(self._fixed)
+
+    @property
+    def torque_slots(self) -> tuple[tuple[int, str, float, float], ...]:
+        """(slot, logical name, scale, offset) per torque signal: CAN = (SI - offset) / scale."""
+        return tuple((slot, name, scale, offset)
+                     for slot, name, _, scale, offset in self._torques)
+
+    @property
+    def status_slot(self) -> int:
+        """Slot (in the message encoder's layouts order) of the estimator status signal."""
+        return self._status_slot
+
+    @property
+    def faults_slot(self) -> int | None:
+        """Slot of the fault-reason signal, None when the signal map has none."""
+        return self._faults_slot
 
     def encode(self, estimate: Estimate) -> tuple[int, bytes]:
         """The estimate frame: (frame ID, payload), counter advanced, CRC filled in."""
