@@ -3,9 +3,11 @@
 Prints per-frame decode (InputDecoder.feed: DLC, CRC, counter, SNA/range checks, SI values) and
 per-frame encode (OutputEncoder.encode with counter and CRC) in microseconds, and BatchDecoder
 throughput in frames/s, each with cantools' ``decode_message`` / ``encode_message`` on the same
-frames as the baseline and the ratio. Goal: batch decode >= 10 M frames/s.
+frames as the baseline and the ratio. Goal: batch decode >= 10 M frames/s. Last, the estimate
+frames of one hour of ticks (``--ticks``) through BatchOutputEncoder beside OutputEncoder.encode
+tick by tick (replay's encode cost). Goal: batch encode < 0.2 us a frame.
 
-    python benchmarks/bench_decode.py [--frames 1000000] [--repeat 5]
+    python benchmarks/bench_decode.py [--frames 1000000] [--repeat 5] [--ticks 360000]
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from signal_frames import PowertrainFrames  # noqa: E402
 
 from dls_can.batch_decoder import BatchDecoder  # noqa: E402
+from dls_can.batch_encoder import BatchOutputEncoder  # noqa: E402
 from dls_can.input_decoder import InputDecoder  # noqa: E402
 from dls_can.output_encoder import OutputEncoder  # noqa: E402
 from dls_can.sample import Estimate  # noqa: E402
+from dls_can.signal_map import SignalMap  # noqa: E402
 from dls_can.status import EstimatorStatus, FaultReason  # noqa: E402
 
 
@@ -44,6 +48,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1_000_000, help="frames for batch decode")
     parser.add_argument("--per-frame", type=int, default=20_000, help="frames for per-frame runs")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--ticks", type=int, default=360_000, help="estimate frames, batch encode")
     args = parser.parse_args()
 
     frames = PowertrainFrames()
@@ -114,6 +119,39 @@ def main() -> None:
           f"(best of {args.repeat}, median {n / statistics.median(runs) / 1e6:.2f} M/s); cantools "
           f"decode_message {cantools_rate / 1e6:.3f} M frames/s; ratio {rate / cantools_rate:.1f}x"
           f"; goal >= 10 M frames/s: {'met' if rate >= 10e6 else 'NOT met'}")
+    batch_encode(signal_map, args.ticks, args.repeat)
+
+
+def batch_encode(signal_map: SignalMap, ticks: int, repeat: int) -> None:
+    """Estimate frames of ``ticks`` ticks: per-frame OutputEncoder.encode vs BatchOutputEncoder."""
+    rng = np.random.default_rng(0)
+    load = rng.normal(0.0, 300.0, ticks)
+    shaft = rng.normal(0.0, 800.0, ticks)
+    turbine = rng.uniform(-50.0, 250.0, ticks)
+    load[::97] = np.nan  # a few "not available"
+    status = rng.integers(0, 4, ticks)
+    faults = rng.integers(0, 256, ticks)
+    per_frame = OutputEncoder(signal_map)
+    estimates = [Estimate(0.0, tl, ts, tt, 0.0, 0.0, 0.0, EstimatorStatus(st), FaultReason(fr))
+                 for tl, ts, tt, st, fr in zip(load.tolist(), shaft.tolist(), turbine.tolist(),
+                                               status.tolist(), faults.tolist(), strict=True)]
+
+    def encode_each() -> list[bytes]:
+        encode = per_frame.encode
+        return [encode(estimate)[1] for estimate in estimates]
+
+    batch = BatchOutputEncoder(OutputEncoder(signal_map))
+
+    def encode_all() -> list[bytes]:
+        return batch.encode(load, shaft, turbine, status, faults)
+
+    per_frame.message_encoder.counter = batch.encoder.message_encoder.counter = 0
+    assert encode_each() == encode_all(), "batch and per-frame payloads differ"
+    t_each = _best(encode_each, repeat) / ticks * 1e6
+    t_all = _best(encode_all, repeat) / ticks * 1e6
+    print(f"estimate frames, {ticks} ticks: dls-can OutputEncoder.encode per tick {t_each:.3f} "
+          f"us/frame; BatchOutputEncoder {t_all:.3f} us/frame (payloads equal); ratio "
+          f"{t_each / t_all:.1f}x; goal < 0.2 us/frame: {'met' if t_all < 0.2 else 'NOT met'}")
 
 
 if __name__ == "__main__":
