@@ -90,8 +90,8 @@ class BatchOutputEncoder:
 
         Torques in N m (float; NaN encodes "not available"), ``status`` EstimatorStatus values and
         ``faults`` FaultReason bits (integers), all of one length N (N may be 0). EncodeError for
-        mismatched or non-numeric arrays, and for a value no raw can hold (an infinite torque on
-        a signal without a DBC range, where the per-frame encoder raises OverflowError).
+        mismatched or non-numeric arrays. An infinite torque on a signal without a DBC range
+        saturates to the raw limits, as in the per-frame encoder.
         """
         columns = _columns(load_torque=load_torque, shaft_torque=shaft_torque,
                            turbine_torque=turbine_torque, estimator_status=status,
@@ -156,14 +156,6 @@ class BatchOutputEncoder:
             else:
                 value = np.where(value < low, low, np.where(value > high, high, value))
             quotient = (value - dbc_offset) / dbc_scale
-        bad = ~(np.isfinite(quotient) | missing)
-        if bad.any():  # where round() raises OverflowError in the per-frame encoder
-            index = int(np.flatnonzero(bad)[0])
-            raise EncodeError(
-                f'message "{self._message.name}": expected signal "{signal}" ({name}) at tick '
-                f"{first + index} to be NaN or a value with a raw, but got "
-                f"{float(values[index])!r} (the DBC declares no range to saturate to)"
-            )
         if raw_min < -_FLOAT_EXACT or raw_max > _FLOAT_EXACT:
             raw_for = self._message.raw_for
             return np.fromiter((raw_for(slot, number) & mask for number in value.tolist()),

@@ -138,7 +138,10 @@ class MessageEncoder:
             value = low
         elif value > high:
             value = high
-        raw = round((value - offset) / scale)
+        quotient = (value - offset) / scale
+        if quotient in (math.inf, -math.inf):  # no DBC range to saturate to: the raw limits
+            return raw_max if quotient > 0 else raw_min
+        raw = round(quotient)
         return raw_min if raw < raw_min else raw_max if raw > raw_max else raw
 
 

@@ -205,18 +205,14 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     fed = frame_tick < tick_times.size  # frames after the last tick were never ticked
     fed_mask = fed & ~is_estimate
     if isinstance(tick, EstimatorTick):
-        out_rows, out_payloads, rejected = _run_batch(
+        out_cols, out_payloads, rejected = _run_batch(
             tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
             tick_times, driver)
     else:
-        out_rows, out_payloads, rejected = _run_per_frame(
+        out_cols, out_payloads, rejected = _run_per_frame(
             tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
             tick_times, driver)
-    table = np.array(out_rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
-    cols = {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}
-    for name in ("gear", "status", "faults"):
-        cols[name] = cols[name].astype(np.int64)
-    cols["shift_active"] = cols["shift_active"].astype(bool)
+    cols = _typed(out_cols)
     result_ = ReplayResult(
         path=str(columns.path), tick_source="log" if use_log else "grid", columns=cols,
         payloads=out_payloads, frames=len(columns),
@@ -231,7 +227,16 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     return result_
 
 
-_Rows = tuple[list[tuple[float, ...]], list[bytes], Counter[str]]
+_Rows = tuple[dict[str, np.ndarray], list[bytes], Counter[str]]
+
+
+def _typed(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-tick columns in :data:`TICK_COLUMNS` order with their types (ints, bools)."""
+    out = {name: np.asarray(cols[name], dtype=np.float64) for name in TICK_COLUMNS}
+    for name in ("gear", "status", "faults"):
+        out[name] = out[name].astype(np.int64)
+    out["shift_active"] = out["shift_active"].astype(bool)
+    return out
 
 
 def _row(result: TickResult) -> tuple[float, ...]:
@@ -244,23 +249,22 @@ def _run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: n
                payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray, remotes: np.ndarray,
                frame_tick: np.ndarray, fed: np.ndarray, tick_times: np.ndarray,
                driver: list[int]) -> _Rows:
-    """Fast path: batch decode, batch samples, then the tick's estimate-and-encode per tick."""
+    """Fast path: batch decode, column samples, then the tick's estimate-and-encode over all."""
     batch = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors,
                                             remote_frames=remotes)
     ticks = int(tick_times.size)
     never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
-    samples = BatchSampler(signal_map).samples(batch, never, tick_times)
+    samples = BatchSampler(signal_map).columns(batch, never, tick_times)
     codes = np.bincount(batch.reason[fed].astype(np.int64), minlength=len(REASONS))
     rejected = Counter({REASONS[c]: int(n) for c, n in enumerate(codes.tolist()) if c and n})
-    step = tick.step_sample
-    rows: list[tuple[float, ...]] = []
-    frames: list[bytes] = []
-    none = FaultReason.NONE
-    for sample, faults in zip(samples, driver, strict=True):
-        result = step(sample, faults=FaultReason(faults) if faults else none)
-        rows.append(_row(result))
-        frames.append(result.payload)
-    return rows, frames, rejected
+    table, frames = tick.step_columns(samples, driver)
+    cols = {"t": tick_times, "load_torque": table[:, 0], "shaft_torque": table[:, 1],
+            "turbine_torque": table[:, 2], "output_speed": table[:, 3],
+            "wheel_speed": table[:, 4], "load_torque_std": table[:, 5],
+            "gear": np.array(samples.gear, dtype=np.int64),
+            "shift_active": np.array(samples.shift_active, dtype=bool),
+            "status": table[:, 6], "faults": table[:, 7]}
+    return cols, frames, rejected
 
 
 def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
@@ -293,7 +297,8 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
         frames.append(result.payload)
     decoder = getattr(tick, "decoder", None)
     rejected: Counter[str] = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
-    return rows, frames, rejected
+    table = np.array(rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
+    return {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}, frames, rejected
 
 
 def _sent_load_torque(result: ReplayResult, signal_map: SignalMap) -> np.ndarray:

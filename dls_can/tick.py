@@ -14,11 +14,14 @@ last tick (with their timestamps, on the same time base as ``now``) and the tick
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import can
+import numpy as np
 
+from dls_can.batch_encoder import BatchOutputEncoder
+from dls_can.batch_sampler import SampleColumns
 from dls_can.estimator import Estimator
 from dls_can.input_decoder import InputDecoder
 from dls_can.output_encoder import OutputEncoder
@@ -83,6 +86,33 @@ class EstimatorTick:
         frame_id, payload = self.encoder.encode(estimate)
         self.ticks += 1
         return TickResult(sample, estimate, frame_id, payload)
+
+    def step_columns(self, columns: SampleColumns,
+                     driver_faults: Sequence[int]) -> tuple[np.ndarray, list[bytes]]:
+        """:meth:`step_sample` for many consecutive ticks at once (replay's fast path).
+
+        The estimator runs tick by tick exactly as in :meth:`step_sample`
+        (:meth:`Estimator.step_values`, the one implementation :meth:`Estimator.step` wraps),
+        with each tick's ``driver_faults`` bits added to its sample's; the frames are then
+        encoded together (:class:`BatchOutputEncoder`: the same payloads, counter continuing).
+        Returns an (N, 8) float64 table of the ticks' values (columns as
+        :data:`~dls_can.estimator.StepValues`: T_L, T_s, T_t, w_cr, w_w, T_L std, status,
+        fault bits) and the N payloads.
+        """
+        step = self.estimator.step_values
+        values = [
+            step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
+            for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in zip(
+                columns.engine_speed, columns.turbine_speed, columns.output_speed,
+                columns.wheel_speed, columns.atf_temperature, columns.gear,
+                columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
+        ]
+        table = np.array(values, dtype=np.float64).reshape(-1, 8)
+        flags = table[:, 6:].astype(np.int64)
+        payloads = BatchOutputEncoder(self.encoder).encode(
+            table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
+        self.ticks += len(values)
+        return table, payloads
 
     def __call__(
         self,

@@ -166,19 +166,10 @@ def test_batch_equals_per_frame(signal_maps: dict[str, SignalMap], map_name: str
     start = data.draw(st.integers(0, 40), label="start counter")
     reference.message_encoder.counter = start
     wrapped.message_encoder.counter = start
-    try:
-        expected: list[bytes] | None = _per_frame(reference, load, shaft, turbine, status,
-                                                  faults)
-    except OverflowError:  # round(inf): an infinite torque on a signal without a DBC range
-        expected = None
+    expected = _per_frame(reference, load, shaft, turbine, status, faults)
     batch = BatchOutputEncoder(wrapped)
-    if expected is None:
-        with pytest.raises(EncodeError, match="at tick .* but got"):
-            _batch(batch, load, shaft, turbine, status, faults)
-        assert wrapped.message_encoder.counter == start
-    else:
-        assert _batch(batch, load, shaft, turbine, status, faults) == expected
-        assert wrapped.message_encoder.counter == reference.message_encoder.counter
+    assert _batch(batch, load, shaft, turbine, status, faults) == expected
+    assert wrapped.message_encoder.counter == reference.message_encoder.counter
 
 
 @pytest.mark.parametrize("map_name", MAP_NAMES)
@@ -270,13 +261,17 @@ def test_bad_inputs_are_named() -> None:
         batch.encode(np.zeros((2, 1)), two, two, ints, ints)
 
 
-def test_infinite_torque_without_a_range_names_signal_and_tick(
+def test_infinite_torque_without_a_range_saturates_to_the_raw_limits(
         signal_maps: dict[str, SignalMap]) -> None:
     encoder = OutputEncoder(signal_maps["big_endian_no_e2e"])
-    shaft = np.array([1.0, 2.0, -np.inf])
+    shaft = np.array([1.0, math.inf, -math.inf])
     ints = np.zeros(3, dtype=np.int64)
-    with pytest.raises(EncodeError, match=r'signal "LE_AxleTorque" \(shaft_torque\) at tick 2 .*'
-                                          r"but got -inf"):
-        BatchOutputEncoder(encoder).encode(np.zeros(3), shaft, np.zeros(3), ints, ints)
-    with pytest.raises(OverflowError):  # what the per-frame encoder does with it
-        encoder.encode(Estimate(0.0, 0.0, -math.inf, 0.0, 0.0, 0.0, 0.0, 0, 0))  # type: ignore[arg-type]
+    batch = BatchOutputEncoder(encoder).encode(np.zeros(3), shaft, np.zeros(3), ints, ints)
+    per_frame = [encoder.encode(Estimate(0.0, 0.0, v, 0.0, 0.0, 0.0, 0.0, 0, 0))[1]  # type: ignore[arg-type]
+                 for v in shaft.tolist()]
+    assert batch == per_frame
+    layout = encoder.message_encoder.layouts["LE_AxleTorque"]
+    database = signal_maps["big_endian_no_e2e"].database
+    raws = [database.decode_message(encoder.frame_id, frame, scaling=False)["LE_AxleTorque"]
+            for frame in batch]
+    assert raws[1:] == [layout.raw_max, layout.raw_min]
