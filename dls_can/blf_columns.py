@@ -14,8 +14,10 @@ container stops the read there: the frames before it are kept and ``error`` says
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +57,17 @@ def read_columns(path: str | Path) -> LogColumns:
         return read_log_columns(file)
 
 
+def _inflate(container: tuple[int, int, bytes]) -> bytes | zlib.error:
+    """A container's objects (method 2: zlib, 0: stored); the zlib error rather than raising."""
+    _, method, body = container
+    if method == 0:
+        return body
+    try:
+        return zlib.decompress(body)
+    except zlib.error as exc:
+        return exc
+
+
 def _read_blf(file: Path) -> LogColumns:
     try:
         raw = file.read_bytes()
@@ -68,7 +81,7 @@ def _read_blf(file: Path) -> LogColumns:
     declared_size = int(header[10])
     start = systemtime_to_timestamp(header[14:22])
     pos = int(header[1])
-    chunks: list[bytes] = []
+    containers: list[tuple[int, int, bytes]] = []  # (byte position, compression, body)
     error: str | None = None
     while pos + _BASE.size <= len(raw):
         signature, _, _, size, kind = _BASE.unpack_from(raw, pos)
@@ -84,15 +97,19 @@ def _read_blf(file: Path) -> LogColumns:
                      f"{len(raw) - pos} are left")
             break
         method, _ = _CONTAINER.unpack_from(raw, pos + _BASE.size)
-        body = raw[pos + _BASE.size + _CONTAINER.size: end]
-        try:
-            chunks.append(zlib.decompress(body) if method == 2 else body)
-        except zlib.error as exc:
-            error = f"corrupt BLF log at byte {pos}: container does not decompress: {exc}"
-            break
         if method not in (0, 2):
             raise _NotUniform
+        containers.append((pos, method, raw[pos + _BASE.size + _CONTAINER.size: end]))
         pos = end + size % 4
+    chunks: list[bytes] = []
+    # zlib releases the GIL: the containers inflate in parallel (a third of the read's time)
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        for (at, _, _), inflated in zip(containers, pool.map(_inflate, containers),
+                                        strict=True):
+            if isinstance(inflated, zlib.error):
+                error = f"corrupt BLF log at byte {at}: container does not decompress: {inflated}"
+                break
+            chunks.append(inflated)
     stream = b"".join(chunks)
     whole = len(stream) // _OBJECT_SIZE
     if len(stream) % _OBJECT_SIZE and error is None:
@@ -108,15 +125,20 @@ def _read_blf(file: Path) -> LogColumns:
     if error is None and declared_size and len(raw) < declared_size:
         error = (f"truncated BLF log: expected {declared_size} bytes (header), but got {len(raw)}")
     ticks = objects["timestamp"].astype(np.float64)
-    factor = np.where(objects["flags"] == 1, 1e5, 1e9)
-    timestamps = ticks / factor + start
+    ten_us = objects["flags"] == 1  # timestamp unit 10 us, else 1 ns
+    if ten_us.any():
+        timestamps = ticks / np.where(ten_us, 1e5, 1e9) + start
+    else:  # the common case, without building a divisor per frame
+        timestamps = ticks / 1e9 + start
     can_id = objects["can_id"]
     remote = (objects["msg_flags"] & _REMOTE_FLAG) != 0
     dlc = objects["dlc"].astype(np.int64)
     payloads = objects["data"].copy()
     lengths = np.minimum(dlc, 8)
     # python-can keeps data[:dlc]; bytes beyond the DLC are not part of the frame
-    payloads[np.arange(8)[None, :] >= lengths[:, None]] = 0
+    short = np.flatnonzero(lengths < 8)
+    if short.size:
+        payloads[short] *= np.arange(8)[None, :] < lengths[short, None]
     failure = None
     if error is not None:
         last = f", after t={timestamps[-1]:.6f} s" if timestamps.size else ""

@@ -106,6 +106,43 @@ def test_fast_blf_columns_equal_python_can(daemon_log, tmp_path: Path) -> None:
     assert fast.error_frames.tolist() == [False, True]  # fell back to python-can's reader
 
 
+def test_fast_blf_columns_drop_bytes_beyond_the_dlc(tmp_path: Path) -> None:
+    """A BLF object always stores 8 data bytes; other writers leave garbage beyond the DLC."""
+    path = tmp_path / "short.blf"
+    writer = can.BLFWriter(str(path), compression_level=0)  # uncompressed, so it can be patched
+    for i in range(5):
+        writer.on_message_received(can.Message(timestamp=1.0 + i, arbitration_id=0x100 + i,
+                                               data=b"\xa1\xb2\xc3"[: i % 4],
+                                               is_extended_id=False))
+    writer.stop()
+    raw = bytearray(path.read_bytes())
+    at = raw.find(b"\xa1\xb2\xc3" + bytes(5))
+    raw[at + 3: at + 8] = b"\xff" * 5
+    path.write_bytes(bytes(raw))
+    fast, slow = read_columns(path), read_log_columns(path)
+    assert np.array_equal(fast.payloads, slow.payloads) and np.array_equal(fast.dlcs, slow.dlcs)
+    assert fast.payloads[3].tolist() == [0xA1, 0xB2, 0xC3, 0, 0, 0, 0, 0]
+
+
+def test_corrupt_container_keeps_the_frames_before_it(tmp_path: Path) -> None:
+    path = tmp_path / "many.blf"
+    with can.BLFWriter(str(path)) as writer:
+        for i in range(10_000):  # about four zlib containers
+            writer.on_message_received(can.Message(timestamp=1.0 + 1e-3 * i, arbitration_id=0x1A0,
+                                                   data=i.to_bytes(8, "little"),
+                                                   is_extended_id=False))
+    raw = bytearray(path.read_bytes())
+    first = raw.find(b"LOBJ")
+    second = raw.find(b"LOBJ", first + int.from_bytes(raw[first + 8: first + 12], "little"))
+    raw[second + 40: second + 60] = bytes(20)  # inside its compressed body
+    path.write_bytes(bytes(raw))
+    columns = read_columns(path)
+    assert columns.error is not None
+    assert f"at byte {second}: container does not decompress" in str(columns.error)
+    assert 0 < len(columns) < 10_000
+    assert columns.payloads[:, 0].tolist() == [i & 0xFF for i in range(len(columns))]
+
+
 def test_truncated_log_is_replayed_up_to_the_damage(daemon_log, tmp_path: Path) -> None:
     data = daemon_log[0].read_bytes()
     cut = tmp_path / "cut.blf"
