@@ -93,24 +93,32 @@ class BatchOutputEncoder:
         mismatched or non-numeric arrays. An infinite torque on a signal without a DBC range
         saturates to the raw limits, as in the per-frame encoder.
         """
+        payloads = self.encode_array(load_torque, shaft_torque, turbine_torque, status, faults)
+        frames: list[bytes] = payloads.view(f"V{self._length}").ravel().tolist()
+        return frames
+
+    def encode_array(self, load_torque: np.ndarray, shaft_torque: np.ndarray,
+                     turbine_torque: np.ndarray, status: np.ndarray,
+                     faults: np.ndarray) -> np.ndarray:
+        """:meth:`encode` as one (N, message length) uint8 array, row k tick k's payload."""
         columns = _columns(load_torque=load_torque, shaft_torque=shaft_torque,
                            turbine_torque=turbine_torque, estimator_status=status,
                            estimator_faults=faults)
         count = len(columns["load_torque"])
         message = self._message
         start = message.counter  # moved only once every frame is encoded (an error leaves it)
-        frames: list[bytes] = []
+        chunks: list[np.ndarray] = [np.zeros((0, self._length), dtype=np.uint8)]
         for begin in range(0, count, _CHUNK):
             end = min(begin + _CHUNK, count)
             chunk = {name: values[begin:end] for name, values in columns.items()}
-            frames += self._encode_chunk(chunk, end - begin, begin,
-                                         (start + begin) % COUNTER_MODULUS)
+            chunks.append(self._encode_chunk(chunk, end - begin, begin,
+                                             (start + begin) % COUNTER_MODULUS))
         if self._e2e is not None and count:
             message.counter = (start + count) % COUNTER_MODULUS
-        return frames
+        return np.concatenate(chunks)
 
     def _encode_chunk(self, columns: dict[str, np.ndarray], count: int, first: int,
-                      counter: int) -> list[bytes]:
+                      counter: int) -> np.ndarray:
         """Encode ``count`` frames from tick ``first``, that one carrying alive counter
         ``counter``."""
         little = [np.full(count, word, dtype=_WORD) for word in self._little_template]
@@ -136,9 +144,7 @@ class BatchOutputEncoder:
                 if index != e2e.crc_byte:
                     crc = CRC8_TABLE_NP.take(crc ^ payload[:, index])
             payload[:, e2e.crc_byte] = crc ^ np.uint8(_CRC_XOROUT)
-        payload = np.ascontiguousarray(payload)
-        frames: list[bytes] = payload.view(f"V{length}").ravel().tolist()
-        return frames
+        return np.ascontiguousarray(payload)
 
     def _torque_raws(self, slot: int, spec: tuple[str, float, float], values: np.ndarray,
                      first: int) -> np.ndarray:

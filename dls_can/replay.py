@@ -215,19 +215,28 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     cols = _typed(out_cols)
     result_ = ReplayResult(
         path=str(columns.path), tick_source="log" if use_log else "grid", columns=cols,
-        payloads=out_payloads, frames=len(columns),
+        payloads=out_payloads.view(f"V{out_payloads.shape[1]}").ravel().tolist(),
+        frames=len(columns),
         rejected={k: v for k, v in rejected.items() if v}, problems=problems,
         error=None if columns.error is None else str(columns.error),
         recorded_frames=int(recorded.size))
     if use_log:
-        recorded_payloads = [bytes(payloads[i, : dlcs[i]]) for i in recorded.tolist()]
-        result_.matching_frames = sum(a == b for a, b in zip(out_payloads, recorded_payloads,
-                                                             strict=True))
-    _bench_accuracy(result_, signal_map, t, ids, payloads, errors)
+        result_.matching_frames = _matching(out_payloads, payloads[recorded], dlcs[recorded])
+    _bench_accuracy(result_, signal_map, t, ids, payloads, errors, out_payloads)
     return result_
 
 
-_Rows = tuple[dict[str, np.ndarray], list[bytes], Counter[str]]
+#: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
+_Rows = tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]
+
+
+def _matching(replayed: np.ndarray, recorded: np.ndarray, recorded_dlcs: np.ndarray) -> int:
+    """How many replayed payloads equal the recorded frames (same length, same bytes)."""
+    length = replayed.shape[1]
+    if length > recorded.shape[1]:
+        return 0
+    same = (recorded_dlcs == length) & np.all(recorded[:, :length] == replayed, axis=1)
+    return int(np.count_nonzero(same))
 
 
 def _typed(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -298,15 +307,19 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
     decoder = getattr(tick, "decoder", None)
     rejected: Counter[str] = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
     table = np.array(rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
-    return {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}, frames, rejected
+    length = max((len(p) for p in frames), default=8)
+    sent = np.frombuffer(b"".join(p.ljust(length, b"\0") for p in frames),
+                         dtype=np.uint8).reshape(-1, length)
+    return {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}, sent, rejected
 
 
-def _sent_load_torque(result: ReplayResult, signal_map: SignalMap) -> np.ndarray:
-    """T_L [N m] as the estimate frames carry it (quantised; NaN where "not available")."""
+def _sent_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:
+    """T_L [N m] as the estimate frames ``sent`` (N, length) carry it (quantised; NaN where
+    "not available")."""
     binding = signal_map.outputs["load_torque"]
     layout = binding.layout
-    frames = np.frombuffer(b"".join(p.ljust(8, b"\0")[:8] for p in result.payloads),
-                           dtype=np.uint8).reshape(-1, 8)
+    frames = np.zeros((sent.shape[0], 8), dtype=np.uint8)
+    frames[:, : min(8, sent.shape[1])] = sent[:, :8]
     raw = _vector_extract(layout, frames)
     conversion = binding.conversion
     values = (raw * layout.scale + layout.offset) * conversion.scale + conversion.offset
@@ -316,7 +329,7 @@ def _sent_load_torque(result: ReplayResult, signal_map: SignalMap) -> np.ndarray
 
 
 def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
-                    payloads: np.ndarray, errors: np.ndarray) -> None:
+                    payloads: np.ndarray, errors: np.ndarray, sent: np.ndarray) -> None:
     """Accuracy against the bench's truth frames, when the log has them (else nothing).
 
     As in ``dls-can bench``: the estimate as its frame carries it against the true load, here
@@ -334,15 +347,15 @@ def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, 
     latest = np.searchsorted(t[truth_rows], tick_t, side="right") - 1
     usable = latest >= 0
     cols = result.columns
-    sent = _sent_load_torque(result, signal_map)
+    sent_load = _sent_load_torque(sent, signal_map)
     settings = MetricSettings()
-    # Standstill is excluded as the bench does (from the measured wheel speed); braking is not on
-    # the bus, so braking ticks stay in: figures differ from the bench's where the car brakes.
+    # Standstill (from the measured wheel speed) and braking (the bench's BENCH_TruthRoad brake
+    # torque) are excluded, as the bench excludes them.
     speed = np.abs(cols["wheel_speed"]) * signal_map.vehicle.tire_radius_m
     excluded = ~(speed >= settings.min_speed) | _braking(bench, ids, errors, payloads, t, tick_t)
     metrics = accuracy_metrics(
-        tick_t[usable], tl_true_frames[latest[usable]], sent[usable], cols["shift_active"][usable],
-        settings, excluded=excluded[usable])
+        tick_t[usable], tl_true_frames[latest[usable]], sent_load[usable],
+        cols["shift_active"][usable], settings, excluded=excluded[usable])
     result.accuracy = asdict(metrics)
     result.accuracy_note = "standstill and braking excluded, as in dls-can bench"
 

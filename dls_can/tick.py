@@ -88,7 +88,7 @@ class EstimatorTick:
         return TickResult(sample, estimate, frame_id, payload)
 
     def step_columns(self, columns: SampleColumns,
-                     driver_faults: Sequence[int]) -> tuple[np.ndarray, list[bytes]]:
+                     driver_faults: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`step_sample` for many consecutive ticks at once (replay's fast path).
 
         The estimator runs tick by tick exactly as in :meth:`step_sample`
@@ -97,7 +97,7 @@ class EstimatorTick:
         encoded together (:class:`BatchOutputEncoder`: the same payloads, counter continuing).
         Returns an (N, 8) float64 table of the ticks' values (columns as
         :data:`~dls_can.estimator.StepValues`: T_L, T_s, T_t, w_cr, w_w, T_L std, status,
-        fault bits) and the N payloads.
+        fault bits) and the payloads as an (N, message length) uint8 array.
         """
         step = self.estimator.step_values
         values = [
@@ -109,7 +109,7 @@ class EstimatorTick:
         ]
         table = np.array(values, dtype=np.float64).reshape(-1, 8)
         flags = table[:, 6:].astype(np.int64)
-        payloads = BatchOutputEncoder(self.encoder).encode(
+        payloads = BatchOutputEncoder(self.encoder).encode_array(
             table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
         self.ticks += len(values)
         return table, payloads
