@@ -57,11 +57,11 @@ def read_columns(path: str | Path) -> LogColumns:
         return read_log_columns(file)
 
 
-def _inflate(container: tuple[int, int, bytes]) -> bytes | zlib.error:
+def _inflate(container: tuple[int, int, memoryview]) -> bytes | zlib.error:
     """A container's objects (method 2: zlib, 0: stored); the zlib error rather than raising."""
     _, method, body = container
     if method == 0:
-        return body
+        return bytes(body)
     try:
         return zlib.decompress(body)
     except zlib.error as exc:
@@ -81,7 +81,8 @@ def _read_blf(file: Path) -> LogColumns:
     declared_size = int(header[10])
     start = systemtime_to_timestamp(header[14:22])
     pos = int(header[1])
-    containers: list[tuple[int, int, bytes]] = []  # (byte position, compression, body)
+    view = memoryview(raw)
+    containers: list[tuple[int, int, memoryview]] = []  # (byte position, compression, body)
     error: str | None = None
     while pos + _BASE.size <= len(raw):
         signature, _, _, size, kind = _BASE.unpack_from(raw, pos)
@@ -99,22 +100,55 @@ def _read_blf(file: Path) -> LogColumns:
         method, _ = _CONTAINER.unpack_from(raw, pos + _BASE.size)
         if method not in (0, 2):
             raise _NotUniform
-        containers.append((pos, method, raw[pos + _BASE.size + _CONTAINER.size: end]))
+        containers.append((pos, method, view[pos + _BASE.size + _CONTAINER.size: end]))
         pos = end + size % 4
-    chunks: list[bytes] = []
-    # zlib releases the GIL: the containers inflate in parallel (a third of the read's time)
+    # Containers are inflated (in parallel threads: zlib releases the GIL) and parsed a group at
+    # a time, so the temporaries stay a few MB (fresh memory costs page faults, ~3 ms/MB on a VM)
+    # instead of the whole uncompressed stream; an object may straddle two containers.
+    parts: list[_Columns] = []
+    carry = b""
     with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
-        for (at, _, _), inflated in zip(containers, pool.map(_inflate, containers),
-                                        strict=True):
-            if isinstance(inflated, zlib.error):
-                error = f"corrupt BLF log at byte {at}: container does not decompress: {inflated}"
+        for first in range(0, len(containers), _GROUP):
+            group = containers[first: first + _GROUP]
+            chunks = [carry]
+            for (at, _, _), inflated in zip(group, pool.map(_inflate, group), strict=True):
+                if isinstance(inflated, zlib.error):
+                    error = (f"corrupt BLF log at byte {at}: container does not decompress: "
+                             f"{inflated}")
+                    break
+                chunks.append(inflated)
+            stream = b"".join(chunks)
+            whole = len(stream) // _OBJECT_SIZE
+            carry = stream[whole * _OBJECT_SIZE:]
+            parts.append(_parse(np.frombuffer(stream, dtype=CAN_MESSAGE_DTYPE, count=whole),
+                                start))
+            if error is not None:
                 break
-            chunks.append(inflated)
-    stream = b"".join(chunks)
-    whole = len(stream) // _OBJECT_SIZE
-    if len(stream) % _OBJECT_SIZE and error is None:
-        raise _NotUniform
-    objects = np.frombuffer(stream, dtype=CAN_MESSAGE_DTYPE, count=whole)
+    if carry and error is None:
+        raise _NotUniform  # a partial object at the end: let python-can's reader say so
+    if error is None and declared_size and len(raw) < declared_size:
+        error = (f"truncated BLF log: expected {declared_size} bytes (header), but got {len(raw)}")
+    timestamps, ids, payloads, dlcs, remote = (
+        np.concatenate([part[k] for part in parts]) if parts else empty
+        for k, empty in enumerate(_parse(np.zeros(0, dtype=CAN_MESSAGE_DTYPE), start)))
+    failure = None
+    if error is not None:
+        last = f", after t={timestamps[-1]:.6f} s" if timestamps.size else ""
+        failure = LogFormatError(f"{file}: {error} (after {timestamps.size} frames{last})")
+    return LogColumns(
+        path=file, timestamps=timestamps, ids=ids, payloads=payloads, dlcs=dlcs,
+        error_frames=np.zeros(timestamps.size, dtype=bool), remote_frames=remote, error=failure)
+
+
+#: Containers inflated and parsed together (python-can writes ~130 kB ones: ~8 MB a group).
+_GROUP = 64
+
+#: One group's columns: timestamps, ids, payloads, dlcs, remote flags.
+_Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _parse(objects: np.ndarray, start: float) -> _Columns:
+    """The columns of a run of CAN_MESSAGE objects, as python-can's reader gives them."""
     if objects.size and not (np.all(objects["signature"] == b"LOBJ")
                              and np.all(objects["object_type"] == _CAN_MESSAGE)
                              and np.all(objects["object_size"] == _OBJECT_SIZE)
@@ -122,15 +156,13 @@ def _read_blf(file: Path) -> LogColumns:
         raise _NotUniform
     if objects.size and int(objects["dlc"].max()) > 8:
         raise _NotUniform  # python-can's reader reports the short payload
-    if error is None and declared_size and len(raw) < declared_size:
-        error = (f"truncated BLF log: expected {declared_size} bytes (header), but got {len(raw)}")
-    ticks = objects["timestamp"].astype(np.float64)
+    timestamps = objects["timestamp"].astype(np.float64)
     ten_us = objects["flags"] == 1  # timestamp unit 10 us, else 1 ns
     if ten_us.any():
-        timestamps = ticks / np.where(ten_us, 1e5, 1e9) + start
+        timestamps /= np.where(ten_us, 1e5, 1e9)
     else:  # the common case, without building a divisor per frame
-        timestamps = ticks / 1e9 + start
-    can_id = objects["can_id"]
+        timestamps /= 1e9
+    timestamps += start  # ticks / unit + start, as python-can computes it
     remote = (objects["msg_flags"] & _REMOTE_FLAG) != 0
     dlc = objects["dlc"].astype(np.int64)
     payloads = objects["data"].copy()
@@ -139,13 +171,5 @@ def _read_blf(file: Path) -> LogColumns:
     short = np.flatnonzero(lengths < 8)
     if short.size:
         payloads[short] *= np.arange(8)[None, :] < lengths[short, None]
-    failure = None
-    if error is not None:
-        last = f", after t={timestamps[-1]:.6f} s" if timestamps.size else ""
-        failure = LogFormatError(f"{file}: {error} (after {timestamps.size} frames{last})")
-    return LogColumns(
-        path=file, timestamps=timestamps,
-        ids=(can_id & np.uint32(0x1FFFFFFF)).astype(np.int64), payloads=payloads,
-        dlcs=np.where(remote, dlc, lengths), error_frames=np.zeros(objects.size, dtype=bool),
-        remote_frames=remote, error=failure)
-
+    ids = (objects["can_id"] & np.uint32(0x1FFFFFFF)).astype(np.int64)
+    return timestamps, ids, payloads, np.where(remote, dlc, lengths), remote

@@ -129,14 +129,15 @@ def _vector_extract(layout: SignalLayout, payloads: np.ndarray) -> np.ndarray:
     return raw
 
 
-def _order(columns: LogColumns, problems: list[str]) -> np.ndarray:
-    """Frame indices in time order; out-of-order timestamps reported by position."""
+def _order(columns: LogColumns, problems: list[str]) -> np.ndarray | None:
+    """Frame indices in time order (None: already in order); out-of-order timestamps reported
+    by position."""
     t = columns.timestamps
     if t.size < 2:
-        return np.arange(t.size)
+        return None
     back = np.flatnonzero(np.diff(t) < 0)
     if back.size == 0:
-        return np.arange(t.size)
+        return None
     first = int(back[0]) + 1
     problems.append(
         f"{columns.path}: {back.size} frame(s) out of timestamp order, first frame {first + 1} "
@@ -177,12 +178,10 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     """Replay one log's frames through ``tick`` (fresh, at its start state)."""
     problems: list[str] = []
     order = _order(columns, problems)
-    t = columns.timestamps[order]
-    ids = columns.ids[order]
-    payloads = columns.payloads[order]
-    dlcs = columns.dlcs[order]
-    errors = columns.error_frames[order]
-    remotes = columns.remote_frames[order]
+    t, ids, payloads, dlcs, errors, remotes = (
+        c if order is None else c[order]  # copies only for a log out of time order
+        for c in (columns.timestamps, columns.ids, columns.payloads, columns.dlcs,
+                  columns.error_frames, columns.remote_frames))
     _report_gaps(columns.path, t, problems)
     output = signal_map.output_message
     is_estimate = (ids == output.frame_id) & ~errors & ~remotes

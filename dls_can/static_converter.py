@@ -47,24 +47,14 @@ class StaticConverterModel:
         self._we_min = params.min_engine_speed
         self._we_max = params.max_engine_speed
 
-    def capacity(self, r: float) -> float:
-        """Effective capacity factor C_p(r) s(r) for 0 <= r <= 1 [N m s^2/rad^2]."""
-        cp = (self._c2 * r + self._c1) * r + self._c0
-        if r <= self._r_c:
-            return cp
-        x = (r - self._r_c) / self._span
-        if x >= 1.0:
-            return 0.0
-        return cp * (1.0 - x * x * (3.0 - 2.0 * x))
-
-    def torque_ratio(self, r: float) -> float:
-        """T_r(r) of eq. 20: linear below the coupling point, 1 above."""
-        return self._slope * r + self._intercept if r < self._r_tr else 1.0
-
     def turbine_torque(
         self, engine_speed: float, turbine_speed: float, atf_temperature: float
     ) -> tuple[float, bool]:
-        """(T_t [N m], clamped) from engine and turbine speed [rad/s]; no numpy."""
+        """(T_t [N m], clamped) from engine and turbine speed [rad/s]; no numpy.
+
+        C_p(r) s(r) and T_r(r) are written out here rather than called (each call would cost
+        ~70 ns of a ~2 us tick); :meth:`_capacity_array` is the same capacity on arrays.
+        """
         we, wt = engine_speed, turbine_speed
         if not (math.isfinite(we) and math.isfinite(wt)):
             return 0.0, True
@@ -79,10 +69,16 @@ class StaticConverterModel:
             wt, clamped = 0.0, True
         elif wt > self._we_max:
             wt, clamped = self._we_max, True
-        if wt <= we:
-            r = wt / we
-            return self.torque_ratio(r) * self.capacity(r) * (we * we), clamped
-        return -self.capacity(we / wt) * (wt * wt), True
+        overrun = wt > we
+        r = we / wt if overrun else wt / we
+        capacity = (self._c2 * r + self._c1) * r + self._c0  # C_p(r), then the blend s(r)
+        if r > self._r_c:
+            x = (r - self._r_c) / self._span
+            capacity = 0.0 if x >= 1.0 else capacity * (1.0 - x * x * (3.0 - 2.0 * x))
+        if overrun:
+            return -capacity * (wt * wt), True
+        ratio = self._slope * r + self._intercept if r < self._r_tr else 1.0  # T_r(r)
+        return ratio * capacity * (we * we), clamped
 
     def turbine_torque_batch(
         self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
