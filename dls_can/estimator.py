@@ -22,7 +22,7 @@ import math
 from dls_can.observer import GearScheduledObserver
 from dls_can.observer_design import GearDesign, design_observer, design_shift_observer
 from dls_can.parameters import EstimatorParameters
-from dls_can.prefilter import SpeedFilterDesign, SpeedPrefilter
+from dls_can.prefilter import EstimatorPrefilters, SpeedFilterDesign
 from dls_can.sample import Estimate, Sample
 from dls_can.status import EstimatorStatus, FaultReason
 from dls_can.torque_model import TorqueModel
@@ -56,11 +56,11 @@ class Estimator:
         self.designs: dict[int, GearDesign] = design_observer(params)
         self._observer = GearScheduledObserver(self.designs, design_shift_observer(params))
         pf = params.prefilter
-        self._filters = (
-            SpeedPrefilter(SpeedFilterDesign(pf.engine_speed, dt)),
-            SpeedPrefilter(SpeedFilterDesign(pf.turbine_speed, dt)),
-            SpeedPrefilter(SpeedFilterDesign(pf.output_speed, dt)),
-            SpeedPrefilter(SpeedFilterDesign(pf.wheel_speed, dt)),
+        self._filters = EstimatorPrefilters(
+            SpeedFilterDesign(pf.engine_speed, dt),
+            SpeedFilterDesign(pf.turbine_speed, dt),
+            SpeedFilterDesign(pf.output_speed, dt),
+            SpeedFilterDesign(pf.wheel_speed, dt),
         )
         self._load_var = {g: float(d.covariance[3, 3]) for g, d in self.designs.items()}
         self._decay = {g: d.spectral_radius**2 for g, d in self.designs.items()}
@@ -76,8 +76,7 @@ class Estimator:
 
     def reset(self) -> None:
         """Back to the start-up state (status INIT, nothing known)."""
-        for f in self._filters:
-            f.reset()
+        self._filters.reset()
         self._observer.reset()
         self._good_ticks = 0
         self._invalid_time = 0.0
@@ -105,7 +104,6 @@ class Estimator:
         its column-wise samples. Inputs are a :class:`Sample`'s fields (``faults`` as int bits);
         returns (T_L, T_s, T_t, w_cr, w_w, T_L std, status as int, fault bits as int).
         """
-        fe, ft, fo, fw = self._filters
         limit = MAX_PLAUSIBLE_SPEED
         ok = (valid and abs(engine_speed) < limit and abs(turbine_speed) < limit
               and abs(output_speed) < limit and abs(wheel_speed) < limit)  # False for NaN too
@@ -116,19 +114,16 @@ class Estimator:
             self._invalid_time = 0.0
             if math.isfinite(atf_temperature):
                 self._atf = atf_temperature
-            we = fe.update(engine_speed)
-            wt = ft.update(turbine_speed)
-            wcr = fo.update(output_speed)
-            ww = fw.update(wheel_speed)
+            we, wt, wcr, ww = self._filters.update(engine_speed, turbine_speed, output_speed,
+                                                   wheel_speed)
         else:
             self._invalid_time += self.dt
             if self._invalid_time > self._max_hold and not self._lost:
                 # Too long without data: extrapolating further is meaningless; start afresh
                 # from the next valid measurement, keeping T_L as the prior.
                 self._lost = True
-                for f in self._filters:
-                    f.reset()
-            we, wt, wcr, ww = fe.predict(), ft.predict(), fo.predict(), fw.predict()
+                self._filters.reset()
+            we, wt, wcr, ww = self._filters.predict()
         torque, clamped = self.torque_model.turbine_torque(we, wt, self._atf)
 
         obs = self._observer

@@ -75,3 +75,74 @@ class SpeedPrefilter:
         if self.initialised:
             self.speed += self._dt * self.acceleration
         return self.speed
+
+
+class EstimatorPrefilters:
+    """The estimator's four speed prefilters (engine, turbine, output, wheel) stepped together.
+
+    Each channel is exactly a :class:`SpeedPrefilter` (a test holds them equal bit for bit);
+    the four are written out in one method because the tick calls them every 10 ms and four
+    method calls cost more than the arithmetic (~0.3 us of a ~2.3 us tick). The channels
+    initialise together: the estimator always updates, predicts or resets all four at once.
+    """
+
+    __slots__ = ("_dt", "_gains", "_state", "initialised")
+
+    def __init__(self, engine: SpeedFilterDesign, turbine: SpeedFilterDesign,
+                 output: SpeedFilterDesign, wheel: SpeedFilterDesign) -> None:
+        designs = (engine, turbine, output, wheel)
+        if len({d.dt for d in designs}) != 1:
+            raise ValueError(f"Expected one period for the four prefilters, but got "
+                             f"{[d.dt for d in designs]}")
+        self._dt = engine.dt
+        self._gains = tuple(g for d in designs for g in (d.gain_speed, d.gain_acceleration))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state; the next measurements initialise the filters."""
+        self._state = (0.0,) * 8  # speed, acceleration of each channel
+        self.initialised = False
+
+    @property
+    def speeds(self) -> tuple[float, float, float, float]:
+        """The filtered (or predicted) engine, turbine, output and wheel speeds [rad/s]."""
+        s = self._state
+        return s[0], s[2], s[4], s[6]
+
+    def update(self, engine: float, turbine: float, output: float,
+               wheel: float) -> tuple[float, float, float, float]:
+        """:meth:`SpeedPrefilter.update` of each channel; returns the four filtered speeds."""
+        if not self.initialised:
+            self._state = (engine, 0.0, turbine, 0.0, output, 0.0, wheel, 0.0)
+            self.initialised = True
+            return engine, turbine, output, wheel
+        dt = self._dt
+        k1e, k2e, k1t, k2t, k1o, k2o, k1w, k2w = self._gains
+        se, ae, st, at, so, ao, sw, aw = self._state
+        predicted = se + dt * ae
+        innovation = engine - predicted
+        se = predicted + k1e * innovation
+        ae += k2e * innovation
+        predicted = st + dt * at
+        innovation = turbine - predicted
+        st = predicted + k1t * innovation
+        at += k2t * innovation
+        predicted = so + dt * ao
+        innovation = output - predicted
+        so = predicted + k1o * innovation
+        ao += k2o * innovation
+        predicted = sw + dt * aw
+        innovation = wheel - predicted
+        sw = predicted + k1w * innovation
+        aw += k2w * innovation
+        self._state = (se, ae, st, at, so, ao, sw, aw)
+        return se, st, so, sw
+
+    def predict(self) -> tuple[float, float, float, float]:
+        """:meth:`SpeedPrefilter.predict` of each channel; returns the four predicted speeds."""
+        if self.initialised:
+            dt = self._dt
+            se, ae, st, at, so, ao, sw, aw = self._state
+            self._state = (se + dt * ae, ae, st + dt * at, at, so + dt * ao, ao, sw + dt * aw,
+                           aw)
+        return self.speeds

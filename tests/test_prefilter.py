@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dls_can.parameters import SpeedFilterParameters, load_parameters
-from dls_can.prefilter import SpeedFilterDesign, SpeedPrefilter
+from dls_can.prefilter import EstimatorPrefilters, SpeedFilterDesign, SpeedPrefilter
 
 DT = 0.01
 TUNING = load_parameters().prefilter
@@ -83,3 +85,37 @@ def test_predict_extrapolates_when_input_is_stale() -> None:
     assert f.predict() == pytest.approx(before + 2.0 * DT, rel=1e-9)
     f.reset()
     assert not f.initialised and f.predict() == 0.0
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.one_of(
+    st.tuples(st.just("update"), st.lists(st.floats(-1e4, 1e4), min_size=4, max_size=4)),
+    st.tuples(st.just("predict"), st.just([])),
+    st.tuples(st.just("reset"), st.just([]))), max_size=60))
+def test_the_estimators_four_prefilters_are_four_speed_prefilters(ops: list) -> None:
+    designs = [SpeedFilterDesign(getattr(TUNING, name), DT)
+               for name in ("engine_speed", "turbine_speed", "output_speed", "wheel_speed")]
+    bank = EstimatorPrefilters(*designs)
+    singles = [SpeedPrefilter(d) for d in designs]
+    for op, values in ops:
+        if op == "update":
+            got = bank.update(*values)
+            expected = tuple(f.update(v) for f, v in zip(singles, values, strict=True))
+        elif op == "predict":
+            got = bank.predict()
+            expected = tuple(f.predict() for f in singles)
+        else:
+            bank.reset()
+            for f in singles:
+                f.reset()
+            got, expected = bank.speeds, tuple(f.speed for f in singles)
+        assert got == expected  # bit for bit
+        assert bank.initialised == singles[0].initialised
+
+
+def test_the_four_prefilters_share_one_period() -> None:
+    fast = SpeedFilterDesign(TUNING.engine_speed, DT)
+    slow = SpeedFilterDesign(TUNING.wheel_speed, 0.02)
+    with pytest.raises(ValueError, match=r"Expected one period for the four prefilters, but got "
+                                         r"\[0.01, 0.01, 0.01, 0.02\]"):
+        EstimatorPrefilters(fast, fast, fast, slow)
