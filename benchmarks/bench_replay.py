@@ -2,6 +2,10 @@
 replay``'s code path, against a straightforward per-frame python-can + cantools + estimator loop
 over the same file, in the same run. Goals: at most 10 s, and at least 5x the straightforward loop.
 
+The straightforward loop does replay's job: it decodes the inputs, steps the estimator every
+10 ms and encodes the estimate frame it would send (cantools, with alive counter and CRC); its
+time without the encoding is printed too.
+
 The log is a bench recording (``virtual_bench.bench_runner.run_in_process`` of the 300 s real
 trip: input frames, bench truth frames and the estimator's frames, about 610 frames/s) tiled to
 the requested length, written to a fresh temporary directory (or ``--cache``).
@@ -14,6 +18,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,6 +29,7 @@ import can
 import numpy as np
 
 from dls_can.blf_columns import read_columns
+from dls_can.e2e import e2e_settings_from_dbc
 from dls_can.estimator import Estimator
 from dls_can.log_reader import LogColumns
 from dls_can.parameters import load_parameters
@@ -70,12 +78,23 @@ def _recorded(columns: LogColumns) -> list[bytes]:
     return [bytes(columns.payloads[i, : columns.dlcs[i]]) for i in rows.tolist()]
 
 
-def straightforward_loop(path: Path) -> tuple[int, int, float]:
-    """python-can reader, cantools decode per frame, estimator step per 10 ms tick."""
+def straightforward_loop(path: Path, *, encode: bool = True) -> tuple[int, int, list[bytes]]:
+    """python-can reader, cantools decode per frame, estimator step per 10 ms tick and, with
+    ``encode``, the estimate frame encoded as replay produces it (cantools strict encode of the
+    values clipped to the DBC ranges, then alive counter and CRC)."""
     signal_map = SignalMap.default()
     db = signal_map.database
     params = load_parameters()
     estimator = Estimator(params, StaticConverterModel(params.converter))
+    out_msg = db.get_message_by_frame_id(signal_map.output_message.frame_id)
+    e2e = e2e_settings_from_dbc(out_msg)
+    assert e2e is not None
+    ranges = {s.name: (s.minimum, s.maximum) for s in out_msg.signals}
+    names = {logical: signal_map.outputs[logical].signal for logical in
+             ("load_torque", "shaft_torque", "turbine_torque", "estimator_status",
+              "estimator_faults")}
+    counter = 0
+    frames_out: list[bytes] = []
     by_signal = {b.signal: b for b in signal_map.inputs.values()}
     inputs = set(signal_map.input_frame_ids)
     latest: dict[str, float] = {}
@@ -84,7 +103,6 @@ def straightforward_loop(path: Path) -> tuple[int, int, float]:
               "gear", "shift_active"}
     next_tick = None
     ticks = frames = 0
-    last_torque = math.nan
     for msg in can.BLFReader(str(path)):
         frames += 1
         if next_tick is None:
@@ -95,7 +113,20 @@ def straightforward_loop(path: Path) -> tuple[int, int, float]:
                                 latest["output_speed"], 0.5 * (latest[left] + latest[right]),
                                 latest["atf_temperature"], int(latest["gear"]),
                                 latest["shift_active"] != 0.0, latest.get("throttle", math.nan))
-                last_torque = estimator.step(sample).load_torque
+                estimate = estimator.step(sample)
+                if encode:
+                    values = {e2e.counter_signal: counter, e2e.crc_signal: 0}
+                    for logical, number in (("load_torque", estimate.load_torque),
+                                            ("shaft_torque", estimate.shaft_torque),
+                                            ("turbine_torque", estimate.turbine_torque),
+                                            ("estimator_status", int(estimate.status)),
+                                            ("estimator_faults", int(estimate.faults))):
+                        low, high = ranges[names[logical]]
+                        values[names[logical]] = min(max(number, low), high)
+                    data = bytearray(db.encode_message(out_msg.frame_id, values, strict=True))
+                    data[e2e.crc_byte] = e2e.frame_crc(data)
+                    counter = (counter + 1) % 16
+                    frames_out.append(bytes(data))
             ticks += 1
             next_tick += params.observer.dt
         if msg.arbitration_id not in inputs:
@@ -109,7 +140,7 @@ def straightforward_loop(path: Path) -> tuple[int, int, float]:
                 latest[binding.logical] = float(binding.gear_values.get(int(value), 0))
             else:
                 latest[binding.logical] = binding.conversion.to_si(float(value))
-    return frames, ticks, last_torque
+    return frames, ticks, frames_out
 
 
 def main() -> None:
@@ -119,48 +150,76 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=None,
                         help="where to write the logs (default: a fresh temporary directory, "
                              "removed at the end; two runs never share files)")
+    parser.add_argument("--repeat", type=int, default=3, help="replay runs (median reported)")
+    parser.add_argument("--time-one", nargs=3, metavar=("KIND", "LOG", "FRAMES"),
+                        help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.time_one:
+        time_one(*args.time_one)
+        return
     with tempfile.TemporaryDirectory(prefix="dls-can-bench-replay-") as tmp:
         run(args, args.cache or Path(tmp))
+
+
+def time_one(kind: str, log: str, frames_file: str) -> None:
+    """In a fresh process: time one run of ``kind`` on ``log``, save its estimate frames to
+    ``frames_file`` (.npy), print the seconds."""
+    path = Path(log)
+    t0 = time.perf_counter()
+    if kind == "replay":
+        sent = replay_file(path).payloads
+    else:
+        sent = straightforward_loop(path, encode=kind == "loop")[2]
+    elapsed = time.perf_counter() - t0
+    np.save(frames_file, np.frombuffer(b"".join(sent), dtype=np.uint8).reshape(-1, 8))
+    print(elapsed)
+
+
+def _fresh(kind: str, path: Path, frames_file: Path) -> tuple[float, np.ndarray]:
+    """Seconds of one run of ``kind`` in a fresh interpreter (imports not timed), and its frames
+    (each run starts as ``dls-can replay`` does, with nothing cached in the process)."""
+    done = subprocess.run([sys.executable, __file__, "--time-one", kind, str(path),
+                           str(frames_file)], capture_output=True, text=True, check=True)
+    return float(done.stdout.split()[-1]), np.load(frames_file)
 
 
 def run(args: argparse.Namespace, cache: Path) -> None:
     """Make the log in ``cache``, time replay and the straightforward loop, print figures."""
     path = make_log(cache, args.minutes)
     size_mb = path.stat().st_size / 1e6
-
-    t0 = time.perf_counter()
+    frames_file = cache / "frames.npy"
     columns = read_columns(path)
-    t_read = time.perf_counter() - t0
-    t0 = time.perf_counter()
     result = replay_file(path)
-    t_replay = time.perf_counter() - t0
-    frames = result.frames
-    print(f"log: {path} ({size_mb:.1f} MB), {frames:,} frames, {args.minutes:g} min, "
+    print(f"log: {path} ({size_mb:.1f} MB), {result.frames:,} frames, {args.minutes:g} min, "
           f"{result.ticks:,} ticks ({result.tick_source})")
-    print(f"replay (dls_can.replay.replay_file): {t_replay:.2f} s = "
-          f"{frames / t_replay / 1e6:.2f} M frames/s; reading the BLF into columns alone "
-          f"{t_read:.2f} s")
     first_tile = min(result.ticks, round(TRIP_S / 0.01))
     same = sum(a == b for a, b in zip(result.payloads[:first_tile], _recorded(columns),
                                       strict=False))
-    print(f"  estimate frames equal to the recorded ones: {same:,} of the first tile's "
+    print(f"  replay's estimate frames equal to the recorded ones: {same:,} of the first tile's "
           f"{first_tile:,} (later tiles restart the trip with the estimator running on, so "
           f"they differ: {result.matching_frames:,} of {result.recorded_frames:,} in all)")
     if result.accuracy:
         print(f"  accuracy vs truth frames: rms {result.accuracy['tl_rms_error_nm']:.1f} N m")
+    status = np.bincount(result.columns["status"], minlength=4).tolist()
+    print(f"  status ticks INIT/OK/DEGRADED/FAULT: {status}")
+
+    runs = [_fresh("replay", path, frames_file) for _ in range(args.repeat)]
+    t_replay = statistics.median(r[0] for r in runs)
+    replayed = runs[0][1]
+    print(f"replay (dls_can.replay.replay_file, each run in a fresh process): "
+          f"{', '.join(f'{r[0]:.2f}' for r in runs)} s, median {t_replay:.2f} s = "
+          f"{result.frames / t_replay / 1e6:.2f} M frames/s")
     per_hour = t_replay * 60.0 / args.minutes
     print(f"  per hour of traffic: {per_hour:.2f} s (goal <= {GOAL_SECONDS_PER_HOUR:g} s)")
-    t0 = time.perf_counter()
-    base_frames, base_ticks, _ = straightforward_loop(path)
-    t_base = time.perf_counter() - t0
-    assert base_frames == len(columns)
+    t_base, base_frames = _fresh("loop", path, frames_file)
     print(f"straightforward loop (python-can BLFReader + cantools decode_message + "
-          f"Estimator.step): {t_base:.2f} s = {base_frames / t_base / 1e6:.2f} M frames/s, "
-          f"{base_ticks:,} ticks")
+          f"Estimator.step + cantools encode_message with counter and CRC): {t_base:.2f} s = "
+          f"{result.frames / t_base / 1e6:.2f} M frames/s, {len(base_frames):,} estimate frames "
+          f"(replay: {len(replayed):,})")
     print(f"ratio: replay is {t_base / t_replay:.1f}x faster (goal >= {GOAL_RATIO:g}x)")
-    status = np.bincount(result.columns["status"], minlength=4).tolist()
-    print(f"replay status ticks INIT/OK/DEGRADED/FAULT: {status}")
+    t_no_encode, _ = _fresh("loop-no-encode", path, frames_file)
+    print(f"  the same loop without encoding the estimate frames: {t_no_encode:.2f} s, replay "
+          f"{t_no_encode / t_replay:.1f}x faster")
 
 
 if __name__ == "__main__":

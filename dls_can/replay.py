@@ -26,9 +26,12 @@ estimate frames bit for bit:
 
 from __future__ import annotations
 
+import gc
 import math
 import multiprocessing
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -204,9 +207,10 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     fed = frame_tick < tick_times.size  # frames after the last tick were never ticked
     fed_mask = fed & ~is_estimate
     if isinstance(tick, EstimatorTick):
-        out_cols, out_payloads, rejected = _run_batch(
-            tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
-            tick_times, driver)
+        with _cyclic_gc_paused():
+            out_cols, out_payloads, rejected = _run_batch(
+                tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick,
+                fed_mask, tick_times, driver)
     else:
         out_cols, out_payloads, rejected = _run_per_frame(
             tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
@@ -223,6 +227,19 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
         result_.matching_frames = _matching(out_payloads, payloads[recorded], dlcs[recorded])
     _bench_accuracy(result_, signal_map, t, ids, payloads, errors, out_payloads)
     return result_
+
+
+@contextmanager
+def _cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cycle collector: the fast path builds ~10 tuples and lists per tick (none
+    in a reference cycle), and the collector's passes over them cost ~15 % of the replay."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 #: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
