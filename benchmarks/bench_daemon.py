@@ -9,7 +9,9 @@ same group, and, for "busy", a process spinning on the other core. Figures per t
 * deadline-to-frame-sent: from the tick's absolute deadline until ``send`` returned,
 * compute: from the tick's start (wake-up) until ``send`` returned,
 * late ticks: started more than 2 ms after their deadline,
-* RSS: the loop process's peak resident set.
+* RSS: the loop process's peak resident set,
+* CPU: the loop process's user + system time over its run, in per cent of one core (the
+  daemon's includes its start-up and the spin before each deadline).
 
 Goals (issue 6): median <= 0.3 ms, p99 <= 1 ms, late ticks <= 0.1 %, RSS <= 150 MB.
 
@@ -136,7 +138,7 @@ def _run(kind: str, scenario: str, seconds: float, busy: bool, workdir: Path) ->
             [sys.executable, "-m", "dls_can", "bench", scenario, "--realtime", "-i",
              "udp_multicast", "-c", GROUP, "--quiet", "--json", str(workdir / "bench.json")],
             capture_output=True, text=True)
-        loop.wait(seconds + 60)
+        cpu_s = _wait_cpu_seconds(loop, seconds + 60)
     finally:
         if burner is not None:
             burner.kill()
@@ -145,7 +147,22 @@ def _run(kind: str, scenario: str, seconds: float, busy: bool, workdir: Path) ->
             loop.kill()
     result = json.loads(stats.read_text())
     result["bench_rc"] = bench.returncode
+    result["cpu_percent"] = 100.0 * cpu_s / (seconds + 4)
     return result
+
+
+def _wait_cpu_seconds(proc: subprocess.Popen, timeout: float) -> float:
+    """Wait for ``proc`` to end (kill it after ``timeout``); its user + system CPU seconds."""
+    end = time.monotonic() + timeout
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            return usage.ru_utime + usage.ru_stime
+        if time.monotonic() > end:
+            proc.kill()
+            end = math.inf
+        time.sleep(0.05)
 
 
 def _line(name: str, r: dict) -> str:
@@ -153,7 +170,7 @@ def _line(name: str, r: dict) -> str:
     return (f"{name:34s} latency median {d['median']:.3f} ms p99 {d['p99']:.3f} ms | compute "
             f"median {c['median']:.3f} ms p99 {c['p99']:.3f} ms | late {r['late_ticks']}/"
             f"{r['ticks']} ({100 * r['late_ticks'] / max(r['ticks'], 1):.2f} %) | RSS "
-            f"{r['max_rss_mb']:.0f} MB")
+            f"{r['max_rss_mb']:.0f} MB | CPU {r['cpu_percent']:.1f} % of a core")
 
 
 def main() -> None:

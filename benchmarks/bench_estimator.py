@@ -8,7 +8,8 @@ Measures, in one run and on the same inputs (medians over ``--repeat`` runs):
   :class:`Estimator` runs them;
 * ``numpy``: the straightforward numpy version of the same arithmetic (matrix-vector products
   on float64 arrays: Ad x + Bd u, L (y - C x), and each prefilter's 2x2 step);
-* ``estimator``: the whole :meth:`Estimator.step` with the static converter model, for context.
+* ``estimator``: the whole :meth:`Estimator.step` with the static converter model, for context,
+  and :meth:`Estimator.step_values` (the same tick on plain values, as replay calls it).
 
 It prints microseconds per step and the ratio numpy / plain. Goal: plain <= 5 us per step.
 
@@ -101,14 +102,21 @@ def main() -> None:
     def estimator_step() -> None:
         estimator.step(sample)
 
+    values = (250.0, 100.0, 50.0, 15.0, 80.0, gear, False, True, 0)
+    step_values = estimator.step_values
+
+    def estimator_step_values() -> None:
+        step_values(*values)
+
     n, r = args.number, args.repeat
-    for warm in (plain, plain4, numpy_step, estimator_step):
+    for warm in (plain, plain4, numpy_step, estimator_step, estimator_step_values):
         timeit.timeit(warm, number=n)
     rows = [
         ("plain (observer + 2 prefilters)", per_call_us(plain, n, r)),
         ("plain+4 (observer + 4 prefilters)", per_call_us(plain4, n, r)),
         ("numpy (observer + 2 prefilters)", per_call_us(numpy_step, n, r)),
         ("estimator.step (static model)", per_call_us(estimator_step, n, r)),
+        ("estimator.step_values (replay's)", per_call_us(estimator_step_values, n, r)),
     ]
     print(f"{'variant':36s} {'us/step':>9s}")
     for name, us in rows:
