@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import can
 import numpy as np
@@ -107,7 +108,9 @@ class EstimatorTick:
                 columns.wheel_speed, columns.atf_temperature, columns.gear,
                 columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
         ]
-        table = np.array(values, dtype=np.float64).reshape(-1, 8)
+        # one flat pass over the tuples: faster than np.array(values) on a list of tuples
+        table = np.fromiter(chain.from_iterable(values), dtype=np.float64,
+                            count=8 * len(values)).reshape(-1, 8)
         flags = table[:, 6:].astype(np.int64)
         payloads = BatchOutputEncoder(self.encoder).encode_array(
             table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
