@@ -74,3 +74,43 @@ def test_inputs_stopping_times_out_to_degraded() -> None:
     statuses = [tick([], 3.0 + 0.01 * k).estimate for k in range(1, 20)]
     assert statuses[-1].status in (EstimatorStatus.DEGRADED, EstimatorStatus.FAULT)
     assert statuses[-1].faults & FaultReason.INPUT_TIMEOUT
+
+
+def test_step_columns_is_step_sample_tick_by_tick() -> None:
+    from dls_can.batch_sampler import SampleColumns
+    from tests.test_estimator import _varied_samples
+
+    samples = _varied_samples()
+    driver = [int(FaultReason.DEADLINE_MISSED) if k % 97 == 0 else
+              int(FaultReason.BUS_OFF) if 400 <= k < 420 else 0 for k in range(len(samples))]
+    sm = SignalMap.default()
+    params = load_parameters()
+    one = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
+    many = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
+    many.encoder.message_encoder.counter = one.encoder.message_encoder.counter = 7
+    columns = SampleColumns(*([getattr(s, f) for s in samples] for f in (
+        "t", "engine_speed", "turbine_speed", "output_speed", "wheel_speed", "atf_temperature",
+        "gear", "shift_active", "throttle", "valid")), faults=[int(s.faults) for s in samples])
+    # (step_sample adds the driver's bits to each sample, so the columns are taken first)
+    expected = [one.step_sample(s, faults=FaultReason(d)) for s, d in zip(samples, driver,
+                                                                           strict=True)]
+    half = len(samples) // 2  # two calls: the estimator state and alive counter carry on
+    table_a, sent_a = many.step_columns(SampleColumns(*(c[:half] for c in _fields(columns))),
+                                        driver[:half])
+    table_b, sent_b = many.step_columns(SampleColumns(*(c[half:] for c in _fields(columns))),
+                                        driver[half:])
+    rows = [*table_a.tolist(), *table_b.tolist()]
+    payloads = [bytes(p) for p in (*sent_a, *sent_b)]
+    assert payloads == [r.payload for r in expected]
+    assert rows == [[r.estimate.load_torque, r.estimate.shaft_torque, r.estimate.turbine_torque,
+                     r.estimate.output_speed, r.estimate.wheel_speed, r.estimate.load_torque_std,
+                     int(r.estimate.status), int(r.estimate.faults)] for r in expected]
+    assert {int(r.estimate.status) for r in expected} == {s.value for s in EstimatorStatus}
+    assert many.ticks == one.ticks == len(samples)
+    assert many.encoder.message_encoder.counter == one.encoder.message_encoder.counter
+
+
+def _fields(columns: object) -> list[list]:
+    names = ("t", "engine_speed", "turbine_speed", "output_speed", "wheel_speed",
+             "atf_temperature", "gear", "shift_active", "throttle", "valid", "faults")
+    return [getattr(columns, n) for n in names]
