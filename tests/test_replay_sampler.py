@@ -96,12 +96,17 @@ def _same(a: Sample, b: Sample) -> bool:
     return True
 
 
+#: Random frame streams (kind, time step) and tick periods for the property tests.
+_OPS = st.lists(st.tuples(st.sampled_from(_KINDS),
+                          st.sampled_from([0.0, 0.001, 0.004, 0.01, 0.011, 0.03, 0.05, 0.2])),
+                min_size=1, max_size=150)
+_TICK_STEPS = st.sampled_from([0.01, 0.007, 0.023])
+
+
 @settings(max_examples=60, deadline=None)
 @given(
-    ops=st.lists(st.tuples(st.sampled_from(_KINDS),
-                           st.sampled_from([0.0, 0.001, 0.004, 0.01, 0.011, 0.03, 0.05, 0.2])),
-                 min_size=1, max_size=150),
-    tick_step=st.sampled_from([0.01, 0.007, 0.023]),
+    ops=_OPS,
+    tick_step=_TICK_STEPS,
     offset=st.floats(0.0, 0.01),
 )
 def test_batch_sampler_equals_per_frame_decoder(ops, tick_step, offset) -> None:
@@ -134,10 +139,8 @@ def _bits(x: object) -> object:
 
 @settings(max_examples=40, deadline=None)
 @given(
-    ops=st.lists(st.tuples(st.sampled_from(_KINDS),
-                           st.sampled_from([0.0, 0.001, 0.004, 0.01, 0.011, 0.03, 0.05, 0.2])),
-                 min_size=1, max_size=150),
-    tick_step=st.sampled_from([0.01, 0.007, 0.023]),
+    ops=_OPS,
+    tick_step=_TICK_STEPS,
 )
 def test_columns_equal_samples_field_by_field(ops, tick_step) -> None:
     frames = _stream(ops)
