@@ -12,7 +12,8 @@ rpm the regression would give absurd torques). Three places where eq. 20 cannot 
   fitted there, so the result is flagged clamped.
 * w_e near 0 or outside [min_engine_speed, max_engine_speed], w_t negative or above
   max_engine_speed, non-finite speeds: speeds are clamped into range (no division by zero, no
-  overflow, no NaN) and the result is flagged.
+  overflow, no NaN) and the result is flagged; except a turbine speed less than 1e-3 rad/s below
+  zero, a stopped turbine as the speed prefilter rings around it, which is taken as 0 unflagged.
 
 The ATF temperature is accepted and ignored: the static curves have no temperature term, which is
 exactly the error the neural model corrects (paper section 4.2).
@@ -65,8 +66,8 @@ class StaticConverterModel:
             clamped = True
             if we < _STOPPED:
                 return 0.0, True
-        if wt < 0.0:
-            wt, clamped = 0.0, True
+        if wt < 0.0:  # a stopped turbine the prefilter puts a hair below zero is no fault
+            wt, clamped = 0.0, clamped or not wt >= -_STOPPED
         elif wt > self._we_max:
             wt, clamped = self._we_max, True
         overrun = wt > we
@@ -89,7 +90,7 @@ class StaticConverterModel:
         finite = np.isfinite(we_in) & np.isfinite(wt_in)
         we = np.where(finite, we_in, 1.0)
         wt = np.where(finite, wt_in, 0.0)
-        clamped = ~finite | (we > self._we_max) | (we < self._we_min) | (wt < 0.0)
+        clamped = ~finite | (we > self._we_max) | (we < self._we_min) | (wt < -_STOPPED)
         clamped |= wt > self._we_max
         we = np.minimum(we, self._we_max)
         stopped = we < _STOPPED

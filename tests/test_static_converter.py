@@ -124,3 +124,16 @@ def test_any_input_gives_a_finite_torque_equal_in_batch(we: float, wt: float) ->
         np.array([we]), np.array([wt]), np.array([80.0])
     )
     assert batch[0] == torque and bool(batch_clamped[0]) == clamped
+
+
+@pytest.mark.parametrize(("wt", "flagged"), [(-1e-10, False), (-9e-4, False), (-2e-3, True)])
+def test_a_stopped_turbine_a_hair_below_zero_is_not_flagged(
+    model: StaticConverterModel, wt: float, flagged: bool
+) -> None:
+    """At standstill in gear the prefiltered turbine speed rings around 0 by ~1e-10 rad/s."""
+    torque, clamped = model.turbine_torque(80.0, wt, 80.0)
+    assert clamped is flagged
+    assert torque == model.turbine_torque(80.0, 0.0, 80.0)[0]
+    batch, batch_clamped = model.turbine_torque_batch(np.array([80.0]), np.array([wt]),
+                                                      np.array([80.0]))
+    assert batch[0] == torque and bool(batch_clamped[0]) is flagged
