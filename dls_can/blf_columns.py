@@ -105,13 +105,19 @@ def _read_blf(file: Path) -> LogColumns:
     # Containers are inflated (in parallel threads: zlib releases the GIL) and parsed a group at
     # a time, so the temporaries stay a few MB (fresh memory costs page faults, ~3 ms/MB on a VM)
     # instead of the whole uncompressed stream; an object may straddle two containers.
+    # The next group is already inflating while this one is parsed.
     parts: list[_Columns] = []
     carry = b""
+    groups = [containers[first: first + _GROUP] for first in range(0, len(containers), _GROUP)]
     with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
-        for first in range(0, len(containers), _GROUP):
-            group = containers[first: first + _GROUP]
+        ahead = [pool.submit(_inflate, c) for c in groups[0]] if groups else []
+        for index, group in enumerate(groups):
+            pending = ahead
+            if index + 1 < len(groups):
+                ahead = [pool.submit(_inflate, c) for c in groups[index + 1]]
             chunks = [carry]
-            for (at, _, _), inflated in zip(group, pool.map(_inflate, group), strict=True):
+            for (at, _, _), future in zip(group, pending, strict=True):
+                inflated = future.result()
                 if isinstance(inflated, zlib.error):
                     error = (f"corrupt BLF log at byte {at}: container does not decompress: "
                              f"{inflated}")
