@@ -4,12 +4,6 @@ A converter's dyno data cover a box in (engine speed, speed ratio r = w_t / w_e,
 temperature), not in (engine speed, turbine speed): the turbine runs at most a little above the
 pump. So both the network and its table are limited to that box; an input outside is clamped
 to its edge and the model reports ``clamped=True`` so the estimator can flag it.
-
-One exception at the stall end: a sweep's smallest speed ratio is a hair above zero (its
-Latin hypercube never hits r = 0 exactly), but a car standing in gear has a stopped turbine,
-r = 0, or, after the speed prefilter, a few 1e-10 either side of it. Ratios down to
-:data:`STALL_TOLERANCE` below the box are clamped to its edge without being flagged (the
-converter's torque barely changes over that sliver), so a standstill is not reported DEGRADED.
 """
 
 from __future__ import annotations
@@ -23,9 +17,6 @@ from dls_can.dyno_data import DynoData
 from dls_can.errors import ModelError
 
 FloatArray = npt.NDArray[np.float64]
-
-#: How far below the box's smallest speed ratio an input is still a stall, not out of range.
-STALL_TOLERANCE = 1e-3
 BoolArray = npt.NDArray[np.bool_]
 
 
@@ -101,22 +92,21 @@ class ModelDomain:
         r_low, r_high = self.speed_ratio
         t_low, t_high = self.atf_temperature
         ratio = _ratio(engine_speed, turbine_speed, r_low, r_high)
-        moved = False  # a speed moved into the box (then w_t = r * w_e)
-        clamped = False  # reported: the model answers for another input than it was asked
+        speeds_clamped = False
         if engine_speed < e_low:
-            engine_speed, moved, clamped = e_low, True, True
+            engine_speed, speeds_clamped = e_low, True
         elif engine_speed > e_high:
-            engine_speed, moved, clamped = e_high, True, True
+            engine_speed, speeds_clamped = e_high, True
         if ratio < r_low:
-            clamped = clamped or not ratio >= r_low - STALL_TOLERANCE  # a stall is in range
-            ratio, moved = r_low, True
+            ratio, speeds_clamped = r_low, True
         elif ratio > r_high:
-            ratio, moved, clamped = r_high, True, True
+            ratio, speeds_clamped = r_high, True
+        clamped = speeds_clamped
         if atf_temperature < t_low:
             atf_temperature, clamped = t_low, True
         elif atf_temperature > t_high:
             atf_temperature, clamped = t_high, True
-        if moved:
+        if speeds_clamped:
             turbine_speed = ratio * engine_speed
         if engine_speed != engine_speed or ratio != ratio or atf_temperature != atf_temperature:
             clamped = True  # NaN in: nothing to clamp to, but never report it as in range
@@ -137,8 +127,7 @@ class ModelDomain:
         w_e_c = np.clip(w_e, *self.engine_speed)
         ratio_c = np.clip(ratio, r_low, r_high)
         temp_c = np.clip(temp, *self.atf_temperature)
-        moved = (w_e_c != w_e) | (ratio_c != ratio)
-        stall = (ratio < r_low) & (ratio >= r_low - STALL_TOLERANCE)
-        clamped = (w_e_c != w_e) | ((ratio_c != ratio) & ~stall) | (temp_c != temp)
-        w_t_c = np.where(moved, ratio_c * w_e_c, w_t)
+        speeds_clamped = (w_e_c != w_e) | (ratio_c != ratio)
+        clamped = speeds_clamped | (temp_c != temp)
+        w_t_c = np.where(speeds_clamped, ratio_c * w_e_c, w_t)
         return w_e_c, w_t_c, temp_c, ratio_c, clamped

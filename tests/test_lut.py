@@ -188,18 +188,3 @@ def test_any_non_nan_input_gives_a_finite_torque_flagged_iff_outside(
 
 _LUT_FOR_PROPERTIES = build_lut(_mlp(), DOMAIN, (6, 5, 4))
 
-
-@pytest.mark.parametrize(("ratio", "flagged"), [(0.0, False), (-1e-12, False), (2e-4, False),
-                                                (-8e-4, True), (0.5, False)])
-def test_a_stall_just_below_the_sweeps_smallest_ratio_is_not_flagged(ratio: float,
-                                                                     flagged: bool) -> None:
-    """A sweep's smallest ratio is a hair above 0 (the shipped one's: 2.7e-4); a car standing
-    in gear has r = 0, or a few 1e-10 either side after the prefilter."""
-    low = 3e-4
-    domain = ModelDomain((84.0, 314.0), (low, 0.95), (30.0, 80.0))
-    w_e, w_t, _, r, clamped = domain.clamp(200.0, ratio * 200.0, 50.0)
-    assert clamped is flagged
-    assert r == max(ratio, low) and w_t == (r * w_e if ratio < low else ratio * 200.0)
-    batch = domain.clamp_batch(np.array([200.0]), np.array([ratio * 200.0]), np.array([50.0]))
-    assert [float(a[0]) for a in batch[:4]] == [w_e, w_t, 50.0, r]
-    assert bool(batch[4][0]) is flagged
