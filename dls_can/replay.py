@@ -11,9 +11,13 @@ estimate frames bit for bit:
 * **Frames per tick.** A frame belongs to the first tick at or after its timestamp (within
   1 us: the bench stamps frames sent at a tick with the tick's time), which is the window the
   daemon drains into (it places every frame in ``(previous tick + 10 us, this tick]``).
-  Frames of input messages go through the tick's decoder one by one, as on the bus; frames the
-  decoder would only count (unknown IDs, error and remote frames) are counted in one pass, and the
-  estimate frames themselves are not fed (the daemon does not receive its own frames).
+  The estimate frames themselves are not fed (the daemon does not receive its own frames).
+* **Two paths.** With :class:`EstimatorTick` the log is decoded in one vectorised pass
+  (:class:`BatchDecoder`), each tick's sample comes from :meth:`BatchSampler.columns` (the
+  messages' health as ``MessageHealth`` computes it), and :meth:`EstimatorTick.step_columns`
+  runs the daemon's own ``Estimator.step_values`` tick by tick and encodes the frames together;
+  property tests hold each batch step equal to its per-frame counterpart. Any other tick (the
+  fixed-point plugin) gets every input frame through ``receive``, as on the bus.
 * **Checks.** Out-of-order timestamps (frames are replayed in time order), gaps without frames
   (in grid mode ticks stop ``max_gap_s`` after the last frame and resume at the next), and
   corrupt or truncated files are reported by file and position; everything readable is replayed.
