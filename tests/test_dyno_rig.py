@@ -23,9 +23,10 @@ def test_sweep_covers_the_ranges_within_the_engines_torque() -> None:
     result = dyno_sweep(300, seed=4)
     rpm = result.engine_speed * 30 / np.pi
     ratio = result.turbine_speed / result.engine_speed
-    assert rpm.min() >= 800 and rpm.max() <= 4500
+    assert rpm.min() >= 600 and rpm.max() <= 4500
+    assert rpm.min() < 750  # below the bench engine's idle: an idling car is inside the data
     assert ratio.min() >= 0.0 and ratio.max() <= 1.08 and ratio.max() > 1.0
-    assert result.atf_temperature.min() < 35 and result.atf_temperature.max() > 75
+    assert result.atf_temperature.min() < 30 and result.atf_temperature.max() > 85
     params = PlantParameters()
     engine, converter = EngineMap(params.engine), make_converter(params.converter)
     for we, wt, oil in zip(result.engine_speed, result.turbine_speed, result.atf_temperature,

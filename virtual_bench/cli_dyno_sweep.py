@@ -33,11 +33,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="plant parameter override, e.g. converter.torque_loss_factor=0.2")
     parser.add_argument("--engine-speed", type=_range, metavar="LO,HI",
-                        help="engine speed range [rpm] (default 800,4500)")
+                        help="engine speed range [rpm] (default 600,4500)")
     parser.add_argument("--speed-ratio", type=_range, metavar="LO,HI",
                         help="turbine/engine speed ratio range (default 0,1.08)")
     parser.add_argument("--atf-temperature", type=_range, metavar="LO,HI",
-                        help="ATF temperature range [degC] (default 30,80)")
+                        help="ATF temperature range [degC] (default 25,95)")
     parser.set_defaults(func=run)
 
 

@@ -41,12 +41,14 @@ class SweepRanges:
     """What the rig sweeps: engine speed [rpm], speed ratio w_t/w_e, ATF temperature [degC].
 
     The speed ratio reaches above 1 so the overrun (coasting) side, where the turbine drives the
-    pump, is in the training data too.
+    pump, is in the training data too. Engine speed starts below the bench engine's 750 rpm idle
+    and the ATF range goes past its ~80 degC running temperature: a learned model flags every
+    input outside its data (MODEL_CLAMPED), and a car spends much of its time idling or warm.
     """
 
-    engine_speed_rpm: tuple[float, float] = (800.0, 4500.0)
+    engine_speed_rpm: tuple[float, float] = (600.0, 4500.0)
     speed_ratio: tuple[float, float] = (0.0, 1.08)
-    atf_temperature_degc: tuple[float, float] = (30.0, 80.0)
+    atf_temperature_degc: tuple[float, float] = (25.0, 95.0)
 
     def __post_init__(self) -> None:
         for name in ("engine_speed_rpm", "speed_ratio", "atf_temperature_degc"):
