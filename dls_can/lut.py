@@ -98,26 +98,13 @@ class TorqueLut:
         self, engine_speed: float, turbine_speed: float, atf_temperature: float
     ) -> tuple[float, bool]:
         """One tick in plain Python: (T_t [N m], clamped). Speeds rad/s, ATF degC."""
-        e_low, e_high, e_inv, e_last = self._e
-        r_low, r_high, r_inv, r_last = self._r
-        t_low, t_high, t_inv, t_last = self._t
-        clamped = False
-        if engine_speed > 0.0:
-            ratio = turbine_speed / engine_speed
-        else:
-            ratio = r_high if turbine_speed > 0.0 else r_low
-        if engine_speed < e_low:
-            engine_speed, clamped = e_low, True
-        elif engine_speed > e_high:
-            engine_speed, clamped = e_high, True
-        if ratio < r_low:
-            ratio, clamped = r_low, True
-        elif ratio > r_high:
-            ratio, clamped = r_high, True
-        if atf_temperature < t_low:
-            atf_temperature, clamped = t_low, True
-        elif atf_temperature > t_high:
-            atf_temperature, clamped = t_high, True
+        e_low, _, e_inv, e_last = self._e
+        r_low, _, r_inv, r_last = self._r
+        t_low, _, t_inv, t_last = self._t
+        # The table's box is its domain: the same clamp (and flag) as the network's and the batch
+        # path's, so the three cannot disagree about what is in range.
+        engine_speed, _, atf_temperature, ratio, clamped = self.domain.clamp(
+            engine_speed, turbine_speed, atf_temperature)
         fe = (engine_speed - e_low) * e_inv
         fr = (ratio - r_low) * r_inv
         ft = (atf_temperature - t_low) * t_inv
