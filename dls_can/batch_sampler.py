@@ -23,7 +23,7 @@ from dls_can.batch_health import CAUSES, advance_health, count_at_most
 from dls_can.input_decoder import _CAUSE_FAULT
 from dls_can.sample import Sample
 from dls_can.signal_map import SignalMap
-from dls_can.status import FaultReason
+from dls_can.status import fault_reason
 from dls_can.timeouts import MessageHealth
 
 
@@ -154,15 +154,11 @@ class BatchSampler:
                 tick_times: np.ndarray) -> list[Sample]:
         """The Sample of each tick (:meth:`columns` as objects; same arguments and state)."""
         c = self.columns(result, frame_tick, tick_times)
-        none = FaultReason.NONE
-        flags: dict[int, FaultReason] = {}
         out: list[Sample] = []
         for t, engine, turbine, output, wheel, atf, gear, shift, throttle, valid, bits in zip(
                 c.t, c.engine_speed, c.turbine_speed, c.output_speed, c.wheel_speed,
                 c.atf_temperature, c.gear, c.shift_active, c.throttle, c.valid, c.faults,
                 strict=True):
-            faults = none if not bits else flags.get(bits) or flags.setdefault(
-                bits, FaultReason(bits))
             out.append(Sample(t, engine, turbine, output, wheel, atf, gear, shift, throttle,
-                              valid, faults))
+                              valid, fault_reason(bits)))
         return out

@@ -24,7 +24,7 @@ from dls_can.observer_design import GearDesign, design_observer, design_shift_ob
 from dls_can.parameters import EstimatorParameters
 from dls_can.prefilter import EstimatorPrefilters, SpeedFilterDesign
 from dls_can.sample import Estimate, Sample
-from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.status import EstimatorStatus, FaultReason, fault_reason, status_of
 from dls_can.torque_model import TorqueModel
 
 # Fault bits and status numbers as plain ints: IntFlag arithmetic costs ~0.3 us an operation.
@@ -93,7 +93,7 @@ class Estimator:
             int(sample.faults))
         return Estimate(t=sample.t, load_torque=load, shaft_torque=shaft, turbine_torque=torque,
                         output_speed=wcr, wheel_speed=ww, load_torque_std=std,
-                        status=_STATUSES[status], faults=_fault_reason(faults))
+                        status=status_of(status), faults=fault_reason(faults))
 
     def step_values(self, engine_speed: float, turbine_speed: float, output_speed: float,
                     wheel_speed: float, atf_temperature: float, gear: int, shift_active: bool,
@@ -164,12 +164,3 @@ class Estimator:
         return (obs.load_torque, obs.shaft_torque, torque, wcr, ww,
                 math.sqrt(self._load_var[self._last_gear] + self._excess_var), status, faults)
 
-
-#: Status by its number (EstimatorStatus values are 0..3).
-_STATUSES = tuple(sorted(EstimatorStatus, key=int))
-#: Every combination of the 8 fault bits, built once (the tick needs no enum construction).
-_FAULT_REASONS = tuple(FaultReason(bits) for bits in range(256))
-
-
-def _fault_reason(bits: int) -> FaultReason:
-    return _FAULT_REASONS[bits] if 0 <= bits < 256 else FaultReason(bits)

@@ -31,3 +31,20 @@ class FaultReason(IntFlag):
     GEAR_UNSUPPORTED = 1 << 5  # neutral, park, reverse or an unknown gear
     BUS_OFF = 1 << 6  # the CAN interface is gone
     DEADLINE_MISSED = 1 << 7  # the previous tick was late
+
+
+#: Status by its number (EstimatorStatus values are 0..3).
+_STATUSES = tuple(sorted(EstimatorStatus, key=int))
+#: Every combination of the 8 fault bits, built once: constructing an IntFlag member costs
+#: ~0.3 us, and the tick and replay turn int bits into FaultReason on every tick.
+_FAULT_REASONS = tuple(FaultReason(bits) for bits in range(256))
+
+
+def status_of(value: int) -> EstimatorStatus:
+    """The EstimatorStatus with this number, without an enum lookup."""
+    return _STATUSES[value]
+
+
+def fault_reason(bits: int) -> FaultReason:
+    """The FaultReason of these int bits, prebuilt for the 8 defined bits."""
+    return _FAULT_REASONS[bits] if 0 <= bits < 256 else FaultReason(bits)

@@ -30,7 +30,7 @@ from dls_can.parameters import EstimatorParameters
 from dls_can.sample import Estimate, Sample
 from dls_can.signal_layout import SignalLayout
 from dls_can.signal_map import SignalBinding, SignalMap
-from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.status import FaultReason, fault_reason, status_of
 from dls_can.tick import TickResult
 from dls_can.torque_domain import ModelDomain
 from firmware_model.fixed_design import FixedDesign, build_design
@@ -208,8 +208,8 @@ class FixedPointTick:
             output_speed=speed.to_float(wcr),
             wheel_speed=speed.to_float(ww),
             load_torque_std=math.nan,
-            status=EstimatorStatus(out.status),
-            faults=FaultReason(out.faults),
+            status=status_of(out.status),
+            faults=fault_reason(out.faults),
         )
 
     def dump_vectors(self, directory: Path | str) -> tuple[Path, Path]:

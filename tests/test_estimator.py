@@ -279,3 +279,11 @@ def test_garbage_inputs_never_raise_nor_leak_nan(
         plant.advance(U, load, DT)
     assert e.status is EstimatorStatus.OK
     assert e.load_torque == pytest.approx(load, rel=0.01)
+
+
+def test_prebuilt_status_and_fault_members_equal_the_enums() -> None:
+    from dls_can.status import fault_reason, status_of
+
+    assert all(fault_reason(b) is FaultReason(b) for b in range(256))
+    assert fault_reason(1 << 9) == FaultReason(1 << 9)  # beyond the 8 defined bits
+    assert [status_of(s.value) for s in EstimatorStatus] == list(EstimatorStatus)
