@@ -11,13 +11,15 @@ import subprocess
 import sys
 import time
 import urllib.request
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import can
 import pytest
 from daemon_harness import Plug, Running, Sender, make_daemon, pluggable_factory
 
-from dls_can.daemon import DaemonSettings, TimeBase
+from dls_can.daemon import Daemon, DaemonSettings, TimeBase
 from dls_can.daemon_metrics import DaemonMetrics
 from dls_can.log_reader import read_log
 from dls_can.signal_map import SignalMap
@@ -56,19 +58,27 @@ def _wait_for(predicate, timeout: float = 5.0) -> None:
         time.sleep(0.02)
 
 
-def test_clean_inputs_reach_ok_and_one_frame_per_tick() -> None:
-    channel = "dls-daemon-clean"
-    daemon, log = make_daemon(_virtual(channel))
-    listener = can.Bus(interface="virtual", channel=channel)
+@contextmanager
+def _sending_until_ok(daemon: Daemon, channel: str) -> Iterator[tuple[Sender, Running]]:
+    """The harness's sender on ``channel`` and the daemon running, once its status is OK;
+    both stopped on the way out (the daemon's summary is then ``run.summary``)."""
     sender = Sender(can.Bus(interface="virtual", channel=channel))
     sender.start()
     try:
         with Running(daemon) as run:
             _wait_for(lambda: daemon.status is OK)
-            time.sleep(0.3)
-        summary = run.summary
+            yield sender, run
     finally:
         sender.stop()
+
+
+def test_clean_inputs_reach_ok_and_one_frame_per_tick() -> None:
+    channel = "dls-daemon-clean"
+    daemon, log = make_daemon(_virtual(channel))
+    listener = can.Bus(interface="virtual", channel=channel)
+    with _sending_until_ok(daemon, channel) as (sender, run):
+        time.sleep(0.3)
+    summary = run.summary
     _check_counts(summary, log)
     assert summary["frames_sent"] == summary["ticks"]
     assert summary["rejected"] == {}
@@ -87,25 +97,19 @@ def test_clean_inputs_reach_ok_and_one_frame_per_tick() -> None:
 def test_flood_of_foreign_ids_garbage_and_error_frames_keep_it_running() -> None:
     channel = "dls-daemon-flood"
     daemon, log = make_daemon(_virtual(channel))
-    sender = Sender(can.Bus(interface="virtual", channel=channel))
-    sender.start()
-    try:
-        with Running(daemon) as run:
-            _wait_for(lambda: daemon.status is OK)
-            ticks_before = daemon.metrics.ticks
-            sender.flood_per_s = 20_000
-            sender.garbage = True
-            sender.error_frames = True
-            start = time.monotonic()
-            time.sleep(1.0)
-            sender.flood_per_s = 0
-            sender.garbage = False
-            sender.error_frames = False
-            end = time.monotonic()
-            time.sleep(0.2)
-        summary = run.summary
-    finally:
-        sender.stop()
+    with _sending_until_ok(daemon, channel) as (sender, run):
+        ticks_before = daemon.metrics.ticks
+        sender.flood_per_s = 20_000
+        sender.garbage = True
+        sender.error_frames = True
+        start = time.monotonic()
+        time.sleep(1.0)
+        sender.flood_per_s = 0
+        sender.garbage = False
+        sender.error_frames = False
+        end = time.monotonic()
+        time.sleep(0.2)
+    summary = run.summary
     _check_counts(summary, log)
     rejected = summary["rejected"]
     assert rejected["unknown_id"] >= 15_000  # the flood and foreign garbage, all counted
@@ -127,21 +131,15 @@ def test_flood_of_foreign_ids_garbage_and_error_frames_keep_it_running() -> None
 def test_bad_crcs_and_counters_degrade_with_e2e_error_then_recover(fault: str) -> None:
     channel = f"dls-daemon-{fault}"
     daemon, log = make_daemon(_virtual(channel))
-    sender = Sender(can.Bus(interface="virtual", channel=channel))
-    sender.start()
-    try:
-        with Running(daemon) as run:
-            _wait_for(lambda: daemon.status is OK)
-            setattr(sender, fault, True)
-            first_bad = len(log.results)
-            _wait_for(lambda: daemon.status is DEGRADED)
-            time.sleep(0.2)
-            setattr(sender, fault, False)
-            last_bad = len(log.results)
-            _wait_for(lambda: daemon.status is OK)
-        summary = run.summary
-    finally:
-        sender.stop()
+    with _sending_until_ok(daemon, channel) as (sender, run):
+        setattr(sender, fault, True)
+        first_bad = len(log.results)
+        _wait_for(lambda: daemon.status is DEGRADED)
+        time.sleep(0.2)
+        setattr(sender, fault, False)
+        last_bad = len(log.results)
+        _wait_for(lambda: daemon.status is OK)
+    summary = run.summary
     _check_counts(summary, log)
     degraded = [r for r in log.results[first_bad:last_bad] if r.estimate.status is DEGRADED]
     assert degraded and any(r.estimate.faults & FaultReason.E2E_ERROR for r in degraded)
@@ -156,21 +154,15 @@ def test_bad_crcs_and_counters_degrade_with_e2e_error_then_recover(fault: str) -
 def test_sender_stops_and_resumes() -> None:
     channel = "dls-daemon-stop"
     daemon, log = make_daemon(_virtual(channel))
-    sender = Sender(can.Bus(interface="virtual", channel=channel))
-    sender.start()
-    try:
-        with Running(daemon) as run:
-            _wait_for(lambda: daemon.status is OK)
-            sender.inputs = False
-            stopped = len(log.results)
-            _wait_for(lambda: daemon.status is not OK)
-            time.sleep(0.3)
-            resumed = len(log.results)
-            sender.inputs = True
-            _wait_for(lambda: daemon.status is OK)
-        summary = run.summary
-    finally:
-        sender.stop()
+    with _sending_until_ok(daemon, channel) as (sender, run):
+        sender.inputs = False
+        stopped = len(log.results)
+        _wait_for(lambda: daemon.status is not OK)
+        time.sleep(0.3)
+        resumed = len(log.results)
+        sender.inputs = True
+        _wait_for(lambda: daemon.status is OK)
+    summary = run.summary
     _check_counts(summary, log)
     silent = [r.estimate for r in log.results[stopped:resumed]]
     assert any(e.status is DEGRADED and e.faults & FaultReason.INPUT_TIMEOUT for e in silent)
@@ -182,20 +174,14 @@ def test_bus_going_away_is_fault_and_it_reconnects() -> None:
     plug = Plug()
     settings = DaemonSettings(realtime_priority=None, reconnect_interval_s=0.1)
     daemon, log = make_daemon(pluggable_factory(channel, plug), settings=settings)
-    sender = Sender(can.Bus(interface="virtual", channel=channel))
-    sender.start()
-    try:
-        with Running(daemon) as run:
-            _wait_for(lambda: daemon.status is OK)
-            plug.up = False
-            _wait_for(lambda: daemon.status is FAULT)
-            time.sleep(0.4)
-            down = len(log.results)
-            plug.up = True
-            _wait_for(lambda: daemon.status is OK)
-        summary = run.summary
-    finally:
-        sender.stop()
+    with _sending_until_ok(daemon, channel) as (sender, run):
+        plug.up = False
+        _wait_for(lambda: daemon.status is FAULT)
+        time.sleep(0.4)
+        down = len(log.results)
+        plug.up = True
+        _wait_for(lambda: daemon.status is OK)
+    summary = run.summary
     _check_counts(summary, log)
     assert summary["bus_losses"] == 1
     assert summary["reconnects"] == 1
