@@ -8,8 +8,8 @@ drives the very same :class:`~dls_can.timeouts.MessageHealth` objects with each 
 and asks for validity at each tick, exactly as ``InputDecoder.feed`` and ``InputDecoder.sample``
 do, with Python only at the few exceptional events; the newest accepted value of each signal at
 each tick is found by ``searchsorted``. :meth:`BatchSampler.columns` gives the result as
-per-tick columns (what replay's tick loop reads), :meth:`BatchSampler.samples` as Samples. A test
-holds the Samples equal to the per-frame decoder's.
+per-tick columns, field for field a :class:`~dls_can.sample.Sample` (what replay's tick loop
+reads); a test holds them equal to the per-frame decoder's Samples.
 """
 
 from __future__ import annotations
@@ -21,9 +21,7 @@ import numpy as np
 from dls_can.batch_decoder import REASONS, BatchResult
 from dls_can.batch_health import CAUSES, advance_health, count_at_most
 from dls_can.input_decoder import _CAUSE_FAULT
-from dls_can.sample import Sample
 from dls_can.signal_map import SignalMap
-from dls_can.status import fault_reason
 from dls_can.timeouts import MessageHealth
 
 
@@ -149,16 +147,3 @@ class BatchSampler:
             valid=(bits == 0).tolist(),
             faults=bits.tolist(),
         )
-
-    def samples(self, result: BatchResult, frame_tick: np.ndarray,
-                tick_times: np.ndarray) -> list[Sample]:
-        """The Sample of each tick (:meth:`columns` as objects; same arguments and state)."""
-        c = self.columns(result, frame_tick, tick_times)
-        out: list[Sample] = []
-        for t, engine, turbine, output, wheel, atf, gear, shift, throttle, valid, bits in zip(
-                c.t, c.engine_speed, c.turbine_speed, c.output_speed, c.wheel_speed,
-                c.atf_temperature, c.gear, c.shift_active, c.throttle, c.valid, c.faults,
-                strict=True):
-            out.append(Sample(t, engine, turbine, output, wheel, atf, gear, shift, throttle,
-                              valid, fault_reason(bits)))
-        return out

@@ -12,9 +12,10 @@ from hypothesis import strategies as st
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 from dls_can.batch_decoder import BatchDecoder, BatchResult
-from dls_can.batch_sampler import BatchSampler
+from dls_can.batch_sampler import BatchSampler, SampleColumns
 from dls_can.input_decoder import InputDecoder
 from dls_can.sample import Sample
+from dls_can.status import FaultReason
 
 _KINDS = ("speeds", "wheels", "temps", "bad_crc", "repeat", "short", "foreign", "error", "skip")
 _FRAMES = PowertrainFrames()
@@ -81,8 +82,18 @@ def _decoded(frames: list[tuple[float, int, bytes, bool]],
     return result, frame_tick, tick_times
 
 
+def _as_samples(c: SampleColumns) -> list[Sample]:
+    """The columns as one Sample per tick (fault bits as FaultReason)."""
+    return [Sample(t, engine, turbine, output, wheel, atf, gear, shift, throttle, valid,
+                   FaultReason(bits))
+            for t, engine, turbine, output, wheel, atf, gear, shift, throttle, valid, bits in zip(
+                c.t, c.engine_speed, c.turbine_speed, c.output_speed, c.wheel_speed,
+                c.atf_temperature, c.gear, c.shift_active, c.throttle, c.valid, c.faults,
+                strict=True)]
+
+
 def _batch(frames: list[tuple[float, int, bytes, bool]], ticks: list[float]) -> list[Sample]:
-    return BatchSampler(_MAP).samples(*_decoded(frames, ticks))
+    return _as_samples(BatchSampler(_MAP).columns(*_decoded(frames, ticks)))
 
 
 def _same(a: Sample, b: Sample) -> bool:
@@ -150,16 +161,14 @@ def test_columns_equal_samples_field_by_field(ops, tick_step) -> None:
     result, frame_tick, tick_times = _decoded(frames, ticks)
     sampler = BatchSampler(_MAP)
     columns = sampler.columns(result, frame_tick, tick_times)
-    samples = BatchSampler(_MAP).samples(result, frame_tick, tick_times)
     reference = _per_frame(frames, ticks)
-    assert len(columns) == len(samples) == len(reference) == len(ticks)
+    assert len(columns) == len(reference) == len(ticks)
     for name in Sample.__slots__:  # type: ignore[attr-defined]
         column = getattr(columns, name)
         if name == "faults":
-            assert column == [int(s.faults) for s in samples] == [int(s.faults) for s in reference]
+            assert column == [int(s.faults) for s in reference]
             assert all(type(v) is int for v in column)
             continue
-        assert [_bits(v) for v in column] == [_bits(getattr(s, name)) for s in samples], name
         assert [_bits(v) for v in column] == [_bits(getattr(s, name)) for s in reference], name
         assert all(type(v) is type(getattr(s, name)) for v, s in zip(column, reference,
                                                                      strict=True)), name
