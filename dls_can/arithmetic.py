@@ -4,8 +4,8 @@
 entry-point group :data:`ARITHMETIC_GROUP` (``firmware_model`` registers ``fixed`` there), so
 ``dls_can`` never imports the firmware model itself; a plugin is called as
 ``factory(signal_map, params, torque_model)`` and must offer ``receive``, ``step``,
-``step_sample`` (optional), ``__call__`` and ``ticks`` like ``EstimatorTick``, returning the
-same :class:`~dls_can.tick.TickResult`.
+``__call__`` and ``ticks`` like ``EstimatorTick``, returning the same
+:class:`~dls_can.tick.TickResult`.
 """
 
 from __future__ import annotations

@@ -80,7 +80,7 @@ class EstimatorTick:
         return self.step_sample(sample, faults=faults)
 
     def step_sample(self, sample: Sample, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
-        """The estimate-and-encode half of a tick, for drivers that decoded in batch (replay)."""
+        """The estimate-and-encode half of a tick, for a sample already taken (``step``'s)."""
         if faults:
             sample.faults |= faults
         estimate = self.estimator.step(sample)

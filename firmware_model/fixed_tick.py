@@ -29,7 +29,7 @@ from dls_can.output_encoder import MessageEncoder
 from dls_can.parameters import EstimatorParameters
 from dls_can.sample import Estimate, Sample
 from dls_can.signal_layout import SignalLayout
-from dls_can.signal_map import SignalBinding, SignalMap
+from dls_can.signal_map import SignalMap
 from dls_can.status import FaultReason, fault_reason, status_of
 from dls_can.tick import TickResult
 from dls_can.torque_domain import ModelDomain
@@ -102,8 +102,6 @@ class FixedPointTick:
                                   (left, 0), (right, 0), ("atf_temperature", 0), ("gear", NO_RAW),
                                   ("shift_active", NO_RAW))
         ]
-        self._bindings = ins
-        self._wheels = (ins[left], ins[right])
         self.ticks = 0
         self.record = record
         self.inputs: list[FixedInput] = []
@@ -134,39 +132,12 @@ class FixedPointTick:
         sample = self.decoder.sample(now)
         return self._run(sample, self._raws(), faults)
 
-    def step_sample(self, sample: Sample, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
-        """The estimate half for drivers that decoded in batch: the raws are recovered from the
-        sample's SI values (exact for values that came from raws; the two driven wheels are
-        recovered as their sum, which is all the model uses)."""
-        return self._run(sample, self._raws_of(sample), faults)
-
     def __call__(self, frames: Iterable[Frame], now: float, *,
                  faults: FaultReason = FaultReason.NONE) -> TickResult:
         """One whole tick: feed ``frames`` (those since the last tick), then :meth:`step`."""
         for msg in frames:
             self.receive(msg)
         return self.step(now, faults=faults)
-
-    def _raws_of(self, sample: Sample) -> list[int]:
-        b = self._bindings
-
-        def raw(binding: SignalBinding, value: float, factor: float = 1.0) -> int:
-            if not math.isfinite(value):
-                return 0
-            lay = binding.layout
-            return round(factor * (binding.conversion.from_si(value) - lay.offset) / lay.scale)
-
-        total = raw(self._wheels[0], sample.wheel_speed, 2.0)
-        gear_raws = [r for r, g in enumerate(self.design.gear_table) if g == sample.gear]
-        shift_raws = [r for r, s in enumerate(self.design.shift_table)
-                      if s == int(sample.shift_active)]
-        return [raw(b["engine_speed"], sample.engine_speed),
-                raw(b["turbine_speed"], sample.turbine_speed),
-                raw(b["output_speed"], sample.output_speed),
-                total - total // 2, total // 2,
-                raw(b["atf_temperature"], sample.atf_temperature),
-                gear_raws[0] if gear_raws else NO_RAW,
-                shift_raws[0] if shift_raws else NO_RAW]
 
     def _run(self, sample: Sample, raws: list[int], faults: FaultReason) -> TickResult:
         if faults:

@@ -84,17 +84,12 @@ def test_hold_ticks_follow_the_float_sum() -> None:
     assert hold_ticks(0.25, 1.0) == 5
 
 
-def test_the_frame_decodes_to_the_estimate_and_step_sample_equals_step() -> None:
+def test_the_frame_decodes_to_the_estimate() -> None:
     sm = SignalMap.default()
     a = FixedPointTick(sm, PARAMS, LUT)
-    b = FixedPointTick(sm, PARAMS, LUT)
     message = sm.database.get_message_by_name("DLS_Estimate")
     for now, frames in drive_frames(6.0):
         ra = a(frames, now)
-        for msg in frames:
-            b.receive(msg)
-        rb = b.step_sample(b.decoder.sample(now))
-        assert ra.payload == rb.payload
         decoded = message.decode(ra.payload)
         assert decoded["DLS_LoadTorque"] == pytest.approx(ra.estimate.load_torque, abs=1e-9)
         assert decoded["DLS_Status"] == ra.estimate.status.name
