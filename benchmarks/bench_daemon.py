@@ -44,11 +44,11 @@ def baseline_loop(channel: str, seconds: float, out: Path) -> None:
 
     import can
 
-    from dls_can.e2e import e2e_settings_from_dbc
-    from dls_can.estimator import Estimator
-    from dls_can.parameters import load_parameters
-    from dls_can.signal_map import SignalMap
-    from dls_can.static_converter import StaticConverterModel
+    from dls_can.signals.e2e import e2e_settings_from_dbc
+    from dls_can.estimation.estimator import Estimator
+    from dls_can.core.parameters import load_parameters
+    from dls_can.signals.signal_map import SignalMap
+    from dls_can.torque.static_converter import StaticConverterModel
 
     signal_map = SignalMap.default()
     db = signal_map.database

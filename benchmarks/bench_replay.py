@@ -28,15 +28,15 @@ from pathlib import Path
 import can
 import numpy as np
 
-from dls_can.blf_columns import read_columns
-from dls_can.e2e import e2e_settings_from_dbc
-from dls_can.estimator import Estimator
-from dls_can.log_reader import LogColumns
-from dls_can.parameters import load_parameters
-from dls_can.replay import replay_file
-from dls_can.sample import Sample
-from dls_can.signal_map import SignalMap
-from dls_can.static_converter import StaticConverterModel
+from dls_can.logs.blf_columns import read_columns
+from dls_can.signals.e2e import e2e_settings_from_dbc
+from dls_can.estimation.estimator import Estimator
+from dls_can.logs.log_reader import LogColumns
+from dls_can.core.parameters import load_parameters
+from dls_can.replay.log_replay import replay_file
+from dls_can.core.sample import Sample
+from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.static_converter import StaticConverterModel
 
 GOAL_SECONDS_PER_HOUR = 10.0
 GOAL_RATIO = 5.0
@@ -206,7 +206,7 @@ def run(args: argparse.Namespace, cache: Path) -> None:
     runs = [_fresh("replay", path, frames_file) for _ in range(args.repeat)]
     t_replay = statistics.median(r[0] for r in runs)
     replayed = runs[0][1]
-    print(f"replay (dls_can.replay.replay_file, each run in a fresh process): "
+    print(f"replay (dls_can.replay.log_replay.replay_file, each run in a fresh process): "
           f"{', '.join(f'{r[0]:.2f}' for r in runs)} s, median {t_replay:.2f} s = "
           f"{result.frames / t_replay / 1e6:.2f} M frames/s")
     per_hour = t_replay * 60.0 / args.minutes

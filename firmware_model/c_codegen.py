@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from dls_can.status import FaultReason
+from dls_can.core.status import FaultReason
 from firmware_model.c_source import BENCH, BODY, HARNESS, HEADER
 from firmware_model.fixed_design import FixedDesign
 from firmware_model.vectors import INPUT_HEADER, OUTPUT_HEADER

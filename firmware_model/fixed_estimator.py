@@ -1,7 +1,7 @@
 """The whole estimator tick in integers: raw CAN values in, raw estimate-frame values out.
 
 :class:`FixedEstimator` is the bit-true model of the generated C function ``dls_fx_step``: the
-same steps as :class:`dls_can.estimator.Estimator` (raw-to-SI conversion, plausibility, speed
+same steps as :class:`dls_can.estimation.estimator.Estimator` (raw-to-SI conversion, plausibility, speed
 prefilter, outage bookkeeping, table lookup, gear-scheduled observer or shift observer or
 prediction, status rules) on int32 states with int64 accumulators, every constant from a
 :class:`~firmware_model.fixed_design.FixedDesign`. Status rules as the float estimator's, in
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.core.status import EstimatorStatus, FaultReason
 from firmware_model.c_semantics import Saturation
 from firmware_model.fixed_design import FixedDesign
 from firmware_model.fixed_observer import FixedObserver

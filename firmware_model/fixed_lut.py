@@ -1,6 +1,6 @@
 """The turbine-torque table in integers: int16 values, trilinear interpolation in int64.
 
-Mirrors :meth:`dls_can.lut.TorqueLut.lookup` step for step: the speed ratio from the prefiltered
+Mirrors :meth:`dls_can.torque.table.TorqueLut.lookup` step for step: the speed ratio from the prefiltered
 speeds (limits checked exactly by cross-multiplying, then one int64 division truncating toward
 zero), clamping of engine speed, ratio and ATF
 temperature to the grid with the ``clamped`` flag, the cell found by one multiply and shift on
@@ -8,8 +8,8 @@ the uniform grid (``pos = (x - start) * (1/step)`` in the cell format: index abo
 fraction below), then three linear blends ``c = a + (b - a) * f`` with the fraction in Q16.
 The values are int16 with as many fraction bits as the table's largest |value| allows.
 
-:class:`dls_can.lut_model.TableTorqueModel` puts the float table behind a
-:class:`~dls_can.torque_model.TorqueModel` face, so the float estimator can run the very table
+:class:`dls_can.torque.table_model.TableTorqueModel` puts the float table behind a
+:class:`~dls_can.torque.protocol.TorqueModel` face, so the float estimator can run the very table
 the fixed model runs; :func:`tabulate`
 pre-evaluates any torque model on a grid (what the paper's ECU did with its network).
 """
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dls_can.lut import Axis, TorqueLut
-from dls_can.torque_domain import ModelDomain
-from dls_can.torque_model import TorqueModel
+from dls_can.torque.table import Axis, TorqueLut
+from dls_can.torque.domain import ModelDomain
+from dls_can.torque.protocol import TorqueModel
 from firmware_model.c_semantics import INT32_MAX, INT32_MIN, div_trunc, round_shift
 from firmware_model.q_formats import Affine, FixedFormats, QFormat, affine
 
@@ -56,7 +56,7 @@ def _axis(axis: Axis, fmt: QFormat) -> FixedAxis:
 
 
 class FixedLut:
-    """A :class:`~dls_can.lut.TorqueLut` quantised to int16 and interpolated in integers."""
+    """A :class:`~dls_can.torque.table.TorqueLut` quantised to int16 and interpolated in integers."""
 
     def __init__(self, lut: TorqueLut, formats: FixedFormats) -> None:
         self.source = lut

@@ -1,4 +1,4 @@
-"""The speed prefilter (paper Fig. 2) in integers, as :class:`dls_can.prefilter.SpeedPrefilter`.
+"""The speed prefilter (paper Fig. 2) in integers, as :class:`dls_can.estimation.prefilter.SpeedPrefilter`.
 
 State: speed (speed format) and acceleration (acceleration format), int32. Per tick::
 
@@ -8,14 +8,14 @@ State: speed (speed format) and acceleration (acceleration format), int32. Per t
     acceleration += round(k2 * innovation)                 (k2: speed -> acceleration format)
 
 The first measurement initialises the filter, as in the float filter. Gains come from the float
-design (:class:`dls_can.prefilter.SpeedFilterDesign`), quantised once.
+design (:class:`dls_can.estimation.prefilter.SpeedFilterDesign`), quantised once.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dls_can.prefilter import SpeedFilterDesign
+from dls_can.estimation.prefilter import SpeedFilterDesign
 from firmware_model.c_semantics import Saturation
 from firmware_model.q_formats import Affine, FixedFormats, affine
 

@@ -1,16 +1,16 @@
-"""``--arith fixed``: a drop-in for :class:`dls_can.tick.EstimatorTick` running the integer model.
+"""``--arith fixed``: a drop-in for :class:`dls_can.runtime.tick.EstimatorTick` running the integer model.
 
-:class:`FixedPointTick` uses the same :class:`~dls_can.input_decoder.InputDecoder` as the float
+:class:`FixedPointTick` uses the same :class:`~dls_can.signals.input_decoder.InputDecoder` as the float
 tick for E2E, timeouts and validity, reads the *raw* integers of the newest accepted frames
 (the decoder's ``last_payloads``, through each binding's
-:class:`~dls_can.signal_layout.SignalLayout`), runs the
+:class:`~dls_can.signals.layout.SignalLayout`), runs the
 :class:`~firmware_model.fixed_estimator.FixedEstimator`, and packs its raw outputs with the same
-:class:`~dls_can.output_encoder.MessageEncoder` (counter, CRC) the float tick's encoder uses.
+:class:`~dls_can.signals.output_encoder.MessageEncoder` (counter, CRC) the float tick's encoder uses.
 ``TickResult.estimate`` is the float view of the raw outputs (what a receiver of the frame would
 decode), so metrics treat both arithmetics alike; ``load_torque_std`` is not carried by the frame
 and is NaN.
 
-The torque model must be a table for an ECU: a :class:`~dls_can.lut.TorqueLut` or a model with
+The torque model must be a table for an ECU: a :class:`~dls_can.torque.table.TorqueLut` or a model with
 one (``lut``); any other model (``static``, ``nn``) is pre-evaluated on a grid first
 (:func:`~firmware_model.fixed_lut.tabulate`), so its fixed-point T_t differs from the float
 model by that table's interpolation error as well.
@@ -23,16 +23,16 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Protocol
 
-from dls_can.input_decoder import InputDecoder
-from dls_can.lut import TorqueLut
-from dls_can.output_encoder import MessageEncoder
-from dls_can.parameters import EstimatorParameters
-from dls_can.sample import Estimate, Sample
-from dls_can.signal_layout import SignalLayout
-from dls_can.signal_map import SignalMap
-from dls_can.status import FaultReason, fault_reason, status_of
-from dls_can.tick import TickResult
-from dls_can.torque_domain import ModelDomain
+from dls_can.signals.input_decoder import InputDecoder
+from dls_can.torque.table import TorqueLut
+from dls_can.signals.output_encoder import MessageEncoder
+from dls_can.core.parameters import EstimatorParameters
+from dls_can.core.sample import Estimate, Sample
+from dls_can.signals.layout import SignalLayout
+from dls_can.signals.signal_map import SignalMap
+from dls_can.core.status import FaultReason, fault_reason, status_of
+from dls_can.runtime.tick import TickResult
+from dls_can.torque.domain import ModelDomain
 from firmware_model.fixed_design import FixedDesign, build_design
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput, FixedOutput
 from firmware_model.fixed_lut import tabulate

@@ -14,13 +14,13 @@ from typing import Any
 import can
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
-from dls_can.daemon import Daemon, DaemonSettings
-from dls_can.frame_log import FrameRecorder
-from dls_can.parameters import load_parameters
-from dls_can.signal_map import SignalMap
-from dls_can.static_converter import StaticConverterModel
-from dls_can.status import EstimatorStatus
-from dls_can.tick import EstimatorTick, TickResult
+from dls_can.runtime.daemon import Daemon, DaemonSettings
+from dls_can.logs.frame_log import FrameRecorder
+from dls_can.core.parameters import load_parameters
+from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.static_converter import StaticConverterModel
+from dls_can.core.status import EstimatorStatus
+from dls_can.runtime.tick import EstimatorTick, TickResult
 
 
 class Sender(threading.Thread):
@@ -163,7 +163,7 @@ def make_daemon(open_bus: Callable[[], can.BusABC], *, recorder: FrameRecorder |
     """A daemon with the default map and static torque model, logging every tick."""
     signal_map = SignalMap.default()
     params = load_parameters()
-    from dls_can.estimator import Estimator
+    from dls_can.estimation.estimator import Estimator
 
     tick = EstimatorTick(signal_map, Estimator(params, StaticConverterModel(params.converter)))
     log = TickLog()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dls_can.estimator import Estimator
+from dls_can.estimation.estimator import Estimator
 from tests.linear_plant import LinearPlant
 from tests.test_estimator import STATIC, U, _cruise, _sample
 from tests.test_estimator import ScaledModel as _Scaled

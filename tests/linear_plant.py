@@ -1,6 +1,6 @@
 """Test helper: the observer's own linear model (paper eq. 18) as a plant, RK4 at 1 ms.
 
-Independent of :mod:`dls_can.observer_design`: it integrates the differential equations directly,
+Independent of :mod:`dls_can.estimation.observer_design`: it integrates the differential equations directly,
 with T_L an external input that the tests step, and the turbine torque held over each 10 ms
 period like a real CAN input.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dls_can.parameters import EstimatorParameters
+from dls_can.core.parameters import EstimatorParameters
 
 
 @dataclass

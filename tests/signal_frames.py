@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from dls_can.output_encoder import MessageEncoder
-from dls_can.signal_map import SignalMap
+from dls_can.signals.output_encoder import MessageEncoder
+from dls_can.signals.signal_map import SignalMap
 
 SPEEDS = {"TCU_Gear": 2, "TCU_ShiftActive": 0, "TCU_EngineSpeed": 2100.0,
           "TCU_TurbineSpeed": 1900.5, "TCU_OutputSpeed": 1211.5, "TCU_Throttle": 35.0}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from dls_can.dyno_data import RPM_TO_RAD_S, DynoData
+from dls_can.training.dyno_data import RPM_TO_RAD_S, DynoData
 
 FloatArray = npt.NDArray[np.float64]
 

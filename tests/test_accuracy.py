@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dls_can.accuracy import MetricSettings, accuracy_metrics, find_steps
+from dls_can.replay.accuracy import MetricSettings, accuracy_metrics, find_steps
 
 DT = 0.01
 

@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
-from dls_can.batch_decoder import REASONS, BatchDecoder
-from dls_can.input_decoder import InputDecoder
-from dls_can.signal_map import SignalMap, build_signal_map
+from dls_can.signals.batch.decoder import REASONS, BatchDecoder
+from dls_can.signals.input_decoder import InputDecoder
+from dls_can.signals.signal_map import SignalMap, build_signal_map
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
 KINDS = ("good", "good", "good", "crc", "dlc", "repeat", "jump", "sna", "range", "unknown",
@@ -111,7 +111,7 @@ def test_batch_equals_per_frame_decoder(ops: list[tuple[str, int, float]]) -> No
 def test_batch_equals_per_frame_on_user_car_layout() -> None:
     signal_map = SignalMap.from_toml(EXAMPLES / "user_car.toml")
     rng = np.random.default_rng(3)
-    from dls_can.output_encoder import MessageEncoder
+    from dls_can.signals.output_encoder import MessageEncoder
     encoders = {n: MessageEncoder(signal_map.database, n)
                 for n in ("EMS_Engine", "TCM_Status", "ESP_WheelSpeeds", "TCM_Temps")}
     stream = []

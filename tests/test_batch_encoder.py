@@ -18,12 +18,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import dls_can.batch_encoder as batch_encoder
-from dls_can.batch_encoder import BatchOutputEncoder
+import dls_can.signals.batch.encoder as batch_encoder
+from dls_can.signals.batch.encoder import BatchOutputEncoder
 from dls_can.errors import EncodeError
-from dls_can.output_encoder import OutputEncoder
-from dls_can.sample import Estimate
-from dls_can.signal_map import SignalMap
+from dls_can.signals.output_encoder import OutputEncoder
+from dls_can.core.sample import Estimate
+from dls_can.signals.signal_map import SignalMap
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
 _ESTIMATE_BLOCK = re.compile(r"BO_ 752 LoadEst_Out: 8 LOADEST\n(?: SG_ .*\n)+")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from dls_can.cli import main
-from dls_can.status import EstimatorStatus
+from dls_can.core.status import EstimatorStatus
 from virtual_bench.bench_runner import run_in_process
 from virtual_bench.scenario import Scenario
 

@@ -1,4 +1,4 @@
-"""Shipped DBC files: they load, their messages round-trip, and they agree with dls_can.status."""
+"""Shipped DBC files: they load, their messages round-trip, and they agree with dls_can.core.status."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import cantools
 import pytest
 
-from dls_can.dbc_files import (
+from dls_can.signals.dbc_files import (
     BENCH_DBC,
     POWERTRAIN_DBC,
     load_dbc,
@@ -17,11 +17,11 @@ from dls_can.dbc_files import (
     shipped_dbc_names,
     shipped_dbc_text,
 )
-from dls_can.e2e import e2e_settings_from_dbc
+from dls_can.signals.e2e import e2e_settings_from_dbc
 from dls_can.errors import DbcError
-from dls_can.output_encoder import MessageEncoder
-from dls_can.signal_map import SignalMap
-from dls_can.status import EstimatorStatus, FaultReason
+from dls_can.signals.output_encoder import MessageEncoder
+from dls_can.signals.signal_map import SignalMap
+from dls_can.core.status import EstimatorStatus, FaultReason
 
 
 def test_both_dbcs_are_shipped() -> None:

@@ -7,7 +7,7 @@ import signal
 import threading
 import time
 
-from dls_can.deadline_clock import DeadlineClock, set_timer_slack, sleep_until_ns
+from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack, sleep_until_ns
 
 
 def test_deadlines_are_absolute_and_do_not_drift() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dls_can.dyno_data import (
+from dls_can.training.dyno_data import (
     COLUMNS,
     RPM_TO_RAD_S,
     DynoDataError,

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dls_can.dbc_files import load_shipped_dbc
-from dls_can.e2e import (
+from dls_can.signals.dbc_files import load_shipped_dbc
+from dls_can.signals.e2e import (
     CRC8_TABLE,
     CounterCheck,
     crc8_sae_j1850,

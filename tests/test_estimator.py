@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dls_can.estimator import Estimator
-from dls_can.parameters import load_parameters
-from dls_can.sample import Estimate, Sample
-from dls_can.static_converter import StaticConverterModel
-from dls_can.status import EstimatorStatus, FaultReason
-from dls_can.torque_model import BoolArray, FloatArray
+from dls_can.estimation.estimator import Estimator
+from dls_can.core.parameters import load_parameters
+from dls_can.core.sample import Estimate, Sample
+from dls_can.torque.static_converter import StaticConverterModel
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.torque.protocol import BoolArray, FloatArray
 from tests.linear_plant import LinearPlant
 
 PARAMS = load_parameters()
@@ -282,7 +282,7 @@ def test_garbage_inputs_never_raise_nor_leak_nan(
 
 
 def test_prebuilt_status_and_fault_members_equal_the_enums() -> None:
-    from dls_can.status import fault_reason, status_of
+    from dls_can.core.status import fault_reason, status_of
 
     assert all(fault_reason(b) is FaultReason(b) for b in range(256))
     assert fault_reason(1 << 9) == FaultReason(1 << 9)  # beyond the 8 defined bits

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from firmware_support import converter_lut, drive_frames
 
-from dls_can.arithmetic import make_tick
-from dls_can.estimator import Estimator
-from dls_can.lut_model import TableTorqueModel
-from dls_can.parameters import load_parameters
-from dls_can.signal_map import SignalMap
-from dls_can.status import EstimatorStatus, FaultReason
-from dls_can.tick import EstimatorTick
+from dls_can.runtime.tick_factory import make_tick
+from dls_can.estimation.estimator import Estimator
+from dls_can.torque.table_model import TableTorqueModel
+from dls_can.core.parameters import load_parameters
+from dls_can.signals.signal_map import SignalMap
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.runtime.tick import EstimatorTick
 from firmware_model.fixed_design import build_design, hold_ticks
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput
 from firmware_model.fixed_lut import FixedLut
@@ -102,7 +102,7 @@ def test_fixed_arithmetic_is_found_through_the_entry_point() -> None:
 
 
 def test_a_non_table_model_is_tabulated() -> None:
-    from dls_can.torque_models import make_torque_model
+    from dls_can.torque.registry import make_torque_model
 
     static = make_torque_model("static", params=PARAMS)
     tick = FixedPointTick(SignalMap.default(), PARAMS, static)

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dls_can.parameters import load_parameters
-from dls_can.signal_map import SignalMap
+from dls_can.core.parameters import load_parameters
+from dls_can.signals.signal_map import SignalMap
 from firmware_model.c_semantics import (
     INT32_MAX,
     INT32_MIN,

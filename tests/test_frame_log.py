@@ -13,7 +13,7 @@ import can
 import pytest
 
 from dls_can.errors import ConfigError
-from dls_can.frame_log import FrameRecorder
+from dls_can.logs.frame_log import FrameRecorder
 
 
 def _frames(n: int) -> list[can.Message]:
@@ -46,7 +46,7 @@ def test_killed_writer_loses_at_most_the_last_flush_interval(tmp_path: Path, suf
     script = textwrap.dedent(
         f"""
         import os, signal, can
-        from dls_can.frame_log import FrameRecorder
+        from dls_can.logs.frame_log import FrameRecorder
         clock = iter(range(10**9))  # one 'second' per frame: flush after every 100th frame
         rec = FrameRecorder([{str(path)!r}], flush_interval=100, clock=lambda: next(clock))
         for i in range(1050):

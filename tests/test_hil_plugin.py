@@ -1,6 +1,6 @@
 """The pytest HIL plugin: a user's test runs a scenario in real time against a live estimator.
 
-The device under test here is our own daemon (``dls_can.daemon.Daemon``) in a thread on a
+The device under test here is our own daemon (``dls_can.runtime.daemon.Daemon``) in a thread on a
 python-can virtual bus; a user points the same fixture at ``can0`` and an ECU.
 """
 
@@ -35,12 +35,12 @@ import threading
 import can
 import pytest
 
-from dls_can.daemon import Daemon, DaemonSettings
-from dls_can.estimator import Estimator
-from dls_can.parameters import load_parameters
-from dls_can.signal_map import SignalMap
-from dls_can.static_converter import StaticConverterModel
-from dls_can.tick import EstimatorTick
+from dls_can.runtime.daemon import Daemon, DaemonSettings
+from dls_can.estimation.estimator import Estimator
+from dls_can.core.parameters import load_parameters
+from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.static_converter import StaticConverterModel
+from dls_can.runtime.tick import EstimatorTick
 
 CHANNEL = "{channel}"
 

@@ -9,7 +9,7 @@ import can
 import pytest
 
 from dls_can.errors import LogFormatError
-from dls_can.log_reader import SUPPORTED_SUFFIXES, read_log, read_log_columns
+from dls_can.logs.log_reader import SUPPORTED_SUFFIXES, read_log, read_log_columns
 
 DATA = Path(__file__).resolve().parent / "data"
 sys.path.insert(0, str(DATA))

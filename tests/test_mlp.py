@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dls_can.errors import ModelError
-from dls_can.mlp import (
+from dls_can.torque.mlp import (
     Mlp,
     Normalisation,
     PlainMlp,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from dls_can.dbc_files import DBC_PACKAGE, load_shipped_dbc, shipped_dbc_names
+from dls_can.signals.dbc_files import DBC_PACKAGE, load_shipped_dbc, shipped_dbc_names
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("dls_can", "firmware_model", "virtual_bench")
@@ -48,7 +48,7 @@ def test_wheel_contains_dbcs_and_loads_them_when_installed(tmp_path: Path) -> No
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q",
                     "--target", str(target), str(wheel)], check=True, cwd=tmp_path)
-    probe = ("import dls_can, dls_can.dbc_files as f; print(dls_can.__file__); "
+    probe = ("import dls_can, dls_can.signals.dbc_files as f; print(dls_can.__file__); "
              "print(sorted(m.name for m in f.load_shipped_dbc().messages))")
     out = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True,
                          text=True, cwd=tmp_path, env={"PYTHONPATH": str(target)}).stdout

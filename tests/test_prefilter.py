@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dls_can.parameters import SpeedFilterParameters, load_parameters
-from dls_can.prefilter import EstimatorPrefilters, SpeedFilterDesign, SpeedPrefilter
+from dls_can.core.parameters import SpeedFilterParameters, load_parameters
+from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign, SpeedPrefilter
 
 DT = 0.01
 TUNING = load_parameters().prefilter

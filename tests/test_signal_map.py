@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from dls_can.errors import ConfigError
-from dls_can.signal_map import INPUT_NAMES, OUTPUT_NAMES, SignalMap
+from dls_can.signals.signal_map import INPUT_NAMES, OUTPUT_NAMES, SignalMap
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
 USER_CAR = EXAMPLES / "user_car.toml"

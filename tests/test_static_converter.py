@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dls_can.parameters import load_parameters
-from dls_can.static_converter import StaticConverterModel
-from dls_can.torque_model import TorqueModel
+from dls_can.core.parameters import load_parameters
+from dls_can.torque.static_converter import StaticConverterModel
+from dls_can.torque.protocol import TorqueModel
 
 RPM = 2.0 * math.pi / 60.0
 

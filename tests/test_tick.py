@@ -6,13 +6,13 @@ import math
 
 import can
 
-from dls_can.estimator import Estimator
-from dls_can.output_encoder import MessageEncoder
-from dls_can.parameters import load_parameters
-from dls_can.signal_map import SignalMap
-from dls_can.static_converter import StaticConverterModel
-from dls_can.status import EstimatorStatus, FaultReason
-from dls_can.tick import EstimatorTick
+from dls_can.estimation.estimator import Estimator
+from dls_can.signals.output_encoder import MessageEncoder
+from dls_can.core.parameters import load_parameters
+from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.static_converter import StaticConverterModel
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.runtime.tick import EstimatorTick
 
 RPM = 2 * math.pi / 60
 
@@ -77,7 +77,7 @@ def test_inputs_stopping_times_out_to_degraded() -> None:
 
 
 def test_step_columns_is_step_sample_tick_by_tick() -> None:
-    from dls_can.batch_sampler import SampleColumns
+    from dls_can.signals.batch.sampler import SampleColumns
     from tests.test_estimator import _varied_samples
 
     samples = _varied_samples()

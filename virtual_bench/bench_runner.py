@@ -3,7 +3,7 @@
 Two clocks (issue 4):
 
 - :func:`run_in_process`: simulated time, as fast as the machine goes. The estimator's
-  :class:`~dls_can.tick.EstimatorTick` (the same one the daemon and replay drive) runs in this
+  :class:`~dls_can.runtime.tick.EstimatorTick` (the same one the daemon and replay drive) runs in this
   process on a private python-can ``virtual`` bus. Sensor frames go out at their cycle times on
   the 10 ms grid; the estimator ticks 5 ms later (half a period of bus and scheduling latency)
   with the frames it received; its estimate frame comes back over the bus.
@@ -13,7 +13,7 @@ Two clocks (issue 4):
 
 Both record every frame on the bus with simulated-time stamps (so the same scenario and seed give
 an identical log) and return a :class:`BenchResult`: per-tick truth and estimate columns and the
-accuracy metrics of :mod:`dls_can.accuracy`.
+accuracy metrics of :mod:`dls_can.replay.accuracy`.
 """
 
 from __future__ import annotations
@@ -29,15 +29,15 @@ from typing import Any, Protocol
 import can
 import numpy as np
 
-from dls_can.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
-from dls_can.deadline_clock import DeadlineClock, set_timer_slack
-from dls_can.estimator import Estimator
-from dls_can.frame_log import FrameRecorder
-from dls_can.parameters import EstimatorParameters, load_parameters
-from dls_can.signal_map import SignalMap
-from dls_can.tick import EstimatorTick, TickResult
-from dls_can.torque_model import TorqueModel
-from dls_can.torque_models import make_torque_model
+from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
+from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack
+from dls_can.estimation.estimator import Estimator
+from dls_can.logs.frame_log import FrameRecorder
+from dls_can.core.parameters import EstimatorParameters, load_parameters
+from dls_can.signals.signal_map import SignalMap
+from dls_can.runtime.tick import EstimatorTick, TickResult
+from dls_can.torque.protocol import TorqueModel
+from dls_can.torque.registry import make_torque_model
 from virtual_bench.bridge import DecodedEstimate, DynoBridge
 from virtual_bench.scenario import Scenario
 from virtual_bench.simulator import Simulator

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dls_can.dyno_data import write_dyno_csv
+from dls_can.training.dyno_data import write_dyno_csv
 from dls_can.errors import ConfigError
 from virtual_bench.dyno_rig import SweepRanges, dyno_sweep
 

@@ -66,7 +66,7 @@ class HilBench:
 
     def run(self, scenario: str | Path, *, seed: int | None = None) -> HilMetrics:
         """Run a built-in scenario name or a scenario file and return the DUT's metrics."""
-        from dls_can.signal_map import SignalMap
+        from dls_can.signals.signal_map import SignalMap
         from virtual_bench.bench_runner import run_realtime
         from virtual_bench.scenario import Scenario
 

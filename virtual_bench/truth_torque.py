@@ -16,7 +16,7 @@ import can
 import numpy as np
 from cantools.database import Database
 
-from dls_can.torque_model import BoolArray, FloatArray
+from dls_can.torque.protocol import BoolArray, FloatArray
 
 TRUTH_MESSAGE = "BENCH_TruthTorques"
 TRUTH_SIGNAL = "BENCH_TrueTurbineTorque"

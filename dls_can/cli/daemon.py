@@ -18,13 +18,13 @@ import sys
 import time
 from pathlib import Path
 
-from dls_can.arithmetic import TickSpec, arithmetic_names
+from dls_can.runtime.tick_factory import TickSpec, arithmetic_names
 from dls_can.cli.bus_options import add_bus_options, open_bus
-from dls_can.daemon import Daemon, DaemonSettings
-from dls_can.daemon_metrics import DaemonMetrics
+from dls_can.runtime.daemon import Daemon, DaemonSettings
+from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.errors import ConfigError
-from dls_can.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
-from dls_can.torque_models import TORQUE_MODEL_NAMES
+from dls_can.logs.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
+from dls_can.torque.registry import TORQUE_MODEL_NAMES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = DaemonMetrics()
     if args.metrics_port is not None:
         port = metrics.serve(args.metrics_port)
-        logging.getLogger("dls_can.daemon").info("metrics on http://127.0.0.1:%d/", port)
+        logging.getLogger("dls_can.runtime.daemon").info("metrics on http://127.0.0.1:%d/", port)
     if not 0.0 <= args.spin_us * 1e-6 < params.observer.dt:
         raise ConfigError(f"Expected --spin-us in [0, {params.observer.dt * 1e6:g}) us (the "
                           f"tick period), but got {args.spin_us:g}")

@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from dls_can.batch_decoder import BatchDecoder, BatchResult
+from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.cli.signals import load_signal_map
 from dls_can.errors import ConfigError, LogFormatError
-from dls_can.log_reader import read_log_columns
-from dls_can.signal_map import SignalMap
+from dls_can.logs.log_reader import read_log_columns
+from dls_can.signals.signal_map import SignalMap
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -11,7 +11,7 @@ import json
 from dataclasses import asdict
 from typing import Any
 
-from dls_can.signal_map import SignalMap
+from dls_can.signals.signal_map import SignalMap
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

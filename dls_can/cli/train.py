@@ -3,7 +3,7 @@
 Reads and validates the CSV, trains the paper's network by Levenberg-Marquardt with seeded
 restarts (a progress line per restart on stderr), writes ONNX, LUT and manifest, and prints the
 training and held-out error beside the eq. 20 static model's error on the same held-out samples.
-The work is :func:`dls_can.model_builder.build_model`; this module parses and prints.
+The work is :func:`dls_can.training.model_builder.build_model`; this module parses and prints.
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import argparse
 import math
 from pathlib import Path
 
-from dls_can.lut import DEFAULT_SHAPE
-from dls_can.model_builder import build_model
-from dls_can.training import FitMetrics, TrainingConfig
+from dls_can.torque.table import DEFAULT_SHAPE
+from dls_can.training.model_builder import build_model
+from dls_can.training.levenberg_marquardt import FitMetrics, TrainingConfig
 
 RAD_S_TO_RPM = 30.0 / math.pi
 
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     )
     params = None
     if args.params is not None:
-        from dls_can.parameters import load_parameters
+        from dls_can.core.parameters import load_parameters
 
         params = load_parameters(args.params)
     n_e, n_r, n_t = args.lut_shape

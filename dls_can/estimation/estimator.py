@@ -1,0 +1,166 @@
+"""The driving-load estimator: speed prefilter -> turbine-torque model -> gear-scheduled observer.
+
+:class:`Estimator` is what the 10 ms tick calls: ``step(sample)`` once per period, in plain
+floats (``step_values`` is the same on plain values, for replay's column-wise samples). The
+status rules (see ``docs/estimator.md``), worst first:
+
+* FAULT: inputs invalid for longer than ``observer.max_hold_time``, or the state went non-finite.
+* INIT: fewer fixed-gear ticks with valid inputs since start (or since a FAULT) than the slowest
+  error mode needs to decay to ``observer.convergence_tolerance``.
+* DEGRADED: any fault bit set this tick: the sample's own (timeouts, E2E, invalid signals),
+  SIGNAL_INVALID (a non-finite or implausible speed, or ``valid`` False without a reason),
+  MODEL_CLAMPED, SHIFT_IN_PROGRESS, GEAR_UNSUPPORTED.
+* OK otherwise.
+
+The estimator never reads a clock or a bus; it assumes it is called every ``observer.dt``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from dls_can.estimation.observer import GearScheduledObserver
+from dls_can.estimation.observer_design import GearDesign, design_observer, design_shift_observer
+from dls_can.core.parameters import EstimatorParameters
+from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
+from dls_can.core.sample import Estimate, Sample
+from dls_can.core.status import EstimatorStatus, FaultReason, fault_reason, status_of
+from dls_can.torque.protocol import TorqueModel
+
+# Fault bits and status numbers as plain ints: IntFlag arithmetic costs ~0.3 us an operation.
+_HOLD_FAULTS = int(FaultReason.SHIFT_IN_PROGRESS)
+_NO_GEAR = int(FaultReason.GEAR_UNSUPPORTED)
+_CLAMPED = int(FaultReason.MODEL_CLAMPED)
+_INVALID = int(FaultReason.SIGNAL_INVALID)
+_INIT, _OK, _DEGRADED, _FAULT = (int(s) for s in (EstimatorStatus.INIT, EstimatorStatus.OK,
+                                                  EstimatorStatus.DEGRADED, EstimatorStatus.FAULT))
+
+#: Speeds beyond this magnitude [rad/s] (95,000 rpm) are treated as invalid, not filtered: a
+#: sanity bound that keeps garbage from overflowing the filters, whatever the signal layer let by.
+MAX_PLAUSIBLE_SPEED = 1.0e4
+
+#: What :meth:`Estimator.step_values` returns: T_L, T_s, T_t, w_cr, w_w, T_L std [N m, rad/s],
+#: status and fault bits as ints.
+StepValues = tuple[float, float, float, float, float, float, int, int]
+
+
+class Estimator:
+    """Driving-load estimator for one vehicle; one instance per input stream."""
+
+    def __init__(self, params: EstimatorParameters, torque_model: TorqueModel) -> None:
+        self.params = params
+        self.torque_model = torque_model
+        dt = params.observer.dt
+        self.dt = dt
+        #: Per-gear observer designs (the same ``dls-can model`` prints).
+        self.designs: dict[int, GearDesign] = design_observer(params)
+        self._observer = GearScheduledObserver(self.designs, design_shift_observer(params))
+        pf = params.prefilter
+        self._filters = EstimatorPrefilters(
+            SpeedFilterDesign(pf.engine_speed, dt),
+            SpeedFilterDesign(pf.turbine_speed, dt),
+            SpeedFilterDesign(pf.output_speed, dt),
+            SpeedFilterDesign(pf.wheel_speed, dt),
+        )
+        self._load_var = {g: float(d.covariance[3, 3]) for g, d in self.designs.items()}
+        self._decay = {g: d.spectral_radius**2 for g, d in self.designs.items()}
+        rho = max(d.spectral_radius for d in self.designs.values())
+        #: Fixed-gear valid ticks needed before the status leaves INIT.
+        self.convergence_ticks = math.ceil(
+            math.log(params.observer.convergence_tolerance) / math.log(rho)
+        )
+        self._hold_var = params.observer.load_torque_noise**2 * dt
+        self._max_hold = params.observer.max_hold_time
+        self._first_gear = min(self.designs)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start-up state (status INIT, nothing known)."""
+        self._filters.reset()
+        self._observer.reset()
+        self._good_ticks = 0
+        self._invalid_time = 0.0
+        self._excess_var = 0.0
+        self._atf = 80.0
+        self._last_gear = self._first_gear
+        self._lost = False
+
+    def step(self, sample: Sample) -> Estimate:
+        """One tick: prefilter the speeds, estimate T_t, update the observer, rate the result."""
+        load, shaft, torque, wcr, ww, std, status, faults = self.step_values(
+            sample.engine_speed, sample.turbine_speed, sample.output_speed, sample.wheel_speed,
+            sample.atf_temperature, sample.gear, sample.shift_active, sample.valid,
+            int(sample.faults))
+        return Estimate(t=sample.t, load_torque=load, shaft_torque=shaft, turbine_torque=torque,
+                        output_speed=wcr, wheel_speed=ww, load_torque_std=std,
+                        status=status_of(status), faults=fault_reason(faults))
+
+    def step_values(self, engine_speed: float, turbine_speed: float, output_speed: float,
+                    wheel_speed: float, atf_temperature: float, gear: int, shift_active: bool,
+                    valid: bool, faults: int) -> StepValues:
+        """:meth:`step` on plain values, returning plain values (no objects built).
+
+        The one implementation of a tick: :meth:`step` wraps it, replay calls it directly for
+        its column-wise samples. Inputs are a :class:`Sample`'s fields (``faults`` as int bits);
+        returns (T_L, T_s, T_t, w_cr, w_w, T_L std, status as int, fault bits as int).
+        """
+        limit = MAX_PLAUSIBLE_SPEED
+        ok = (valid and abs(engine_speed) < limit and abs(turbine_speed) < limit
+              and abs(output_speed) < limit and abs(wheel_speed) < limit)  # False for NaN too
+        restart = False
+        if ok:
+            restart = self._lost
+            self._lost = False
+            self._invalid_time = 0.0
+            if math.isfinite(atf_temperature):
+                self._atf = atf_temperature
+            we, wt, wcr, ww = self._filters.update(engine_speed, turbine_speed, output_speed,
+                                                   wheel_speed)
+        else:
+            self._invalid_time += self.dt
+            if self._invalid_time > self._max_hold and not self._lost:
+                # Too long without data: extrapolating further is meaningless; start afresh
+                # from the next valid measurement, keeping T_L as the prior.
+                self._lost = True
+                self._filters.reset()
+            we, wt, wcr, ww = self._filters.predict()
+        torque, clamped = self.torque_model.turbine_torque(we, wt, self._atf)
+
+        obs = self._observer
+        decay = self._decay
+        if restart:
+            obs.initialise(wcr, ww, obs.load_torque)
+            self._good_ticks = 0
+        if not ok:
+            if valid or not faults:  # a non-finite speed, or invalid without a reason
+                faults |= _INVALID
+            if gear in decay and not shift_active and not self._lost:
+                obs.predict(gear)
+            self._excess_var += self._hold_var
+        elif shift_active or gear not in decay:
+            obs.step_shift(wcr, ww, torque)
+            faults |= _HOLD_FAULTS if shift_active else _NO_GEAR
+            self._excess_var += self._hold_var
+        else:
+            obs.step(wcr, ww, torque, gear)
+            self._excess_var *= decay[gear]
+            self._good_ticks += 1
+            self._last_gear = gear
+        if clamped and ok:
+            faults |= _CLAMPED
+        if not (math.isfinite(obs.load_torque) and math.isfinite(obs.shaft_torque)):
+            obs.reset()
+            self._good_ticks = 0
+            status = _FAULT
+        elif self._invalid_time > self._max_hold:
+            self._good_ticks = 0
+            status = _FAULT
+        elif self._good_ticks < self.convergence_ticks:
+            status = _INIT
+        elif faults:
+            status = _DEGRADED
+        else:
+            status = _OK
+        return (obs.load_torque, obs.shaft_torque, torque, wcr, ww,
+                math.sqrt(self._load_var[self._last_gear] + self._excess_var), status, faults)
+

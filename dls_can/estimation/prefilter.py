@@ -1,0 +1,148 @@
+"""The speed prefilter of paper Fig. 2: a steady-state constant-acceleration Kalman filter.
+
+Each measured speed w gets its own 2-state filter, state [w, dw/dt], whose acceleration takes a
+random walk (intensity ``acceleration_noise`` [rad/s^2/sqrt(s)]) and whose measurement carries
+white noise (``measurement_noise_std`` [rad/s]). The model tracks a constant acceleration without
+lag, so a vehicle speeding up is not seen late. The steady-state gain is computed once with
+scipy's DARE; the tick path is four multiply-adds in plain floats.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+from dls_can.core.parameters import SpeedFilterParameters
+
+
+class SpeedFilterDesign:
+    """Steady-state gain and error covariance of one speed's filter at period ``dt``."""
+
+    __slots__ = ("dt", "gain_speed", "gain_acceleration", "speed_std", "acceleration_std")
+
+    def __init__(self, tuning: SpeedFilterParameters, dt: float) -> None:
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        H = np.array([[1.0, 0.0]])
+        q2 = tuning.acceleration_noise**2
+        Q = q2 * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+        R = np.array([[tuning.measurement_noise_std**2]])
+        P = scipy.linalg.solve_discrete_are(F.T, H.T, Q, R)
+        K = P @ H.T / (H @ P @ H.T + R)[0, 0]
+        post = (np.eye(2) - K @ H) @ P
+        self.dt = dt
+        self.gain_speed = float(K[0, 0])
+        self.gain_acceleration = float(K[1, 0])
+        self.speed_std = math.sqrt(float(post[0, 0]))
+        self.acceleration_std = math.sqrt(float(post[1, 1]))
+
+
+class SpeedPrefilter:
+    """One speed channel: ``update(measured)`` per tick, ``predict()`` when the input is stale."""
+
+    __slots__ = ("_dt", "_k1", "_k2", "speed", "acceleration", "initialised")
+
+    def __init__(self, design: SpeedFilterDesign) -> None:
+        self._dt = design.dt
+        self._k1 = design.gain_speed
+        self._k2 = design.gain_acceleration
+        self.speed = 0.0
+        self.acceleration = 0.0
+        self.initialised = False
+
+    def reset(self) -> None:
+        """Forget the state; the next measurement initialises the filter."""
+        self.speed = 0.0
+        self.acceleration = 0.0
+        self.initialised = False
+
+    def update(self, measured: float) -> float:
+        """Predict one period and correct with ``measured`` [rad/s]; returns the filtered speed."""
+        if not self.initialised:
+            self.speed = measured
+            self.acceleration = 0.0
+            self.initialised = True
+            return measured
+        predicted = self.speed + self._dt * self.acceleration
+        innovation = measured - predicted
+        self.speed = predicted + self._k1 * innovation
+        self.acceleration += self._k2 * innovation
+        return self.speed
+
+    def predict(self) -> float:
+        """Advance one period without a measurement (input stale); returns the predicted speed."""
+        if self.initialised:
+            self.speed += self._dt * self.acceleration
+        return self.speed
+
+
+class EstimatorPrefilters:
+    """The estimator's four speed prefilters (engine, turbine, output, wheel) stepped together.
+
+    Each channel is exactly a :class:`SpeedPrefilter` (a test holds them equal bit for bit);
+    the four are written out in one method because the tick calls them every 10 ms and four
+    method calls cost more than the arithmetic (~0.3 us of a ~2.3 us tick). The channels
+    initialise together: the estimator always updates, predicts or resets all four at once.
+    """
+
+    __slots__ = ("_dt", "_gains", "_state", "initialised")
+
+    def __init__(self, engine: SpeedFilterDesign, turbine: SpeedFilterDesign,
+                 output: SpeedFilterDesign, wheel: SpeedFilterDesign) -> None:
+        designs = (engine, turbine, output, wheel)
+        if len({d.dt for d in designs}) != 1:
+            raise ValueError(f"Expected one period for the four prefilters, but got "
+                             f"{[d.dt for d in designs]}")
+        self._dt = engine.dt
+        self._gains = tuple(g for d in designs for g in (d.gain_speed, d.gain_acceleration))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state; the next measurements initialise the filters."""
+        self._state = (0.0,) * 8  # speed, acceleration of each channel
+        self.initialised = False
+
+    @property
+    def speeds(self) -> tuple[float, float, float, float]:
+        """The filtered (or predicted) engine, turbine, output and wheel speeds [rad/s]."""
+        s = self._state
+        return s[0], s[2], s[4], s[6]
+
+    def update(self, engine: float, turbine: float, output: float,
+               wheel: float) -> tuple[float, float, float, float]:
+        """:meth:`SpeedPrefilter.update` of each channel; returns the four filtered speeds."""
+        if not self.initialised:
+            self._state = (engine, 0.0, turbine, 0.0, output, 0.0, wheel, 0.0)
+            self.initialised = True
+            return engine, turbine, output, wheel
+        dt = self._dt
+        k1e, k2e, k1t, k2t, k1o, k2o, k1w, k2w = self._gains
+        se, ae, st, at, so, ao, sw, aw = self._state
+        predicted = se + dt * ae
+        innovation = engine - predicted
+        se = predicted + k1e * innovation
+        ae += k2e * innovation
+        predicted = st + dt * at
+        innovation = turbine - predicted
+        st = predicted + k1t * innovation
+        at += k2t * innovation
+        predicted = so + dt * ao
+        innovation = output - predicted
+        so = predicted + k1o * innovation
+        ao += k2o * innovation
+        predicted = sw + dt * aw
+        innovation = wheel - predicted
+        sw = predicted + k1w * innovation
+        aw += k2w * innovation
+        self._state = (se, ae, st, at, so, ao, sw, aw)
+        return se, st, so, sw
+
+    def predict(self) -> tuple[float, float, float, float]:
+        """:meth:`SpeedPrefilter.predict` of each channel; returns the four predicted speeds."""
+        if self.initialised:
+            dt = self._dt
+            se, ae, st, at, so, ao, sw, aw = self._state
+            self._state = (se + dt * ae, ae, st + dt * at, at, so + dt * ao, ao, sw + dt * aw,
+                           aw)
+        return self.speeds

@@ -1,0 +1,220 @@
+"""Read recorded CAN logs (BLF, ASC, candump .log, CSV, TRC) through python-can.
+
+:func:`read_log` is an iterator of :class:`can.Message`; :func:`read_log_columns` collects the
+same frames into numpy columns for :class:`~dls_can.signals.batch.decoder.BatchDecoder`. python-can's
+readers stop silently at a truncated file and skip some unparsable lines with only a log
+warning, so this module checks what they do not: the BLF header's file size, a final newline
+(and ASC's ``End TriggerBlock``), payloads shorter than their DLC, and skipped lines. Problems
+raise :class:`~dls_can.errors.LogFormatError` naming the file and the position (frame number and
+last good timestamp), *after* every frame that could be read has been yielded.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import numpy as np
+
+from dls_can.errors import LogFormatError
+
+#: File suffixes read, and the python-can reader behind each.
+SUPPORTED_SUFFIXES = {".blf": "BLF", ".asc": "ASC", ".log": "candump", ".csv": "CSV",
+                      ".trc": "TRC"}
+_READERS: dict[str, type] = {".blf": can.BLFReader, ".asc": can.ASCReader,
+                             ".log": can.CanutilsLogReader, ".csv": can.CSVReader,
+                             ".trc": can.TRCReader}
+
+
+class _TrackedText:
+    """A text file that counts the lines python-can's reader has consumed and notes damaged ones.
+
+    Bytes that are not UTF-8 decode to U+FFFD, so a damaged byte shows up on its own line
+    (with its line number) instead of failing the whole read.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._handle = path.open("r", encoding="utf-8", errors="replace")
+        self.line = 0
+        self.damaged: list[int] = []
+
+    def _track(self, text: str) -> str:
+        if text:
+            self.line += 1
+            if "\ufffd" in text:
+                self.damaged.append(self.line)
+        return text
+
+    def __iter__(self) -> _TrackedText:
+        return self
+
+    def __next__(self) -> str:
+        return self._track(next(self._handle))
+
+    def readline(self, *args: int) -> str:
+        return self._track(self._handle.readline(*args))
+
+    def close(self) -> None:
+        """Close the underlying file."""
+        self._handle.close()
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._handle, name)
+
+
+def _open_reader(
+    file: Path, suffix: str
+) -> tuple[can.io.generic.MessageReader, _TrackedText | None]:
+    """The python-can reader for ``file`` (and the tracked text file behind a text reader)."""
+    if suffix == ".blf":
+        return can.BLFReader(str(file)), None
+    text = _TrackedText(file)
+    try:
+        return _READERS[suffix](text), text
+    except Exception:
+        text.close()
+        raise
+
+
+class _SkippedLines(logging.Handler):
+    """Collects python-can's warnings about lines it could not parse and skipped."""
+
+    def __init__(self, where: Callable[[], str]) -> None:
+        super().__init__(logging.WARNING)
+        self.where = where
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(f"{self.where()}: {record.getMessage()}")
+
+
+def _position(count: int, last_t: float | None, text: _TrackedText | None = None) -> str:
+    after = f", after t={last_t:.6f} s" if last_t is not None else ""
+    line = f"line {text.line}, " if text is not None else ""
+    return f"{line}frame {count + 1}{after}"
+
+
+def read_log(path: str | Path) -> Iterator[can.Message]:
+    """Yield every frame of a log file; LogFormatError (file, position) if it is damaged."""
+    file = Path(path)
+    suffix = file.suffix.lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        raise LogFormatError(f"{file}: expected a log file with suffix one of "
+                             f"{sorted(SUPPORTED_SUFFIXES)}, but got {suffix or 'none'!r}")
+    try:
+        size = file.stat().st_size
+        reader, text = _open_reader(file, suffix)
+    except OSError as exc:
+        raise LogFormatError(f"{file}: cannot read log: {exc.strerror or exc}") from exc
+    except Exception as exc:  # python-can raises struct.error, BLFParseError ... on bad headers
+        kind = SUPPORTED_SUFFIXES[suffix]
+        raise LogFormatError(f"{file}: not a valid {kind} log: {exc}") from exc
+    count = 0
+    last_t: float | None = None
+    handler = _SkippedLines(lambda: _position(count, last_t, text))
+    can_logger = logging.getLogger("can")
+    can_logger.addHandler(handler)
+    try:
+        with reader:
+            iterator = iter(reader)
+            while True:
+                try:
+                    message = next(iterator)
+                except StopIteration:
+                    break
+                except Exception as exc:  # the readers raise ValueError, UnicodeDecodeError ...
+                    raise LogFormatError(
+                        f"{file}: corrupt {SUPPORTED_SUFFIXES[suffix]} log at "
+                        f"{_position(count, last_t, text)}: {type(exc).__name__}: {exc}"
+                    ) from exc
+                if (not message.is_remote_frame and not message.is_error_frame
+                        and len(message.data) < message.dlc):
+                    raise LogFormatError(
+                        f"{file}: corrupt log at {_position(count, last_t, text)}: expected "
+                        f"{message.dlc} data bytes (DLC), but got {len(message.data)}"
+                    )
+                if text is not None and text.damaged:
+                    raise LogFormatError(
+                        f"{file}: corrupt log at line {text.damaged[0]}: expected UTF-8 text, "
+                        f"but got undecodable bytes ({_position(count, last_t)})"
+                    )
+                count += 1
+                last_t = message.timestamp
+                yield message
+    finally:
+        can_logger.removeHandler(handler)
+    if text is not None and text.damaged:
+        raise LogFormatError(f"{file}: corrupt log at line {text.damaged[0]}: expected UTF-8 "
+                             f"text, but got undecodable bytes (after {count} frames)")
+    if handler.messages:
+        raise LogFormatError(f"{file}: {len(handler.messages)} unreadable line(s) skipped by "
+                             f"the reader, first at {handler.messages[0]}")
+    _check_complete(file, suffix, size, reader, count, last_t)
+
+
+def _check_complete(file: Path, suffix: str, size: int, reader: object, count: int,
+                    last_t: float | None) -> None:
+    where = f"end of file after {count} frames" + (f" (t={last_t:.6f} s)" if last_t else "")
+    if suffix == ".blf":
+        declared = int(getattr(reader, "file_size", 0) or 0)
+        if declared and size < declared:
+            raise LogFormatError(f"{file}: truncated BLF log at {where}: expected "
+                                 f"{declared} bytes (header), but got {size}")
+        return
+    if size == 0:
+        return
+    with file.open("rb") as handle:
+        handle.seek(max(0, size - 64))
+        tail = handle.read()
+    if not tail.endswith(b"\n"):
+        raise LogFormatError(f"{file}: truncated log at {where}: expected the last line to "
+                             f"end with a newline, but it does not")
+    if suffix == ".asc" and b"end triggerblock" not in tail.lower():
+        raise LogFormatError(f'{file}: truncated ASC log at {where}: expected a final '
+                             f'"End TriggerBlock" line, but got none')
+
+
+@dataclass
+class LogColumns:
+    """A log as numpy columns; ``error`` holds the LogFormatError that stopped reading, if any."""
+
+    path: Path
+    timestamps: np.ndarray
+    ids: np.ndarray
+    payloads: np.ndarray  # (N, 8) uint8, zero-padded
+    dlcs: np.ndarray
+    error_frames: np.ndarray
+    remote_frames: np.ndarray
+    error: LogFormatError | None = None
+
+    def __len__(self) -> int:
+        return int(self.timestamps.shape[0])
+
+
+def read_log_columns(path: str | Path) -> LogColumns:
+    """Read a whole log into columns; a damaged log keeps what was read and sets ``error``."""
+    times: list[float] = []
+    ids: list[int] = []
+    chunks: list[bytes] = []
+    dlcs: list[int] = []
+    errors: list[bool] = []
+    remotes: list[bool] = []
+    failure: LogFormatError | None = None
+    try:
+        for message in read_log(path):
+            times.append(message.timestamp)
+            ids.append(message.arbitration_id)
+            data = bytes(message.data[:8])
+            chunks.append(data.ljust(8, b"\x00"))
+            dlcs.append(len(message.data) if not message.is_remote_frame else message.dlc)
+            errors.append(message.is_error_frame)
+            remotes.append(message.is_remote_frame)
+    except LogFormatError as exc:
+        failure = exc
+    payloads = np.frombuffer(b"".join(chunks), dtype=np.uint8).reshape(len(chunks), 8).copy()
+    return LogColumns(Path(path), np.array(times, dtype=np.float64), np.array(ids, dtype=np.int64),
+                      payloads, np.array(dlcs, dtype=np.int64), np.array(errors, dtype=bool),
+                      np.array(remotes, dtype=bool), failure)

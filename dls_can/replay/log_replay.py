@@ -1,0 +1,434 @@
+"""Replay recorded logs through the estimator: what the daemon would have sent, tick by tick.
+
+Replay drives the same tick as the daemon (:class:`~dls_can.runtime.tick.EstimatorTick`, or the plugin
+``--arith`` names) with the same frames and the same tick times, so it reproduces the daemon's
+estimate frames bit for bit:
+
+* **Tick times.** When the log holds estimate frames (the daemon records its own, the bench
+  records the estimator's), the ticks run at their timestamps, and the fault bits only a driver
+  knows (``DEADLINE_MISSED``, ``BUS_OFF``) are taken from each recorded frame. Otherwise the ticks
+  run on a grid of ``observer.dt`` from the first frame (``tick_source="grid"``).
+* **Frames per tick.** A frame belongs to the first tick at or after its timestamp (within
+  1 us: the bench stamps frames sent at a tick with the tick's time), which is the window the
+  daemon drains into (it places every frame in ``(previous tick + 10 us, this tick]``).
+  The estimate frames themselves are not fed (the daemon does not receive its own frames).
+* **Two paths.** With :class:`EstimatorTick` the log is decoded in one vectorised pass
+  (:class:`BatchDecoder`), each tick's sample comes from :meth:`BatchSampler.columns` (the
+  messages' health as ``MessageHealth`` computes it), and :meth:`EstimatorTick.step_columns`
+  runs the daemon's own ``Estimator.step_values`` tick by tick and encodes the frames together;
+  property tests hold each batch step equal to its per-frame counterpart. Any other tick (the
+  fixed-point plugin) gets every input frame through ``receive``, as on the bus.
+* **Checks.** Out-of-order timestamps (frames are replayed in time order), gaps without frames
+  (in grid mode ticks stop ``max_gap_s`` after the last frame and resume at the next), and
+  corrupt or truncated files are reported by file and position; everything readable is replayed.
+* **Bench truth.** Where the log holds the bench's ``BENCH_TruthTorques`` frames, the accuracy
+  metrics of ``dls-can bench`` (:mod:`dls_can.replay.accuracy`) are computed from the replayed
+  estimates and the true load.
+
+:func:`replay_files` runs many logs, in parallel processes with ``jobs > 1``.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import multiprocessing
+from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
+from dls_can.runtime.tick_factory import Tick, TickSpec
+from dls_can.signals.batch.decoder import REASONS, BatchDecoder
+from dls_can.signals.batch.sampler import BatchSampler
+from dls_can.logs.blf_columns import read_columns
+from dls_can.signals.dbc_files import load_shipped_dbc
+from dls_can.errors import ConfigError
+from dls_can.logs.log_reader import LogColumns
+from dls_can.signals.layout import SignalLayout, layout_of
+from dls_can.signals.signal_map import SignalMap
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.runtime.tick import EstimatorTick, TickResult
+
+#: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
+DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
+
+#: Where the bench's accuracy-metric function lives (imported only when a log has truth frames).
+
+#: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends
+#: at a tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon
+#: keeps every frame at least ``dls_can.runtime.daemon.WINDOW_MARGIN`` (10 us) after the previous tick.
+SAME_INSTANT_S = 1e-6
+
+#: Gaps without frames longer than this [s] are reported.
+GAP_REPORT_S = 1.0
+
+#: Columns of a replay's per-tick output, in order (SI units; status as its number).
+TICK_COLUMNS = ("t", "load_torque", "shaft_torque", "turbine_torque", "load_torque_std",
+                "output_speed", "wheel_speed", "gear", "shift_active", "status", "faults")
+
+
+@dataclass
+class ReplayResult:
+    """One replayed log: per-tick columns, the estimate frames, counts and problems found."""
+
+    path: str
+    tick_source: str  # "log" (recorded estimate frames) or "grid"
+    columns: dict[str, np.ndarray]
+    payloads: list[bytes]
+    frames: int
+    rejected: dict[str, int]
+    problems: list[str] = field(default_factory=list)
+    error: str | None = None  # the corrupt/truncated-file error, after what could be read
+    recorded_frames: int = 0  # estimate frames found in the log
+    matching_frames: int | None = None  # replayed frames equal to the recorded ones
+    accuracy: dict[str, Any] | None = None
+    accuracy_note: str | None = None
+
+    @property
+    def ticks(self) -> int:
+        """Number of ticks replayed."""
+        return len(self.payloads)
+
+    def status_counts(self) -> dict[str, int]:
+        """Ticks per status name."""
+        counts = Counter(int(s) for s in self.columns["status"].tolist())
+        return {EstimatorStatus(k).name: v for k, v in sorted(counts.items())}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (no per-tick data)."""
+        load = self.columns["load_torque"]
+        finite = load[np.isfinite(load)]
+        return {
+            "path": self.path,
+            "tick_source": self.tick_source,
+            "frames": self.frames,
+            "ticks": self.ticks,
+            "rejected": dict(sorted(self.rejected.items())),
+            "status_ticks": self.status_counts(),
+            "load_torque_nm": None if finite.size == 0 else {
+                "first": float(finite[0]), "last": float(finite[-1]),
+                "mean": float(finite.mean())},
+            "recorded_estimate_frames": self.recorded_frames,
+            "matching_estimate_frames": self.matching_frames,
+            "accuracy": self.accuracy,
+            "accuracy_note": self.accuracy_note,
+            "problems": self.problems,
+            "error": self.error,
+        }
+
+
+def _vector_extract(layout: SignalLayout, payloads: np.ndarray) -> np.ndarray:
+    """Raw values of ``layout`` in every row of an (N, 8) payload array (sign-extended)."""
+    if payloads.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    words = np.ascontiguousarray(payloads).view("<u8").reshape(-1)
+    if layout.big_endian:
+        words = words.byteswap() >> np.uint64(8 * (8 - layout.message_length))
+    raw = ((words >> np.uint64(layout.lsb)) & np.uint64(layout.mask)).astype(np.int64)
+    if layout.signed:
+        raw = np.where(raw >> (layout.length - 1), raw - (1 << layout.length), raw)
+    return raw
+
+
+def _order(columns: LogColumns, problems: list[str]) -> np.ndarray | None:
+    """Frame indices in time order (None: already in order); out-of-order timestamps reported
+    by position."""
+    t = columns.timestamps
+    if t.size < 2:
+        return None
+    back = np.flatnonzero(np.diff(t) < 0)
+    if back.size == 0:
+        return None
+    first = int(back[0]) + 1
+    problems.append(
+        f"{columns.path}: {back.size} frame(s) out of timestamp order, first frame {first + 1} "
+        f"at t={t[first]:.6f} s after t={t[first - 1]:.6f} s; replayed in time order")
+    return np.argsort(t, kind="stable")
+
+
+def _report_gaps(path: Path, t: np.ndarray, problems: list[str]) -> None:
+    if t.size < 2:
+        return
+    gaps = np.flatnonzero(np.diff(t) > GAP_REPORT_S)
+    for g in gaps[:5].tolist():
+        problems.append(f"{path}: gap of {t[g + 1] - t[g]:.3f} s without frames after frame "
+                        f"{g + 1} (t={t[g]:.6f} s)")
+    if gaps.size > 5:
+        problems.append(f"{path}: {gaps.size - 5} more gap(s) over {GAP_REPORT_S:g} s")
+
+
+def _grid(t: np.ndarray, period: float, max_gap_s: float) -> np.ndarray:
+    """Tick times on a ``period`` grid from the first frame, pausing over gaps > ``max_gap_s``."""
+    if t.size == 0:
+        return np.zeros(0)
+    segments = []
+    starts = [0, *(np.flatnonzero(np.diff(t) > max_gap_s) + 1).tolist()]
+    ends = [*(s - 1 for s in starts[1:]), t.size - 1]
+    for first, last in zip(starts, ends, strict=True):
+        t0 = t[first]
+        stop = t[last] if first == last or last == t.size - 1 else t[last] + max_gap_s
+        count = int(math.floor((stop - t0) / period + 1e-9)) + 1
+        if last == t.size - 1 and t0 + (count - 1) * period < t[last]:
+            count += 1  # a last tick at or after the last frame, so every frame is fed
+        segments.append(t0 + period * np.arange(count))
+    return np.concatenate(segments)
+
+
+def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, period: float,
+                   tick_source: str = "auto", max_gap_s: float = 10.0) -> ReplayResult:
+    """Replay one log's frames through ``tick`` (fresh, at its start state)."""
+    problems: list[str] = []
+    order = _order(columns, problems)
+    t, ids, payloads, dlcs, errors, remotes = (
+        c if order is None else c[order]  # copies only for a log out of time order
+        for c in (columns.timestamps, columns.ids, columns.payloads, columns.dlcs,
+                  columns.error_frames, columns.remote_frames))
+    _report_gaps(columns.path, t, problems)
+    output = signal_map.output_message
+    is_estimate = (ids == output.frame_id) & ~errors & ~remotes
+    recorded = np.flatnonzero(is_estimate)
+    if tick_source not in ("auto", "log", "grid"):
+        raise ValueError(f'Expected tick_source "auto", "log" or "grid", but got {tick_source!r}')
+    use_log = tick_source == "log" or (tick_source == "auto" and recorded.size > 0)
+    if use_log:
+        tick_times = t[recorded]
+        faults_binding = signal_map.outputs.get("estimator_faults")
+        if faults_binding is not None:
+            raw = _vector_extract(faults_binding.layout, payloads[recorded])
+            driver = (raw & int(DRIVER_FAULTS)).tolist()
+        else:
+            driver = [0] * recorded.size
+    else:
+        tick_times = _grid(t[~is_estimate], period, max_gap_s)
+        driver = [0] * tick_times.size
+    frame_tick = np.searchsorted(tick_times, t - SAME_INSTANT_S, side="left")
+    fed = frame_tick < tick_times.size  # frames after the last tick were never ticked
+    fed_mask = fed & ~is_estimate
+    if isinstance(tick, EstimatorTick):
+        with _cyclic_gc_paused():
+            out_cols, out_payloads, rejected = _run_batch(
+                tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick,
+                fed_mask, tick_times, driver)
+    else:
+        out_cols, out_payloads, rejected = _run_per_frame(
+            tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
+            tick_times, driver)
+    cols = _typed(out_cols)
+    result_ = ReplayResult(
+        path=str(columns.path), tick_source="log" if use_log else "grid", columns=cols,
+        payloads=out_payloads.view(f"V{out_payloads.shape[1]}").ravel().tolist(),
+        frames=len(columns),
+        rejected={k: v for k, v in rejected.items() if v}, problems=problems,
+        error=None if columns.error is None else str(columns.error),
+        recorded_frames=int(recorded.size))
+    if use_log:
+        result_.matching_frames = _matching(out_payloads, payloads[recorded], dlcs[recorded])
+    _bench_accuracy(result_, signal_map, t, ids, payloads, errors, out_payloads)
+    return result_
+
+
+@contextmanager
+def _cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cycle collector: the fast path builds ~10 tuples and lists per tick (none
+    in a reference cycle), and the collector's passes over them cost ~15 % of the replay."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+#: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
+_Rows = tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]
+
+
+def _matching(replayed: np.ndarray, recorded: np.ndarray, recorded_dlcs: np.ndarray) -> int:
+    """How many replayed payloads equal the recorded frames (same length, same bytes)."""
+    length = replayed.shape[1]
+    if length > recorded.shape[1]:
+        return 0
+    same = (recorded_dlcs == length) & np.all(recorded[:, :length] == replayed, axis=1)
+    return int(np.count_nonzero(same))
+
+
+def _typed(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-tick columns in :data:`TICK_COLUMNS` order with their types (ints, bools)."""
+    out = {name: np.asarray(cols[name], dtype=np.float64) for name in TICK_COLUMNS}
+    for name in ("gear", "status", "faults"):
+        out[name] = out[name].astype(np.int64)
+    out["shift_active"] = out["shift_active"].astype(bool)
+    return out
+
+
+def _row(result: TickResult) -> tuple[float, ...]:
+    e, s = result.estimate, result.sample
+    return (e.t, e.load_torque, e.shaft_torque, e.turbine_torque, e.load_torque_std,
+            e.output_speed, e.wheel_speed, s.gear, s.shift_active, int(e.status), int(e.faults))
+
+
+def _run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+               payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray, remotes: np.ndarray,
+               frame_tick: np.ndarray, fed: np.ndarray, tick_times: np.ndarray,
+               driver: list[int]) -> _Rows:
+    """Fast path: batch decode, column samples, then the tick's estimate-and-encode over all."""
+    batch = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors,
+                                            remote_frames=remotes)
+    ticks = int(tick_times.size)
+    never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
+    samples = BatchSampler(signal_map).columns(batch, never, tick_times)
+    codes = np.bincount(batch.reason[fed].astype(np.int64), minlength=len(REASONS))
+    rejected = Counter({REASONS[c]: int(n) for c, n in enumerate(codes.tolist()) if c and n})
+    table, frames = tick.step_columns(samples, driver)
+    cols = {"t": tick_times, "load_torque": table[:, 0], "shaft_torque": table[:, 1],
+            "turbine_torque": table[:, 2], "output_speed": table[:, 3],
+            "wheel_speed": table[:, 4], "load_torque_std": table[:, 5],
+            "gear": np.array(samples.gear, dtype=np.int64),
+            "shift_active": np.array(samples.shift_active, dtype=bool),
+            "status": table[:, 6], "faults": table[:, 7]}
+    return cols, frames, rejected
+
+
+def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+                   payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray,
+                   remotes: np.ndarray, frame_tick: np.ndarray, fed: np.ndarray,
+                   tick_times: np.ndarray, driver: list[int]) -> _Rows:
+    """Any tick implementation: every frame through ``tick.receive`` as the daemon does."""
+    import can
+
+    rows_fed = np.flatnonzero(fed)
+    blob = np.ascontiguousarray(payloads[rows_fed]).tobytes()
+    lengths = dlcs[rows_fed].tolist()
+    frame_t = t[rows_fed].tolist()
+    frame_id = ids[rows_fed].tolist()
+    flags = list(zip(errors[rows_fed].tolist(), remotes[rows_fed].tolist(), strict=True))
+    bounds = np.searchsorted(frame_tick[rows_fed], np.arange(tick_times.size + 1),
+                             side="left").tolist()
+    receive = tick.receive
+    rows: list[tuple[float, ...]] = []
+    frames: list[bytes] = []
+    for k, now in enumerate(tick_times.tolist()):
+        for j in range(bounds[k], bounds[k + 1]):
+            error, remote = flags[j]
+            receive(can.Message(timestamp=frame_t[j], arbitration_id=frame_id[j],
+                                is_extended_id=frame_id[j] > 0x7FF, is_error_frame=error,
+                                is_remote_frame=remote, dlc=lengths[j],
+                                data=None if remote else blob[8 * j: 8 * j + lengths[j]]))
+        result = tick.step(now, faults=FaultReason(driver[k]))
+        rows.append(_row(result))
+        frames.append(result.payload)
+    decoder = getattr(tick, "decoder", None)
+    rejected: Counter[str] = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
+    table = np.array(rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
+    length = max((len(p) for p in frames), default=8)
+    sent = np.frombuffer(b"".join(p.ljust(length, b"\0") for p in frames),
+                         dtype=np.uint8).reshape(-1, length)
+    return {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}, sent, rejected
+
+
+def _sent_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:
+    """T_L [N m] as the estimate frames ``sent`` (N, length) carry it (quantised; NaN where
+    "not available")."""
+    binding = signal_map.outputs["load_torque"]
+    layout = binding.layout
+    frames = np.zeros((sent.shape[0], 8), dtype=np.uint8)
+    frames[:, : min(8, sent.shape[1])] = sent[:, :8]
+    raw = _vector_extract(layout, frames)
+    conversion = binding.conversion
+    values = (raw * layout.scale + layout.offset) * conversion.scale + conversion.offset
+    if layout.not_available:
+        values[np.isin(raw, np.array(sorted(layout.not_available)))] = np.nan
+    return values
+
+
+def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+                    payloads: np.ndarray, errors: np.ndarray, sent: np.ndarray) -> None:
+    """Accuracy against the bench's truth frames, when the log has them (else nothing).
+
+    As in ``dls-can bench``: the estimate as its frame carries it against the true load, here
+    the latest ``BENCH_TruthTorques`` frame at or before each tick (the bench reads the plant's
+    truth at the tick itself, so figures differ by the truth frame's 0.1 N m resolution and age).
+    """
+    bench = load_shipped_dbc("bench.dbc")
+    message = bench.get_message_by_name("BENCH_TruthTorques")
+    truth_rows = np.flatnonzero((ids == message.frame_id) & ~errors)
+    if truth_rows.size == 0 or result.ticks == 0:
+        return
+    layout = layout_of(message, message.get_signal_by_name("BENCH_TrueLoadTorque"))
+    tl_true_frames = _vector_extract(layout, payloads[truth_rows]) * layout.scale + layout.offset
+    tick_t = result.columns["t"]
+    latest = np.searchsorted(t[truth_rows], tick_t, side="right") - 1
+    usable = latest >= 0
+    cols = result.columns
+    sent_load = _sent_load_torque(sent, signal_map)
+    settings = MetricSettings()
+    # Standstill (from the measured wheel speed) and braking (the bench's BENCH_TruthRoad brake
+    # torque) are excluded, as the bench excludes them.
+    speed = np.abs(cols["wheel_speed"]) * signal_map.vehicle.tire_radius_m
+    excluded = ~(speed >= settings.min_speed) | _braking(bench, ids, errors, payloads, t, tick_t)
+    metrics = accuracy_metrics(
+        tick_t[usable], tl_true_frames[latest[usable]], sent_load[usable],
+        cols["shift_active"][usable], settings, excluded=excluded[usable])
+    result.accuracy = asdict(metrics)
+    result.accuracy_note = "standstill and braking excluded, as in dls-can bench"
+
+
+def _braking(bench: Any, ids: np.ndarray, errors: np.ndarray, payloads: np.ndarray,
+             t: np.ndarray, tick_t: np.ndarray) -> np.ndarray:
+    """Per tick: the newest ``BENCH_TruthRoad`` frame at or before it says the brake is on."""
+    message = bench.get_message_by_name("BENCH_TruthRoad")
+    rows = np.flatnonzero((ids == message.frame_id) & ~errors)
+    if rows.size == 0:
+        return np.zeros(tick_t.size, dtype=bool)
+    layout = layout_of(message, message.get_signal_by_name("BENCH_BrakeTorque"))
+    brake = _vector_extract(layout, payloads[rows]) * layout.scale + layout.offset
+    latest = np.searchsorted(t[rows], tick_t, side="right") - 1
+    return (latest >= 0) & (brake[np.maximum(latest, 0)] > 0.0)
+
+
+def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",
+                max_gap_s: float = 10.0, vectors_dir: Path | None = None) -> ReplayResult:
+    """Read and replay one log with a fresh tick built from ``spec``.
+
+    ``vectors_dir``: write the tick's test vectors there (``spec.record_vectors`` and a tick
+    with ``dump_vectors``, i.e. ``--arith fixed``), in a folder named after the log.
+    """
+    spec = spec or TickSpec()
+    signal_map = spec.signal_map()
+    tick = spec.build(signal_map)
+    columns = read_columns(path)
+    result = replay_columns(columns, tick, signal_map, period=spec.parameters().observer.dt,
+                            tick_source=tick_source, max_gap_s=max_gap_s)
+    if vectors_dir is not None:
+        dump = getattr(tick, "dump_vectors", None)
+        if dump is None:
+            raise ConfigError(f"--dump-vectors: the {spec.arith!r} tick writes no test vectors "
+                              "(use --arith fixed)")
+        dump(Path(vectors_dir) / Path(path).stem)
+    return result
+
+
+def _replay_job(job: tuple[str, TickSpec, str, float, Path | None]) -> ReplayResult:
+    path, spec, tick_source, max_gap_s, vectors_dir = job
+    return replay_file(path, spec, tick_source=tick_source, max_gap_s=max_gap_s,
+                       vectors_dir=vectors_dir)
+
+
+def replay_files(paths: list[str], spec: TickSpec | None = None, *, jobs: int = 1,
+                 tick_source: str = "auto", max_gap_s: float = 10.0,
+                 vectors_dir: Path | None = None) -> list[ReplayResult]:
+    """Replay each log independently (each from the estimator's start state), in input order."""
+    spec = spec or TickSpec()
+    work = [(str(p), spec, tick_source, max_gap_s, vectors_dir) for p in paths]
+    if jobs <= 1 or len(work) <= 1:
+        return [_replay_job(w) for w in work]
+    context = multiprocessing.get_context("spawn")  # no forked copies of onnxruntime threads
+    with context.Pool(min(jobs, len(work))) as pool:
+        return pool.map(_replay_job, work, chunksize=1)

@@ -1,0 +1,347 @@
+"""The 10 ms daemon: a live bus in, one estimate frame out every period, whatever happens.
+
+Each tick, on an absolute monotonic deadline (:class:`~dls_can.runtime.deadline_clock.DeadlineClock`):
+
+1. drain the bus without blocking (every frame that has arrived, at most
+   ``max_frames_per_tick`` so a flood cannot starve the loop; the rest wait for the next tick);
+   the clock wakes ``spin_s`` (0.5 ms) before the deadline and drains the bus while it waits
+   for it, so at the deadline only the last few frames are left to read,
+2. put each frame's timestamp on the loop's monotonic time base and into the window
+   ``(previous tick, this tick]``, and feed it to the tick's decoder,
+3. run the tick (:class:`~dls_can.runtime.tick.EstimatorTick`, the same code replay and the bench run)
+   at ``now`` = the time the drain finished, with the faults only the driver knows
+   (``DEADLINE_MISSED`` for a late tick, ``BUS_OFF`` while the bus is gone),
+4. send the estimate frame, and record inputs and output when ``--log`` is given.
+
+Timestamps: python-can's ``socketcan``, ``udp_multicast`` and ``virtual`` buses stamp frames
+with the wall clock; the daemon maps them to ``CLOCK_MONOTONIC`` with the current offset (a
+stamp on neither clock, e.g. from hardware, is replaced by the receive time). Recorded frames
+carry wall-clock stamps (``monotonic + offset at start``, one constant), inputs and the estimate
+frames alike, so ``dls-can replay`` of the recording reproduces every estimate frame bit for bit:
+it runs the ticks at the recorded estimate frames' times and takes the driver-only fault bits
+from them.
+
+A bad frame never stops the loop (the decoder counts it by reason). When the bus fails (receive
+or send raising), the daemon reports FAULT, keeps ticking (the estimator times its inputs out and
+holds) and tries to reopen the bus every ``reconnect_interval_s``. ``SIGTERM``/``SIGINT`` end the
+loop at the next wake-up (the sleep is interrupted), the logs are flushed and closed.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import math
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any
+
+import can
+
+from dls_can.runtime.tick_factory import Tick
+from dls_can.runtime.daemon_metrics import DaemonMetrics
+from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack, try_realtime_priority
+from dls_can.errors import BusError
+from dls_can.logs.frame_log import FrameRecorder
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.runtime.tick import TickResult
+
+LOG = logging.getLogger("dls_can.runtime.daemon")
+
+#: A callable that opens the bus (again after a loss); raises on failure.
+BusFactory = Callable[[], can.BusABC]
+
+#: Error-frame class bit of SocketCAN meaning the controller went bus-off (linux/can/error.h).
+CAN_ERR_BUSOFF = 0x40
+
+#: Smallest distance [s] kept between a frame and the previous tick (so replay, which assigns a
+#: frame to the first tick at or after it, puts it in the same tick after rounding in a log).
+WINDOW_MARGIN = 1e-5
+
+#: errno values of a failed send that mean the interface is down or gone (then: reconnect).
+GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.EPIPE,
+                         errno.ENETUNREACH})
+
+#: Exceptions that mean the bus is unusable (python-can wraps OS errors in CanOperationError).
+BUS_FAILURES = (can.CanError, OSError)
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonSettings:
+    """Loop settings; the defaults are what ``dls-can daemon`` uses."""
+
+    period_s: float = 0.01
+    late_threshold_s: float = 0.002
+    max_catch_up: int = 10
+    max_frames_per_tick: int = 5000
+    spin_s: float = 0.0005  # busy-wait (draining the bus) this long before each deadline
+    reconnect_interval_s: float = 0.5
+    summary_interval_s: float = 5.0
+    realtime_priority: int | None = 50
+    kernel_filters: bool = True
+    require_bus_at_start: bool = True  # False: start in FAULT and keep trying to open it
+
+
+class TimeBase:
+    """Maps receive timestamps onto ``time.monotonic()`` seconds."""
+
+    def __init__(self) -> None:
+        self.offset = 0.0
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Re-read the wall-clock minus monotonic offset (follows NTP adjustments)."""
+        self.offset = time.time() - time.monotonic()
+
+    def to_monotonic(self, stamp: float, received_at: float) -> float:
+        """``stamp`` on the monotonic base; ``received_at`` when it is on no known clock."""
+        if abs(stamp - self.offset - received_at) < 2.0:
+            return stamp - self.offset
+        if abs(stamp - received_at) < 2.0:
+            return stamp
+        return received_at
+
+
+class Daemon:
+    """Drive one tick implementation from a live bus on a fixed period."""
+
+    def __init__(
+        self,
+        tick: Tick,
+        open_bus: BusFactory,
+        *,
+        settings: DaemonSettings | None = None,
+        recorder: FrameRecorder | None = None,
+        metrics: DaemonMetrics | None = None,
+        input_frame_ids: frozenset[int] | None = None,
+        on_tick: Callable[[TickResult, EstimatorStatus], None] | None = None,
+    ) -> None:
+        self.tick = tick
+        self.settings = settings or DaemonSettings()
+        self.recorder = recorder
+        self.metrics = metrics or DaemonMetrics()
+        self.on_tick = on_tick
+        self._open_bus = open_bus
+        self._input_ids = input_frame_ids
+        self.bus: can.BusABC | None = None
+        self.timebase = TimeBase()
+        self._log_offset = self.timebase.offset
+        self._stop = False
+        self._stop_requested_at: float | None = None
+        self._last_now = -math.inf  # the previous tick's time: frames are placed after it
+        self._next_reconnect = 0.0
+        self._bus_off_seen = False
+
+    # -- control ---------------------------------------------------------------------------
+    def request_stop(self, *_args: Any) -> None:
+        """Ask the loop to end at its next wake-up (safe from a signal handler or a thread)."""
+        if not self._stop:
+            self._stop_requested_at = time.monotonic()
+        self._stop = True
+
+    def install_signal_handlers(self) -> None:
+        """Stop on SIGTERM and SIGINT (call from the main thread)."""
+
+        def handler(signum: int, frame: FrameType | None) -> None:
+            self.request_stop()
+
+        signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, handler)
+
+    @property
+    def status(self) -> EstimatorStatus:
+        """Status of the last tick (FAULT while the bus is gone)."""
+        return self.metrics.status
+
+    # -- bus -------------------------------------------------------------------------------
+    def _connect(self, now: float, *, raise_errors: bool = False) -> bool:
+        try:
+            bus = self._open_bus()
+        except Exception as exc:  # any backend failure: stay in FAULT and retry later
+            if raise_errors:
+                if isinstance(exc, BusError):
+                    raise
+                raise BusError(f"Cannot open the CAN bus: {exc}") from exc
+            self._next_reconnect = now + self.settings.reconnect_interval_s
+            LOG.debug("bus still unavailable: %s", exc)
+            return False
+        if self.settings.kernel_filters and self._input_ids and _filters_in_kernel(bus):
+            bus.set_filters([{"can_id": fid, "can_mask": 0x1FFFFFFF if fid > 0x7FF else 0x7FF,
+                              "extended": fid > 0x7FF} for fid in sorted(self._input_ids)])
+        self.bus = bus
+        LOG.info("bus open: %s", bus.channel_info)
+        return True
+
+    def _lose_bus(self, exc: BaseException, now: float) -> None:
+        self.metrics.bus_losses += 1
+        LOG.warning("bus lost: %s; status FAULT, reconnecting every %.2f s", exc,
+                    self.settings.reconnect_interval_s)
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception as shutdown_exc:  # the bus is already broken; only log it
+                LOG.debug("shutdown of the lost bus failed: %s", shutdown_exc)
+        self._next_reconnect = now + self.settings.reconnect_interval_s
+
+    # -- the loop --------------------------------------------------------------------------
+    def run(self, *, max_ticks: int | None = None, duration_s: float | None = None) -> dict:
+        """Run until stopped (signal, :meth:`request_stop`, ``max_ticks`` or ``duration_s``).
+
+        Returns :meth:`DaemonMetrics.summary`. The bus is shut down and the recorder closed on
+        the way out, whatever ended the loop.
+        """
+        s = self.settings
+        slack = set_timer_slack(1)
+        realtime = s.realtime_priority is not None and try_realtime_priority(s.realtime_priority)
+        LOG.info("10 ms loop: period %.1f ms, timer slack 1 ns %s, SCHED_FIFO %s",
+                 s.period_s * 1e3, "set" if slack else "unavailable",
+                 f"priority {s.realtime_priority}" if realtime else "not permitted (or off)")
+        clock = DeadlineClock(s.period_s, late_threshold_s=s.late_threshold_s,
+                              max_catch_up=s.max_catch_up, spin_s=s.spin_s)
+        start = time.monotonic()
+        self._connect(start, raise_errors=s.require_bus_at_start)
+        next_summary = start + s.summary_interval_s
+        end = None if duration_s is None else start + duration_s
+        clock.start()
+        try:
+            while not self._stop:
+                timing = clock.wait(self._drain if self.bus is not None else None)
+                if timing is None or self._stop:
+                    continue
+                self._run_tick(timing.deadline_ns, timing.late, timing.skipped_before)
+                if max_ticks is not None and self.metrics.ticks >= max_ticks:
+                    break
+                now = time.monotonic()
+                if end is not None and now >= end:
+                    break
+                if now >= next_summary:
+                    next_summary = now + s.summary_interval_s
+                    self.timebase.refresh()
+                    LOG.info("%s", self.metrics.summary_line())
+        finally:
+            self._shutdown()
+        return self.metrics.summary()
+
+    def _run_tick(self, deadline_ns: int, late: bool, skipped: int) -> None:
+        started_ns = time.monotonic_ns()
+        m = self.metrics
+        if self.bus is None and started_ns / 1e9 >= self._next_reconnect and self._connect(
+                started_ns / 1e9):
+            m.reconnects += 1 if m.bus_losses else 0
+        now = self._drain()
+        self._last_now = now
+        faults = FaultReason.NONE
+        if late or skipped:
+            faults |= FaultReason.DEADLINE_MISSED
+        if self.bus is None or self._bus_off_seen:
+            faults |= FaultReason.BUS_OFF
+            self._bus_off_seen = False
+        result = self.tick.step(now, faults=faults)
+        estimate = result.estimate
+        if not math.isfinite(estimate.load_torque):
+            m.nan_outputs += 1  # the encoder writes "not available" for it, never a NaN
+        msg = result.to_message(now)
+        msg.is_rx = False
+        bus = self.bus
+        if bus is not None:
+            try:
+                bus.send(msg)
+                m.frames_sent += 1
+            except BUS_FAILURES as exc:
+                m.send_errors += 1
+                if _interface_gone(exc):
+                    self._lose_bus(exc, now)
+                else:  # e.g. the transmit queue is full or no ACK yet: count, go on
+                    LOG.debug("send failed: %s", exc)
+        sent_ns = time.monotonic_ns()
+        status = EstimatorStatus.FAULT if self.bus is None else estimate.status
+        if self.recorder is not None:
+            msg.timestamp = now + self._log_offset
+            self.recorder.write(msg)
+        m.rejected = self.tick_rejected()
+        m.record_tick(deadline_to_sent=(sent_ns - deadline_ns) / 1e9,
+                      compute=(sent_ns - started_ns) / 1e9, late=late, skipped=skipped,
+                      status=status)
+        if self.on_tick is not None:
+            self.on_tick(result, status)
+
+    def tick_rejected(self) -> dict[str, int]:
+        """The decoder's rejected-frame counts (empty for a tick without a decoder)."""
+        decoder = getattr(self.tick, "decoder", None)
+        return dict(decoder.rejected) if decoder is not None else {}
+
+    def _drain(self) -> float:
+        """Read every waiting frame, feed it with its timestamp in this tick's window.
+
+        Returns the time the drain ended. Called at each tick and, while the clock spins before
+        the deadline, repeatedly before it; every frame is placed in ``(previous tick + margin,
+        drain end]``, so replay puts it in the same tick.
+        """
+        bus = self.bus
+        frames: list[can.Message] = []
+        if bus is not None:
+            cap = self.settings.max_frames_per_tick
+            try:
+                while len(frames) < cap:
+                    msg = bus.recv(0.0)
+                    if msg is None:
+                        break
+                    frames.append(msg)
+                else:
+                    self.metrics.drain_capped += 1
+            except BUS_FAILURES as exc:
+                self._lose_bus(exc, time.monotonic())
+        now = time.monotonic()
+        if not frames:
+            return now
+        self.metrics.frames_received += len(frames)
+        low = min(self._last_now + WINDOW_MARGIN, now)
+        to_monotonic = self.timebase.to_monotonic
+        receive = self.tick.receive
+        recorder = self.recorder
+        offset = self._log_offset
+        for msg in frames:
+            t = to_monotonic(msg.timestamp, now)
+            msg.timestamp = low if t < low else now if t > now else t
+            if msg.is_error_frame and msg.arbitration_id & CAN_ERR_BUSOFF:
+                self._bus_off_seen = True
+            receive(msg)
+            if recorder is not None:
+                msg.timestamp += offset
+        if recorder is not None:
+            recorder.write_many(frames)
+        return now
+
+    def _shutdown(self) -> None:
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
+            except Exception as exc:  # stopping anyway
+                LOG.debug("bus shutdown failed: %s", exc)
+            self.bus = None
+        if self.recorder is not None:
+            self.recorder.close()
+        if self._stop_requested_at is not None:
+            self.metrics.stop_latency_ms = 1e3 * (time.monotonic() - self._stop_requested_at)
+        LOG.info("stopped: %s", self.metrics.summary_line())
+
+
+def _interface_gone(exc: BaseException) -> bool:
+    """Whether a send failure means the interface is down or gone (not a full queue)."""
+    code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
+    if code is None and isinstance(exc.__cause__, OSError):
+        code = exc.__cause__.errno
+    return code in GONE_ERRNOS
+
+
+def _filters_in_kernel(bus: can.BusABC) -> bool:
+    """Whether ``bus`` applies receive filters in the kernel (SocketCAN) rather than in Python.
+
+    python-can's software filtering makes ``recv(0)`` return None on the first non-matching frame,
+    which would end a drain early, so filters are only set where the kernel applies them.
+    """
+    return type(bus).__name__ == "SocketcanBus"

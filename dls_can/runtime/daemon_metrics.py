@@ -1,0 +1,209 @@
+"""What the 10 ms daemon measures about itself, and where it shows it.
+
+:class:`DaemonMetrics` keeps, per tick, two latencies: *deadline to frame sent* (how late the
+estimate frame leaves after its deadline; this is what a receiving ECU sees) and *compute* (tick
+start to frame sent: drain, decode, estimate, encode, send). Both go into fixed-bucket histograms
+(cheap to update every 10 ms, exact counts) and a ring of recent values for percentiles. Counters:
+ticks, late and skipped ticks (from :class:`~dls_can.runtime.deadline_clock.DeadlineClock`), frames
+received, frames rejected by reason (the decoder's counts), send errors, bus losses and
+reconnects; the status of the last tick as a gauge.
+
+With ``--metrics-port N`` the same figures are served for Prometheus on ``127.0.0.1:N`` by
+prometheus-client, through a collector that reads them at scrape time (so the loop pays nothing
+per tick for it). Every ``summary_interval`` seconds the daemon logs :meth:`summary_line`.
+"""
+
+from __future__ import annotations
+
+import bisect
+import resource
+from collections import Counter
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+
+from dls_can.core.status import EstimatorStatus
+
+#: Upper bucket bounds [s] of both latency histograms (Prometheus ``le`` labels), plus +Inf.
+LATENCY_BUCKETS: tuple[float, ...] = (
+    50e-6, 100e-6, 200e-6, 300e-6, 500e-6, 1e-3, 2e-3, 5e-3, 10e-3, 20e-3, 50e-3, 100e-3,
+)
+
+
+class LatencyHistogram:
+    """Cumulative-bucket histogram plus a ring of the most recent values for percentiles."""
+
+    def __init__(self, buckets: tuple[float, ...] = LATENCY_BUCKETS, recent: int = 60_000) -> None:
+        self.buckets = buckets
+        self.counts = [0] * (len(buckets) + 1)  # last slot: above the highest bound
+        self.total = 0.0
+        self.n = 0
+        self._ring = np.zeros(recent, dtype=np.float64)
+        self._next = 0
+
+    def observe(self, value: float) -> None:
+        """Add one observation [s]."""
+        self.counts[bisect.bisect_left(self.buckets, value)] += 1
+        self.total += value
+        self.n += 1
+        self._ring[self._next] = value
+        self._next = (self._next + 1) % self._ring.size
+
+    def recent(self) -> np.ndarray:
+        """The most recent observations (up to the ring size), oldest first."""
+        if self.n < self._ring.size:
+            return self._ring[: self.n].copy()
+        return np.roll(self._ring, -self._next)
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile [s] of the recent observations (NaN before the first)."""
+        values = self.recent()
+        return float(np.percentile(values, q)) if values.size else float("nan")
+
+    def cumulative(self) -> list[tuple[str, int]]:
+        """(``le`` label, cumulative count) pairs, Prometheus style, ending with ``+Inf``."""
+        out = []
+        running = 0
+        for bound, count in zip(self.buckets, self.counts, strict=False):
+            running += count
+            out.append((repr(bound), running))
+        out.append(("+Inf", running + self.counts[-1]))
+        return out
+
+
+def max_rss_mb() -> float:
+    """Peak resident set size of this process [MB] (Linux reports ``ru_maxrss`` in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+class DaemonMetrics:
+    """Counters and histograms of a running daemon."""
+
+    def __init__(self) -> None:
+        self.deadline_to_sent = LatencyHistogram()
+        self.compute = LatencyHistogram()
+        self.ticks = 0
+        self.late_ticks = 0
+        self.skipped_ticks = 0
+        self.frames_received = 0
+        self.frames_sent = 0
+        self.send_errors = 0
+        self.drain_capped = 0
+        self.bus_losses = 0
+        self.reconnects = 0
+        self.nan_outputs = 0
+        self.stop_latency_ms: float | None = None  # stop request to bus closed and logs flushed
+        self.status = EstimatorStatus.INIT
+        self.status_ticks: Counter[str] = Counter()
+        self.rejected: Mapping[str, int] = {}
+        self._server: Any = None
+
+    def record_tick(self, *, deadline_to_sent: float, compute: float, late: bool, skipped: int,
+                    status: EstimatorStatus) -> None:
+        """Account for one finished tick."""
+        self.ticks += 1
+        if late:
+            self.late_ticks += 1
+        self.skipped_ticks += skipped
+        self.deadline_to_sent.observe(deadline_to_sent)
+        self.compute.observe(compute)
+        if status is not self.status:
+            self.status = status
+        self.status_ticks[status.name] += 1
+
+    def summary(self) -> dict[str, Any]:
+        """The figures as a JSON-ready dict (what the daemon prints when it stops)."""
+        d, c = self.deadline_to_sent, self.compute
+        return {
+            "ticks": self.ticks,
+            "late_ticks": self.late_ticks,
+            "skipped_ticks": self.skipped_ticks,
+            "frames_received": self.frames_received,
+            "frames_sent": self.frames_sent,
+            "send_errors": self.send_errors,
+            "drain_capped": self.drain_capped,
+            "bus_losses": self.bus_losses,
+            "reconnects": self.reconnects,
+            "nan_outputs": self.nan_outputs,
+            "status": self.status.name,
+            "status_ticks": dict(self.status_ticks),
+            "rejected": dict(sorted(self.rejected.items())),
+            "deadline_to_sent_ms": {"median": 1e3 * d.percentile(50),
+                                    "p99": 1e3 * d.percentile(99)},
+            "compute_ms": {"median": 1e3 * c.percentile(50), "p99": 1e3 * c.percentile(99)},
+            "max_rss_mb": max_rss_mb(),
+            "stop_latency_ms": self.stop_latency_ms,
+        }
+
+    def summary_line(self) -> str:
+        """One log line: ticks, late, latency percentiles, status, frames, rejects."""
+        d = self.deadline_to_sent
+        rejected = ",".join(f"{k}={v}" for k, v in sorted(self.rejected.items()) if v) or "none"
+        return (f"status={self.status.name} ticks={self.ticks} late={self.late_ticks} "
+                f"skipped={self.skipped_ticks} latency_ms p50={1e3 * d.percentile(50):.3f} "
+                f"p99={1e3 * d.percentile(99):.3f} compute_ms p50="
+                f"{1e3 * self.compute.percentile(50):.3f} rx={self.frames_received} "
+                f"tx={self.frames_sent} send_errors={self.send_errors} "
+                f"bus_losses={self.bus_losses} rejected={rejected}")
+
+    def serve(self, port: int, host: str = "127.0.0.1") -> int:
+        """Serve these metrics for Prometheus on ``host:port``; returns the bound port."""
+        from prometheus_client import start_http_server
+        from prometheus_client.registry import CollectorRegistry
+
+        registry = CollectorRegistry(auto_describe=True)
+        registry.register(_Collector(self))
+        server, _thread = start_http_server(port, addr=host, registry=registry)
+        self._server = server
+        return int(server.server_address[1])
+
+    def close(self) -> None:
+        """Stop the Prometheus endpoint, if one runs."""
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+            self._server = None
+
+
+class _Collector:
+    """prometheus-client collector reading a :class:`DaemonMetrics` at scrape time."""
+
+    def __init__(self, metrics: DaemonMetrics) -> None:
+        self.metrics = metrics
+
+    def collect(self) -> Iterator[Any]:
+        from prometheus_client.core import (
+            CounterMetricFamily,
+            GaugeMetricFamily,
+            HistogramMetricFamily,
+        )
+
+        m = self.metrics
+        for name, hist, doc in (
+            ("dls_can_deadline_to_sent_seconds", m.deadline_to_sent,
+             "Time from a tick's deadline until its estimate frame was sent"),
+            ("dls_can_tick_compute_seconds", m.compute,
+             "Time from a tick's start until its estimate frame was sent"),
+        ):
+            yield HistogramMetricFamily(name, doc, buckets=hist.cumulative(), sum_value=hist.total)
+        for name, value, doc in (
+            ("dls_can_ticks", m.ticks, "Ticks run"),
+            ("dls_can_late_ticks", m.late_ticks, "Ticks that started over the late threshold"),
+            ("dls_can_skipped_ticks", m.skipped_ticks, "Ticks given up after a long stall"),
+            ("dls_can_frames_received", m.frames_received, "Frames received from the bus"),
+            ("dls_can_frames_sent", m.frames_sent, "Estimate frames sent"),
+            ("dls_can_send_errors", m.send_errors, "Estimate frames that could not be sent"),
+            ("dls_can_bus_losses", m.bus_losses, "Times the CAN interface went away"),
+            ("dls_can_reconnects", m.reconnects, "Times the CAN interface was reopened"),
+        ):
+            yield CounterMetricFamily(name, doc, value=value)
+        rejected = CounterMetricFamily("dls_can_frames_rejected", "Frames rejected by reason",
+                                       labels=["reason"])
+        for reason, count in sorted(m.rejected.items()):
+            rejected.add_metric([reason], count)
+        yield rejected
+        status = GaugeMetricFamily("dls_can_status", "Estimator status of the last tick "
+                                   "(0 INIT, 1 OK, 2 DEGRADED, 3 FAULT)")
+        status.add_metric([], int(m.status))
+        yield status

@@ -1,0 +1,130 @@
+"""One 10 ms step of dls-can: frames in, estimate frame out.
+
+This is the spine of the architecture (DESIGN.md section 2a). The daemon (wall clock, a live
+bus), replay (the log's timestamps) and the bench (simulated time) all drive the same
+:class:`EstimatorTick` and nothing else, so they agree by construction::
+
+    frames -> InputDecoder (DBC, E2E, timeouts) -> Sample (newest valid inputs, SI)
+           -> Estimator (prefilter, turbine-torque model, observer) -> Estimate
+           -> OutputEncoder (counter, CRC) -> DLS estimate frame
+
+The tick never reads a clock or a bus: the driver hands it the frames that arrived since the
+last tick (with their timestamps, on the same time base as ``now``) and the tick's time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from itertools import chain
+
+import can
+import numpy as np
+
+from dls_can.signals.batch.encoder import BatchOutputEncoder
+from dls_can.signals.batch.sampler import SampleColumns
+from dls_can.estimation.estimator import Estimator
+from dls_can.signals.input_decoder import InputDecoder
+from dls_can.signals.output_encoder import OutputEncoder
+from dls_can.core.sample import Estimate, Sample
+from dls_can.signals.signal_map import SignalMap
+from dls_can.core.status import FaultReason
+
+
+@dataclass(slots=True)
+class TickResult:
+    """What one tick produced: its inputs, the estimate, and the frame to send."""
+
+    sample: Sample
+    estimate: Estimate
+    frame_id: int
+    payload: bytes
+
+    def to_message(self, timestamp: float | None = None) -> can.Message:
+        """The estimate frame as a python-can message (timestamp default: the tick's time)."""
+        return can.Message(
+            timestamp=self.estimate.t if timestamp is None else timestamp,
+            arbitration_id=self.frame_id,
+            is_extended_id=self.frame_id > 0x7FF,
+            data=self.payload,
+        )
+
+
+class EstimatorTick:
+    """The decode -> estimate -> encode step shared by daemon, replay and bench."""
+
+    def __init__(self, signal_map: SignalMap, estimator: Estimator) -> None:
+        self.signal_map = signal_map
+        self.decoder = InputDecoder(signal_map)
+        self.encoder = OutputEncoder(signal_map)
+        self.estimator = estimator
+        self.ticks = 0
+
+    def receive(self, msg: can.Message) -> bool:
+        """Feed one received frame to the decoder; True if accepted. Never raises on bad frames."""
+        return self.decoder.feed(
+            msg.timestamp,
+            msg.arbitration_id,
+            bytes(msg.data),
+            is_error_frame=msg.is_error_frame,
+            is_remote_frame=msg.is_remote_frame,
+        )
+
+    def step(self, now: float, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """Run the estimator on the newest valid inputs at time ``now`` and encode the result.
+
+        ``faults`` are conditions only the driver knows (a missed deadline, the bus gone); they
+        are added to the sample's faults so the estimator's status reflects them.
+        """
+        sample = self.decoder.sample(now)
+        return self.step_sample(sample, faults=faults)
+
+    def step_sample(self, sample: Sample, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """The estimate-and-encode half of a tick, for a sample already taken (``step``'s)."""
+        if faults:
+            sample.faults |= faults
+        estimate = self.estimator.step(sample)
+        frame_id, payload = self.encoder.encode(estimate)
+        self.ticks += 1
+        return TickResult(sample, estimate, frame_id, payload)
+
+    def step_columns(self, columns: SampleColumns,
+                     driver_faults: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step_sample` for many consecutive ticks at once (replay's fast path).
+
+        The estimator runs tick by tick exactly as in :meth:`step_sample`
+        (:meth:`Estimator.step_values`, the one implementation :meth:`Estimator.step` wraps),
+        with each tick's ``driver_faults`` bits added to its sample's; the frames are then
+        encoded together (:class:`BatchOutputEncoder`: the same payloads, counter continuing).
+        Returns an (N, 8) float64 table of the ticks' values (columns as
+        :data:`~dls_can.estimation.estimator.StepValues`: T_L, T_s, T_t, w_cr, w_w, T_L std, status,
+        fault bits) and the payloads as an (N, message length) uint8 array.
+        """
+        step = self.estimator.step_values
+        values = [
+            step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
+            for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in zip(
+                columns.engine_speed, columns.turbine_speed, columns.output_speed,
+                columns.wheel_speed, columns.atf_temperature, columns.gear,
+                columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
+        ]
+        # one flat pass over the tuples: faster than np.array(values) on a list of tuples
+        table = np.fromiter(chain.from_iterable(values), dtype=np.float64,
+                            count=8 * len(values)).reshape(-1, 8)
+        flags = table[:, 6:].astype(np.int64)
+        payloads = BatchOutputEncoder(self.encoder).encode_array(
+            table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
+        self.ticks += len(values)
+        return table, payloads
+
+    def __call__(
+        self,
+        frames: Iterable[can.Message],
+        now: float,
+        *,
+        faults: FaultReason = FaultReason.NONE,
+    ) -> TickResult:
+        """One whole tick: feed ``frames`` (those since the last tick), then :meth:`step`."""
+        for msg in frames:
+            self.receive(msg)
+        return self.step(now, faults=faults)

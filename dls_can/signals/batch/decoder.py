@@ -1,0 +1,265 @@
+"""Vectorised decoding of whole logs: arrays of frames in, one column per logical signal out.
+
+:class:`BatchDecoder` applies exactly the checks of :class:`~dls_can.signals.input_decoder.InputDecoder`
+(same order, same reasons, same arithmetic) to numpy arrays, so its per-frame verdicts and values
+equal feeding the frames one by one; a property test holds it to that. The alive-counter check
+vectorises because the reference after any frame is that frame's counter (a stale frame repeats
+the reference; a jump becomes it), so each frame only needs the previous CRC-good frame of its
+message. The CRC indexes crccheck's byte table column by column.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE_NP, E2eSettings
+from dls_can.signals.input_decoder import REJECT_REASONS, CompiledField, compile_fields
+from dls_can.signals.signal_map import SignalMap
+
+#: Code 0 in :attr:`BatchResult.reason` means accepted; code i > 0 is ``REASONS[i]``.
+REASONS: tuple[str, ...] = ("accepted", *REJECT_REASONS)
+_CODE = {name: code for code, name in enumerate(REASONS)}
+
+
+@dataclass
+class BatchResult:
+    """Per-frame verdicts and per-signal value columns of one decoded log."""
+
+    timestamps: np.ndarray
+    ids: np.ndarray
+    reason: np.ndarray  # int8 code per frame, 0 = accepted, see REASONS
+    index: dict[str, np.ndarray] = field(default_factory=dict)  # frames carrying each signal
+    values: dict[str, np.ndarray] = field(default_factory=dict)  # SI values at those frames
+
+    @property
+    def accepted(self) -> np.ndarray:
+        """Boolean mask of accepted frames."""
+        return self.reason == 0
+
+    def rejected_counts(self) -> Counter[str]:
+        """Rejected frames by reason (same keys as ``InputDecoder.rejected``)."""
+        counts = np.bincount(self.reason.astype(np.int64), minlength=len(REASONS))
+        return Counter({REASONS[c]: int(n) for c, n in enumerate(counts) if c and n})
+
+    def column(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(timestamps, SI values) of logical signal ``name`` at the frames that carry it."""
+        rows = self.index[name]
+        return self.timestamps[rows], self.values[name]
+
+
+def _extractor(field: CompiledField) -> tuple[int, int, bool]:
+    """(left shift, right shift, signed) that cut ``field`` out of a 64-bit word in two shifts."""
+    length = int(field.mask).bit_length()
+    return 64 - field.lsb - length, 64 - length, bool(field.sign_bit)
+
+
+def _extract(words: np.ndarray, left: int, right: int, signed: bool) -> np.ndarray:
+    shifted = words << np.uint64(left)
+    if signed:
+        return shifted.view(np.int64) >> np.int64(right)
+    return shifted >> np.uint64(right)
+
+
+def _crc_plan(e2e: E2eSettings) -> tuple[int, list[tuple[int, np.ndarray]]]:
+    """A constant and 64 Ki-entry tables, one per byte pair, whose XOR is the frame's CRC.
+
+    The CRC register update with a zero-init table is linear over GF(2), so the CRC of a frame is
+    a constant (init, data ID, xorout) XOR one contribution per payload byte. Contributions are
+    built from crccheck's byte table; pairing bytes halves the lookups (the CRC byte contributes
+    nothing).
+    """
+    table = CRC8_TABLE_NP
+    covered = [i for i in range(e2e.length) if i != e2e.crc_byte]
+    state = 0xFF
+    for byte in (e2e.data_id & 0xFF, e2e.data_id >> 8):
+        state = int(table[state ^ byte])
+    for _ in covered:
+        state = int(table[state])
+    constant = state ^ 0xFF
+    contribution = {}
+    for order, position in enumerate(covered):
+        value = table[np.arange(256, dtype=np.uint8)]
+        for _ in range(len(covered) - order - 1):
+            value = table[value]
+        contribution[position] = value
+    zero = np.zeros(256, dtype=np.uint8)
+    pairs = []
+    for pair in range((e2e.length + 1) // 2):
+        high = contribution.get(2 * pair, zero)
+        low = contribution.get(2 * pair + 1, zero)
+        pairs.append((pair, (high[:, None] ^ low[None, :]).ravel()))
+    return constant, pairs
+
+
+class BatchDecoder:
+    """Decode arrays of frames through a :class:`SignalMap` in one pass per message."""
+
+    def __init__(self, signal_map: SignalMap, *, include_outputs: bool = False) -> None:
+        """``include_outputs`` also decodes the estimate frame (e.g. in a daemon's recording),
+        with E2E checks and its signals optional (NaN when "not available"); by default it is
+        an unknown ID, exactly as for :class:`~dls_can.signals.input_decoder.InputDecoder`."""
+        self.signal_map = signal_map
+        settings = signal_map.decoder
+        self._plans = []
+        specs = list(signal_map.input_messages.values())
+        if include_outputs:
+            specs.append(signal_map.output_message)
+        for spec in specs:
+            cycle = spec.cycle_time_s if spec.cycle_time_s is not None else math.inf
+            timeout = settings.timeout_cycles * cycle
+            fields = compile_fields(spec)
+            if spec is signal_map.output_message:
+                fields = tuple(replace(f, required=False) for f in fields)
+            crc = _crc_plan(spec.e2e) if spec.e2e is not None else None
+            self._plans.append((spec, fields, [self._field_plan(f, spec.length) for f in fields],
+                                timeout, crc))
+        self._max_step = 1 + settings.max_counter_skips
+
+    @staticmethod
+    def _field_plan(
+        field: CompiledField, length: int
+    ) -> tuple[int, int, bool, bool, np.ndarray | None]:
+        left, right, signed = _extractor(field)
+        if field.big_endian:
+            left -= 8 * (8 - length)  # the big-endian word is read from 8 zero-padded bytes
+        bits = int(field.mask).bit_length()
+        raw_min = -(1 << (bits - 1)) if signed else 0
+        raw_max = (1 << (bits - 1)) - 1 if signed else (1 << bits) - 1
+        ends = [raw_min * field.scale + field.offset, raw_max * field.scale + field.offset]
+        needs_range = not (min(ends) >= field.low and max(ends) <= field.high)
+        sna = np.array(sorted(field.not_available), dtype=np.int64) if field.not_available else None
+        return left, right, signed, needs_range, sna
+
+    def decode(self, timestamps: np.ndarray, ids: np.ndarray, payloads: np.ndarray,
+               dlcs: np.ndarray, *, error_frames: np.ndarray | None = None,
+               remote_frames: np.ndarray | None = None) -> BatchResult:
+        """Decode N frames: timestamps [s], IDs, payloads (N, 8) uint8 zero-padded, DLCs."""
+        t = np.asarray(timestamps, dtype=np.float64)
+        frame_ids = np.asarray(ids, dtype=np.int64)
+        data = np.ascontiguousarray(payloads, dtype=np.uint8)
+        lengths = np.asarray(dlcs, dtype=np.int64)
+        n = t.shape[0]
+        if data.shape != (n, 8) or frame_ids.shape != (n,) or lengths.shape != (n,):
+            raise ValueError(f"Expected timestamps (N,), ids (N,), payloads (N, 8), dlcs (N,) with "
+                             f"N={n}, but got {frame_ids.shape}, {data.shape}, {lengths.shape}")
+        reason = np.zeros(n, dtype=np.int8)
+        flagged = False
+        if error_frames is not None and np.any(error_frames):
+            reason[np.asarray(error_frames, dtype=bool)] = _CODE["error_frame"]
+            flagged = True
+        if remote_frames is not None and np.any(remote_frames):
+            reason[(reason == 0) & np.asarray(remote_frames, dtype=bool)] = _CODE["remote_frame"]
+            flagged = True
+        known = np.zeros(n, dtype=bool)
+        result = BatchResult(t, frame_ids, reason)
+        words = data.view("<u8").reshape(n)
+        for spec, fields, field_plans, timeout, crc_plan in self._plans:
+            mine = frame_ids == spec.frame_id
+            known |= mine
+            rows = np.flatnonzero(mine & (reason == 0) if flagged else mine)
+            bad_dlc = lengths[rows] != spec.length
+            if bad_dlc.any():
+                reason[rows[bad_dlc]] = _CODE["dlc"]
+                rows = rows[~bad_dlc]
+            status = np.zeros(rows.shape[0], dtype=np.int8)
+            word = words[rows]
+            if spec.e2e is not None and crc_plan is not None:
+                self._check_e2e(spec.e2e, crc_plan, word, t[rows], timeout, status)
+            big = word.byteswap() if any(f.big_endian for f in fields) else word
+            decoded: list[tuple[str, np.ndarray]] = []
+            failures: list[tuple[np.ndarray | None, np.ndarray | None]] = []
+            any_failed = False
+            for f, (left, right, signed, needs_range, sna) in zip(fields, field_plans,
+                                                                  strict=True):
+                raw = _extract(big if f.big_endian else word, left, right, signed)
+                physical = raw * f.scale + f.offset
+                not_available = None
+                if sna is not None:
+                    not_available = raw == sna[0] if sna.size == 1 else np.isin(raw, sna)
+                out_of_range = (~((physical >= f.low) & (physical <= f.high))
+                                if needs_range else None)
+                if f.gear_values is not None:
+                    si, unmapped = _map_gears(raw, f.gear_values)
+                    out_of_range = unmapped if out_of_range is None else out_of_range | unmapped
+                else:
+                    si = physical * f.to_si_scale + f.to_si_offset
+                failed = _union(not_available, out_of_range)
+                if failed is not None and failed.any():
+                    if f.required:
+                        any_failed = True
+                    else:
+                        si = np.where(failed, np.nan, si)
+                if f.required:
+                    failures.append((not_available, out_of_range))
+                decoded.append((f.logical, si))
+            if any_failed:
+                for not_available, out_of_range in failures:
+                    if not_available is not None:
+                        status[(status == 0) & not_available] = _CODE["not_available"]
+                    if out_of_range is not None:
+                        status[(status == 0) & out_of_range] = _CODE["range"]
+            reason[rows] = status
+            good = status == 0
+            every = bool(good.all())
+            good_rows = rows if every else rows[good]
+            for logical, si in decoded:
+                result.index[logical] = good_rows
+                result.values[logical] = si if every else si[good]
+        reason[(reason == 0) & ~known] = _CODE["unknown_id"]
+        return result
+
+    def _check_e2e(self, e2e: E2eSettings, crc_plan: tuple[int, list[tuple[int, np.ndarray]]],
+                   word: np.ndarray, t: np.ndarray, timeout: float, status: np.ndarray) -> None:
+        constant, pairs = crc_plan
+        pair_words = word.view(np.uint8).reshape(-1, 8).view(">u2")
+        crc = np.full(word.shape[0], constant, dtype=np.uint8)
+        for pair, table in pairs:
+            crc ^= table[pair_words[:, pair]]
+        carried = (word >> np.uint64(8 * e2e.crc_byte)).astype(np.uint8)
+        crc_bad = crc != carried
+        checked = np.flatnonzero(~crc_bad) if crc_bad.any() else None
+        if checked is not None:
+            status[crc_bad] = _CODE["crc"]
+        count = word.shape[0] if checked is None else checked.size
+        if count < 2:
+            return
+        kept = word if checked is None else word[checked]
+        counter = ((kept >> np.uint64(e2e.counter_start))
+                   & np.uint64((1 << e2e.counter_length) - 1)).astype(np.int8)
+        delta = (counter[1:] - counter[:-1]) % COUNTER_MODULUS
+        times = t if checked is None else t[checked]
+        fresh = (times[1:] - times[:-1]) > timeout
+        bad = (delta == 0) | (delta > self._max_step)
+        if not bad.any():
+            return
+        later = np.arange(1, count) if checked is None else checked[1:]
+        stale = (delta == 0) & ~fresh
+        jump = (delta > self._max_step) & ~fresh
+        status[later[stale]] = _CODE["counter_stale"]
+        status[later[jump]] = _CODE["counter"]
+
+
+def _union(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+    if a is None:
+        return b
+    return a if b is None else a | b
+
+
+def _map_gears(raw: np.ndarray, lookup: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Gear numbers for raw values, and a mask of raws the map does not know."""
+    if raw.size == 0:
+        return np.zeros(0, dtype=np.float64), np.zeros(0, dtype=bool)
+    values = raw.astype(np.int64)
+    low = min(int(values.min()), min(lookup, default=0))
+    high = max(int(values.max()), max(lookup, default=0))
+    gears = np.zeros(high - low + 1, dtype=np.float64)
+    known = np.zeros(high - low + 1, dtype=bool)
+    for key, gear in lookup.items():
+        gears[key - low] = gear
+        known[key - low] = True
+    index = values - low
+    return gears[index], ~known[index]

@@ -1,0 +1,149 @@
+"""Samples at tick times from a batch-decoded log: what ``InputDecoder.sample`` returns each tick.
+
+Replay's fast path. :class:`~dls_can.signals.batch.decoder.BatchDecoder` gives every frame's verdict and
+value in one vectorised pass (equal to :class:`~dls_can.signals.input_decoder.InputDecoder` frame by
+frame, a property test holds it to that). Each message's health (timeouts, the leaky error
+bucket, the recovery hysteresis) is sequential: :func:`~dls_can.signals.batch.health.advance_health`
+drives the very same :class:`~dls_can.signals.message_health.MessageHealth` objects with each frame's verdict
+and asks for validity at each tick, exactly as ``InputDecoder.feed`` and ``InputDecoder.sample``
+do, with Python only at the few exceptional events; the newest accepted value of each signal at
+each tick is found by ``searchsorted``. :meth:`BatchSampler.columns` gives the result as
+per-tick columns, field for field a :class:`~dls_can.core.sample.Sample` (what replay's tick loop
+reads); a test holds them equal to the per-frame decoder's Samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dls_can.signals.batch.decoder import REASONS, BatchResult
+from dls_can.signals.batch.health import CAUSES, advance_health, count_at_most
+from dls_can.signals.input_decoder import _CAUSE_FAULT
+from dls_can.signals.signal_map import SignalMap
+from dls_can.signals.message_health import MessageHealth
+
+
+@dataclass(slots=True)
+class SampleColumns:
+    """The Samples of consecutive ticks as columns of plain Python values, one entry per tick.
+
+    Field for field what :class:`~dls_can.core.sample.Sample` holds, except ``faults``: the int value
+    of the :class:`~dls_can.core.status.FaultReason` bits (0 when valid).
+    """
+
+    t: list[float]
+    engine_speed: list[float]
+    turbine_speed: list[float]
+    output_speed: list[float]
+    wheel_speed: list[float]
+    atf_temperature: list[float]
+    gear: list[int]
+    shift_active: list[bool]
+    throttle: list[float]
+    valid: list[bool]
+    faults: list[int]
+
+    def __len__(self) -> int:
+        """Number of ticks."""
+        return len(self.t)
+
+
+class BatchSampler:
+    """Per-tick Samples of one signal map's inputs from a :class:`BatchResult`."""
+
+    def __init__(self, signal_map: SignalMap) -> None:
+        self.signal_map = signal_map
+        settings = signal_map.decoder
+        self.health: dict[int, MessageHealth] = {}
+        for fid, spec in signal_map.input_messages.items():
+            assert spec.cycle_time_s is not None
+            self.health[fid] = MessageHealth(spec.name, fid,
+                                             settings.timeout_cycles * spec.cycle_time_s,
+                                             settings.recovery_frames, settings.error_limit)
+        # Messages of the required inputs, each once (is_valid at one instant is idempotent and
+        # the fault bits are OR-ed, so asking once per message gives the decoder's answer).
+        self._required = list({signal_map.inputs[name].frame_id: None
+                               for name in signal_map.required_inputs})
+        # FaultReason bit of each batch_health cause code (None counts as a timeout, as in
+        # InputDecoder.sample's ``health.cause or "timeout"``).
+        self._cause_bits = np.array([int(_CAUSE_FAULT[cause or "timeout"]) for cause in CAUSES],
+                                    dtype=np.int64)
+
+    def _latest(self, result: BatchResult, name: str, frame_tick: np.ndarray, ticks: int,
+                newest_row: dict[int, np.ndarray]) -> np.ndarray:
+        """Newest accepted value of ``name`` at each tick (NaN before the first).
+
+        ``newest_row`` caches, per rows array (a message's signals share one), the index of the
+        newest of those rows fed by each tick (-1 before the first).
+        """
+        rows = result.index.get(name)
+        if rows is None or rows.size == 0:
+            return np.full(ticks, np.nan)
+        where = newest_row.get(id(rows))
+        if where is None:
+            where = newest_row[id(rows)] = count_at_most(frame_tick[rows], ticks) - 1
+        return np.where(where >= 0, result.values[name][np.maximum(where, 0)], np.nan)
+
+    def _faults(self, result: BatchResult, frame_tick: np.ndarray,
+                tick_times: np.ndarray) -> np.ndarray:
+        """FaultReason bits of the required messages at each tick; feeds every input's health.
+
+        Frames with ``frame_tick >= len(tick_times)`` are never fed; error and remote frames and
+        IDs other than the inputs never touch a message's health. Messages no required input
+        comes from are fed but never asked (as ``InputDecoder.sample`` never asks them).
+        """
+        ticks = int(tick_times.size)
+        ids = result.ids
+        reason = result.reason
+        fed = ((frame_tick < ticks) & (reason != REASONS.index("error_frame"))
+               & (reason != REASONS.index("remote_frame")))
+        no_queries = np.empty(0, dtype=np.float64)
+        bits = np.zeros(ticks, dtype=np.int64)
+        for fid, health in self.health.items():
+            rows = np.flatnonzero((ids == fid) & fed)
+            asked = fid in self._required
+            trace = advance_health(health, result.timestamps[rows], result.reason[rows],
+                                   frame_tick[rows], tick_times if asked else no_queries)
+            if asked:
+                bits |= np.where(trace.valid, 0, self._cause_bits[trace.cause])
+        return bits
+
+    def columns(self, result: BatchResult, frame_tick: np.ndarray,
+                tick_times: np.ndarray) -> SampleColumns:
+        """The Sample of each tick as columns; frame ``i`` is fed before tick ``frame_tick[i]``.
+
+        ``frame_tick`` must be non-decreasing over the frames (they are in time order); frames
+        with ``frame_tick >= len(tick_times)`` are never fed, error and remote frames and IDs
+        other than the inputs never touch a message's health. The health objects keep their
+        state, so a second call continues where the first ended, as the per-frame decoder would.
+        """
+        tick_times = np.asarray(tick_times, dtype=np.float64)
+        ticks = int(tick_times.size)
+        nan_column = np.full(ticks, np.nan)
+        inputs = self.signal_map.inputs
+        newest_row: dict[int, np.ndarray] = {}
+
+        def latest(name: str) -> np.ndarray:
+            if name not in inputs:
+                return nan_column
+            return self._latest(result, name, frame_tick, ticks, newest_row)
+
+        left, right = self.signal_map.vehicle.driven_wheels
+        gear = latest("gear")
+        shift = latest("shift_active")
+        bits = self._faults(result, frame_tick, tick_times)
+        return SampleColumns(
+            t=tick_times.tolist(),
+            engine_speed=latest("engine_speed").tolist(),
+            turbine_speed=latest("turbine_speed").tolist(),
+            output_speed=latest("output_speed").tolist(),
+            wheel_speed=(0.5 * (latest(left) + latest(right))).tolist(),
+            atf_temperature=latest("atf_temperature").tolist(),
+            gear=np.where(np.isnan(gear), 0.0, gear).astype(np.int64).tolist(),
+            shift_active=(~np.isnan(shift) & (shift != 0.0)).tolist(),
+            throttle=latest("throttle").tolist(),
+            valid=(bits == 0).tolist(),
+            faults=bits.tolist(),
+        )

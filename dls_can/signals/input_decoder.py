@@ -1,0 +1,224 @@
+"""The per-frame input decoder: CAN frame in, validated SI values out, rejects counted.
+
+:meth:`InputDecoder.feed` takes one frame, checks it (error/remote frame, known ID, DLC, CRC,
+alive counter, "not available" raws, DBC range) and, if good, stores its logical values in SI.
+A rejected frame never raises; it is counted in :attr:`InputDecoder.rejected` by reason.
+:meth:`InputDecoder.sample` returns the newest values as a :class:`~dls_can.core.sample.Sample`,
+flagged invalid with the fault reason when a required input message is timed out or invalid.
+
+Checks, in order, and the reason a failure is counted under:
+``error_frame``, ``remote_frame``, ``unknown_id``, ``dlc``, ``crc``, ``counter`` /
+``counter_stale``, then per mapped signal ``not_available`` and ``range``. A required signal
+failing rejects the frame; an optional one (e.g. throttle) only becomes NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+from dls_can.signals.e2e import CounterCheck, E2eSettings
+from dls_can.core.sample import Sample
+from dls_can.signals.signal_map import MessageSpec, SignalMap
+from dls_can.core.status import FaultReason
+from dls_can.signals.message_health import MessageHealth, MessageState
+
+#: Every reason a frame can be rejected for, in check order (stats keys).
+REJECT_REASONS = ("error_frame", "remote_frame", "unknown_id", "dlc", "crc", "counter",
+                  "counter_stale", "not_available", "range")
+
+_CAUSE_FAULT = {"timeout": FaultReason.INPUT_TIMEOUT, "e2e": FaultReason.E2E_ERROR,
+                "signal": FaultReason.SIGNAL_INVALID}
+
+
+@dataclass(frozen=True, slots=True)
+class CompiledField:
+    """Everything the hot path needs about one bound signal, flattened."""
+
+    logical: str
+    lsb: int
+    mask: int
+    sign_bit: int  # 0 for unsigned
+    big_endian: bool
+    scale: float
+    offset: float
+    low: float
+    high: float
+    not_available: frozenset[int]
+    to_si_scale: float
+    to_si_offset: float
+    required: bool
+    gear_values: dict[int, int] | None
+
+
+def compile_fields(spec: MessageSpec) -> tuple[CompiledField, ...]:
+    """Flatten a message's bindings into hot-path records (shared with the batch decoder)."""
+    fields = []
+    for binding in spec.bindings:
+        layout = binding.layout
+        tolerance = abs(layout.scale) * 1e-6
+        fields.append(CompiledField(
+            logical=binding.logical,
+            lsb=layout.lsb,
+            mask=layout.mask,
+            sign_bit=(1 << (layout.length - 1)) if layout.signed else 0,
+            big_endian=layout.big_endian,
+            scale=layout.scale,
+            offset=layout.offset,
+            low=-math.inf if layout.minimum is None else layout.minimum - tolerance,
+            high=math.inf if layout.maximum is None else layout.maximum + tolerance,
+            not_available=layout.not_available,
+            to_si_scale=binding.conversion.scale,
+            to_si_offset=binding.conversion.offset,
+            required=binding.required,
+            gear_values=dict(binding.gear_values) if binding.gear_values is not None else None,
+        ))
+    return tuple(fields)
+
+
+class _MessageDecoder:
+    """State of one input message: layout, E2E, counter reference and health."""
+
+    __slots__ = ("spec", "fields", "e2e", "counter", "health", "last_e2e_t", "timeout_s",
+                 "any_big")
+
+    def __init__(self, spec: MessageSpec, signal_map: SignalMap) -> None:
+        settings = signal_map.decoder
+        assert spec.cycle_time_s is not None
+        self.spec = spec
+        self.fields = compile_fields(spec)
+        self.any_big = any(f.big_endian for f in self.fields)
+        self.e2e: E2eSettings | None = spec.e2e
+        self.counter = CounterCheck(settings.max_counter_skips)
+        self.timeout_s = settings.timeout_cycles * spec.cycle_time_s
+        self.health = MessageHealth(spec.name, spec.frame_id, self.timeout_s,
+                                    settings.recovery_frames, settings.error_limit)
+        self.last_e2e_t: float | None = None
+
+
+class InputDecoder:
+    """Decode and validate input frames of a :class:`SignalMap`; hand out Samples."""
+
+    def __init__(self, signal_map: SignalMap) -> None:
+        self.signal_map = signal_map
+        self._messages = {fid: _MessageDecoder(spec, signal_map)
+                          for fid, spec in signal_map.input_messages.items()}
+        self.values: dict[str, float] = {name: math.nan for name in signal_map.inputs}
+        self.timestamps: dict[str, float] = {name: math.nan for name in signal_map.inputs}
+        self.rejected: Counter[str] = Counter()
+        self.accepted = 0
+        #: Payload of the newest accepted frame per frame ID (the fixed-point tick reads raws).
+        self.last_payloads: dict[int, bytes] = {}
+        self._binding_message = {name: self._messages[b.frame_id]
+                                 for name, b in signal_map.inputs.items()}
+        self._required = tuple(signal_map.required_inputs)
+        self._driven = signal_map.vehicle.driven_wheels
+
+    def feed(self, timestamp: float, arbitration_id: int, data: bytes, *,
+             is_error_frame: bool = False, is_remote_frame: bool = False) -> bool:
+        """Check and decode one frame; True if accepted. Never raises on a bad frame."""
+        if is_error_frame:
+            self.rejected["error_frame"] += 1
+            return False
+        if is_remote_frame:
+            self.rejected["remote_frame"] += 1
+            return False
+        message = self._messages.get(arbitration_id)
+        if message is None:
+            self.rejected["unknown_id"] += 1
+            return False
+        reason = self._check(message, timestamp, data)
+        if reason is not None:
+            self.rejected[reason] += 1
+            message.health.bad(reason)
+            return False
+        self.accepted += 1
+        self.last_payloads[arbitration_id] = data
+        message.health.good(timestamp)
+        return True
+
+    def _check(self, message: _MessageDecoder, timestamp: float, data: bytes) -> str | None:
+        if len(data) != message.spec.length:
+            return "dlc"
+        e2e = message.e2e
+        if e2e is not None:
+            if data[e2e.crc_byte] != e2e.frame_crc(data):
+                return "crc"
+            last = message.last_e2e_t
+            message.last_e2e_t = timestamp
+            if last is not None and timestamp - last > message.timeout_s:
+                message.counter.reset()
+            verdict = message.counter.check(e2e.counter_of(data))
+            if verdict is not None:
+                return verdict
+        little = int.from_bytes(data, "little")
+        big = int.from_bytes(data, "big") if message.any_big else 0
+        decoded: list[tuple[str, float]] = []
+        for f in message.fields:
+            raw = ((big if f.big_endian else little) >> f.lsb) & f.mask
+            if f.sign_bit and raw & f.sign_bit:
+                raw -= f.sign_bit << 1
+            physical = raw * f.scale + f.offset
+            if raw in f.not_available:
+                failure: str | None = "not_available"
+            elif not f.low <= physical <= f.high or (
+                f.gear_values is not None and raw not in f.gear_values
+            ):
+                failure = "range"
+            else:
+                failure = None
+            if failure is not None:
+                if f.required:
+                    return failure
+                decoded.append((f.logical, math.nan))
+                continue
+            if f.gear_values is not None:
+                decoded.append((f.logical, float(f.gear_values[raw])))
+            else:
+                decoded.append((f.logical, physical * f.to_si_scale + f.to_si_offset))
+        values = self.values
+        stamps = self.timestamps
+        for name, value in decoded:
+            values[name] = value
+            stamps[name] = timestamp
+        return None
+
+    def input_valid(self, name: str, now: float) -> bool:
+        """Whether logical input ``name`` comes from a message valid at ``now``."""
+        return self._binding_message[name].health.is_valid(now)
+
+    def sample(self, now: float) -> Sample:
+        """The newest valid inputs at time ``now``, with validity and fault reasons."""
+        faults = FaultReason.NONE
+        for name in self._required:
+            health = self._binding_message[name].health
+            if not health.is_valid(now):
+                faults |= _CAUSE_FAULT.get(health.cause or "timeout", FaultReason.INPUT_TIMEOUT)
+        v = self.values
+        left, right = self._driven
+        wheel = 0.5 * (v.get(left, math.nan) + v.get(right, math.nan))
+        gear = v.get("gear", math.nan)
+        shift = v.get("shift_active", math.nan)
+        return Sample(
+            t=now,
+            engine_speed=v.get("engine_speed", math.nan),
+            turbine_speed=v.get("turbine_speed", math.nan),
+            output_speed=v.get("output_speed", math.nan),
+            wheel_speed=wheel,
+            atf_temperature=v.get("atf_temperature", math.nan),
+            gear=0 if math.isnan(gear) else int(gear),
+            shift_active=False if math.isnan(shift) else shift != 0.0,
+            throttle=v.get("throttle", math.nan),
+            valid=faults == FaultReason.NONE,
+            faults=faults,
+        )
+
+    @property
+    def frames(self) -> int:
+        """Frames fed so far (accepted + rejected)."""
+        return self.accepted + sum(self.rejected.values())
+
+    def message_states(self) -> dict[str, MessageState]:
+        """Health of every input message by name (valid, last timestamp, counts)."""
+        return {m.spec.name: m.health.state() for m in self._messages.values()}

@@ -1,0 +1,477 @@
+"""The signal map: fixed logical names of dls-can bound to signals of a DBC.
+
+The estimator speaks only logical names (``output_speed``, ``wheel_speed_fl``, ``load_torque``
+...) in SI units. A :class:`SignalMap` binds each to a DBC message and signal, with the unit
+conversion, cycle time and E2E settings that go with it. :meth:`SignalMap.default` uses the
+shipped ``powertrain.dbc``; :meth:`SignalMap.from_toml` reads a user's config (see
+``docs/config.md``), which may point at the user's own DBC and map names and units without code
+changes. Mistakes raise :class:`~dls_can.errors.ConfigError` naming the key, message or signal and
+suggesting close matches.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cantools.database.can import Database, Message
+
+from dls_can.signals.dbc_files import POWERTRAIN_DBC, load_dbc, load_shipped_dbc, shipped_dbc_names
+from dls_can.signals.e2e import E2eSettings, e2e_settings_from_dbc
+from dls_can.errors import ConfigError, DbcError
+from dls_can.signals.layout import SignalLayout, layout_of
+from dls_can.signals.units import SignalKind, UnitConversion, conversion_for
+
+#: Logical input names and what they measure.
+INPUT_KINDS: dict[str, SignalKind] = {
+    "engine_speed": SignalKind.SHAFT_SPEED,
+    "turbine_speed": SignalKind.SHAFT_SPEED,
+    "output_speed": SignalKind.SHAFT_SPEED,
+    "wheel_speed_fl": SignalKind.WHEEL_SPEED,
+    "wheel_speed_fr": SignalKind.WHEEL_SPEED,
+    "wheel_speed_rl": SignalKind.WHEEL_SPEED,
+    "wheel_speed_rr": SignalKind.WHEEL_SPEED,
+    "atf_temperature": SignalKind.TEMPERATURE,
+    "gear": SignalKind.ENUM,
+    "shift_active": SignalKind.ENUM,
+    "throttle": SignalKind.PERCENT,
+}
+#: Logical output names (all in one message, the estimate frame) and what they carry.
+OUTPUT_KINDS: dict[str, SignalKind] = {
+    "load_torque": SignalKind.TORQUE,
+    "shaft_torque": SignalKind.TORQUE,
+    "turbine_torque": SignalKind.TORQUE,
+    "estimator_status": SignalKind.ENUM,
+    "estimator_faults": SignalKind.ENUM,
+}
+INPUT_NAMES = tuple(INPUT_KINDS)
+OUTPUT_NAMES = tuple(OUTPUT_KINDS)
+
+#: The default binding: logical name -> (message, signal) in powertrain.dbc.
+DEFAULT_BINDINGS: dict[str, tuple[str, str]] = {
+    "engine_speed": ("TCU_Speeds", "TCU_EngineSpeed"),
+    "turbine_speed": ("TCU_Speeds", "TCU_TurbineSpeed"),
+    "output_speed": ("TCU_Speeds", "TCU_OutputSpeed"),
+    "gear": ("TCU_Speeds", "TCU_Gear"),
+    "shift_active": ("TCU_Speeds", "TCU_ShiftActive"),
+    "throttle": ("TCU_Speeds", "TCU_Throttle"),
+    "wheel_speed_fl": ("ABS_WheelSpeeds", "ABS_WheelSpeedFL"),
+    "wheel_speed_fr": ("ABS_WheelSpeeds", "ABS_WheelSpeedFR"),
+    "wheel_speed_rl": ("ABS_WheelSpeeds", "ABS_WheelSpeedRL"),
+    "wheel_speed_rr": ("ABS_WheelSpeeds", "ABS_WheelSpeedRR"),
+    "atf_temperature": ("TCU_Temperatures", "TCU_AtfTemperature"),
+    "load_torque": ("DLS_Estimate", "DLS_LoadTorque"),
+    "shaft_torque": ("DLS_Estimate", "DLS_ShaftTorque"),
+    "turbine_torque": ("DLS_Estimate", "DLS_TurbineTorque"),
+    "estimator_status": ("DLS_Estimate", "DLS_Status"),
+    "estimator_faults": ("DLS_Estimate", "DLS_FaultReason"),
+}
+#: Inputs not needed by the estimator; they may be left unmapped.
+OPTIONAL_INPUTS = ("throttle",)
+
+_NEUTRAL = {"n", "neutral", "p", "park", "0"}
+_REVERSE = {"r", "reverse", "rev", "-1"}
+_GEAR_NUMBER = re.compile(r"^(?:d|gear|g)?[ _]?(\d+)$", re.IGNORECASE)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSettings:
+    """Vehicle facts the signal layer needs: tire radius (km/h wheel speeds) and driven axle."""
+
+    tire_radius_m: float = 0.287
+    driven_axle: str = "front"
+
+    @property
+    def driven_wheels(self) -> tuple[str, str]:
+        """The two logical wheel-speed names averaged into ``Sample.wheel_speed``."""
+        return ("wheel_speed_fl", "wheel_speed_fr") if self.driven_axle == "front" else (
+            "wheel_speed_rl", "wheel_speed_rr")
+
+
+@dataclass(frozen=True, slots=True)
+class DecoderSettings:
+    """Validation settings: timeouts, recovery hysteresis, counter tolerance, required inputs."""
+
+    timeout_cycles: float = 3.0
+    recovery_frames: int = 3
+    max_counter_skips: int = 2
+    error_limit: int = 3
+    required: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class SignalBinding:
+    """One logical name bound to one DBC signal, with the conversion to SI."""
+
+    logical: str
+    kind: SignalKind
+    message: str
+    frame_id: int
+    layout: SignalLayout
+    conversion: UnitConversion
+    required: bool
+    gear_values: Mapping[int, int] | None = None
+
+    @property
+    def signal(self) -> str:
+        """The DBC signal name."""
+        return self.layout.name
+
+    @property
+    def unit(self) -> str:
+        """The CAN-side unit (DBC unit or the config's override)."""
+        return self.conversion.unit
+
+    @property
+    def si_unit(self) -> str:
+        """The unit of the value dls-can uses."""
+        return self.kind.si_unit
+
+
+@dataclass(frozen=True, slots=True)
+class MessageSpec:
+    """A message the signal layer decodes or encodes: its timing, E2E and bound signals."""
+
+    name: str
+    frame_id: int
+    length: int
+    cycle_time_s: float | None
+    e2e: E2eSettings | None
+    bindings: tuple[SignalBinding, ...]
+
+
+@dataclass(frozen=True)
+class SignalMap:
+    """Logical names bound to DBC signals, plus vehicle and decoder settings."""
+
+    inputs: dict[str, SignalBinding]
+    outputs: dict[str, SignalBinding]
+    input_messages: dict[int, MessageSpec]
+    output_message: MessageSpec
+    vehicle: VehicleSettings
+    decoder: DecoderSettings
+    database: Database = field(repr=False)
+    sources: tuple[str, ...] = ()
+
+    @property
+    def input_frame_ids(self) -> frozenset[int]:
+        """Frame IDs of every input message (for kernel receive filters)."""
+        return frozenset(self.input_messages)
+
+    @property
+    def required_inputs(self) -> tuple[str, ...]:
+        """Logical inputs the estimator cannot do without."""
+        return self.decoder.required
+
+    @classmethod
+    def default(cls) -> SignalMap:
+        """The default map onto the shipped ``powertrain.dbc``."""
+        return build_signal_map({}, base_dir=None, source="default")
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> SignalMap:
+        """Read a signal-map config (TOML); ConfigError names the file and the bad key."""
+        file = Path(path)
+        try:
+            config = tomllib.loads(file.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"Cannot read config {file}: {exc.strerror or exc}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{file}: invalid TOML: {exc}") from exc
+        try:
+            return build_signal_map(config, base_dir=file.parent, source=str(file))
+        except ConfigError as exc:
+            raise ConfigError(f"{file}: {exc}") from exc
+
+    def describe(self) -> list[dict[str, Any]]:
+        """One row per logical name: message, frame ID, signal, units, scaling, timing, E2E."""
+        rows = []
+        for direction, bindings in (("input", self.inputs), ("output", self.outputs)):
+            for binding in bindings.values():
+                spec = (self.input_messages.get(binding.frame_id) if direction == "input"
+                        else self.output_message)
+                assert spec is not None
+                e2e = spec.e2e
+                rows.append({
+                    "name": binding.logical,
+                    "direction": direction,
+                    "required": binding.required,
+                    "message": binding.message,
+                    "frame_id": binding.frame_id,
+                    "signal": binding.signal,
+                    "unit": binding.unit,
+                    "si_unit": binding.si_unit,
+                    "scale": binding.layout.scale,
+                    "offset": binding.layout.offset,
+                    "to_si_scale": binding.conversion.scale,
+                    "to_si_offset": binding.conversion.offset,
+                    "cycle_time_ms": None if spec.cycle_time_s is None
+                    else round(spec.cycle_time_s * 1000.0, 3),
+                    "crc_signal": e2e.crc_signal if e2e else None,
+                    "counter_signal": e2e.counter_signal if e2e else None,
+                    "data_id": e2e.data_id if e2e else None,
+                })
+        return rows
+
+
+_TOP_KEYS = {"dbc", "vehicle", "decoder", "inputs", "outputs", "messages"}
+_VEHICLE_KEYS = {"tire_radius_m", "driven_axle"}
+_DECODER_KEYS = {"timeout_cycles", "recovery_frames", "max_counter_skips", "error_limit",
+                 "required"}
+_BINDING_KEYS = {"message", "signal", "unit", "gear_values"}
+_MESSAGE_KEYS = {"cycle_time_ms", "e2e", "e2e_data_id", "crc_signal", "counter_signal"}
+
+
+def _suggest(name: str, candidates: Iterable[str]) -> str:
+    matches = difflib.get_close_matches(name, list(candidates), n=3, cutoff=0.5)
+    return f"; did you mean {', '.join(repr(m) for m in matches)}?" if matches else ""
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ConfigError(
+                f"unknown key {where}{key!r}, expected one of {sorted(allowed)}"
+                f"{_suggest(key, allowed)}"
+            )
+
+
+def _table(config: Mapping[str, Any], key: str) -> dict[str, Any]:
+    value = config.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"expected [{key}] to be a table, but got {type(value).__name__}")
+    return value
+
+
+def _load_databases(config: Mapping[str, Any], base_dir: Path | None) -> tuple[Database, list[str]]:
+    entries = config.get("dbc", POWERTRAIN_DBC)
+    names = [entries] if isinstance(entries, str) else entries
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise ConfigError(
+            f"expected `dbc` to be a file name or a list of them, but got {entries!r}"
+        )
+    merged: Database | None = None
+    sources = []
+    for name in names:
+        path = Path(name) if base_dir is None else base_dir / name
+        if path.is_file():
+            db = load_dbc(path)
+            sources.append(str(path))
+        elif name in shipped_dbc_names():
+            db = load_shipped_dbc(name)
+            sources.append(f"dls_can.dbc/{name}")
+        else:
+            raise ConfigError(
+                f"expected `dbc` file {name!r} (looked for {path} and shipped "
+                f"{shipped_dbc_names()}), but it does not exist"
+            )
+        if merged is None:
+            merged = db
+        else:
+            for message in db.messages:
+                if message.frame_id in {m.frame_id for m in merged.messages}:
+                    raise ConfigError(
+                        f"frame ID 0x{message.frame_id:X} ({message.name}) is defined in two DBCs"
+                    )
+                merged.messages.append(message)
+            merged.refresh()
+    assert merged is not None
+    return merged, sources
+
+
+def _find_message(db: Database, name: str, what: str) -> Message:
+    try:
+        return db.get_message_by_name(name)
+    except KeyError:
+        names = [m.name for m in db.messages]
+        raise ConfigError(
+            f'{what}: expected message "{name}" in the DBC, but it has none of that name'
+            f"{_suggest(name, names)}"
+        ) from None
+
+
+def _gear_values(binding_cfg: Mapping[str, Any], signal_choices: Mapping[Any, Any] | None,
+                 what: str) -> dict[int, int] | None:
+    configured = binding_cfg.get("gear_values")
+    if configured is not None:
+        if not isinstance(configured, dict):
+            raise ConfigError(
+                f"{what}.gear_values: expected a table raw -> gear, got {configured!r}"
+            )
+        try:
+            return {int(raw, 0): int(gear) for raw, gear in configured.items()}
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"{what}.gear_values: expected integer raw values and gears, got {configured!r}"
+            ) from exc
+    if not signal_choices:
+        return None  # the raw value is the gear number itself
+    values: dict[int, int] = {}
+    for raw, name in signal_choices.items():
+        text = str(name).strip().lower()
+        number = _GEAR_NUMBER.match(text)
+        if text in _NEUTRAL:
+            values[int(raw)] = 0
+        elif text in _REVERSE:
+            values[int(raw)] = -1
+        elif number:
+            values[int(raw)] = int(number.group(1))
+    return values
+
+
+def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: Database,
+             vehicle: VehicleSettings, required: bool, what: str) -> SignalBinding:
+    _check_keys(cfg, _BINDING_KEYS, f"in {what}: ")
+    if "message" not in cfg or "signal" not in cfg:
+        raise ConfigError(f"{what}: expected keys `message` and `signal`, but got {sorted(cfg)}")
+    message = _find_message(db, str(cfg["message"]), what)
+    try:
+        signal = message.get_signal_by_name(str(cfg["signal"]))
+    except KeyError:
+        elsewhere = [m.name for m in db.messages
+                     if any(s.name == cfg["signal"] for s in m.signals)]
+        hint = f"; it is in message {elsewhere}" if elsewhere else _suggest(
+            str(cfg["signal"]), [s.name for s in message.signals])
+        raise ConfigError(
+            f'{what}: expected signal "{cfg["signal"]}" in message "{message.name}" '
+            f"(0x{message.frame_id:X}), but it has none of that name{hint}"
+        ) from None
+    try:
+        layout = layout_of(message, signal)
+    except DbcError as exc:
+        raise ConfigError(f"{what}: {exc}") from exc
+    unit = str(cfg.get("unit", signal.unit or ""))
+    conversion = conversion_for(unit, kind, tire_radius_m=vehicle.tire_radius_m,
+                                what=f'{what} (signal "{signal.name}")')
+    gears = _gear_values(cfg, signal.choices, what) if logical == "gear" else None
+    return SignalBinding(logical, kind, message.name, message.frame_id, layout, conversion,
+                         required, gears)
+
+
+def _vehicle(config: Mapping[str, Any]) -> VehicleSettings:
+    table = _table(config, "vehicle")
+    _check_keys(table, _VEHICLE_KEYS, "in [vehicle]: ")
+    radius = table.get("tire_radius_m", 0.287)
+    if not isinstance(radius, int | float) or not 0.1 <= radius <= 1.5:
+        raise ConfigError(f"expected [vehicle] tire_radius_m in 0.1..1.5 m, but got {radius!r}")
+    axle = table.get("driven_axle", "front")
+    if axle not in ("front", "rear"):
+        raise ConfigError(f'expected [vehicle] driven_axle "front" or "rear", but got {axle!r}')
+    return VehicleSettings(float(radius), axle)
+
+
+def _decoder(config: Mapping[str, Any], vehicle: VehicleSettings) -> DecoderSettings:
+    table = _table(config, "decoder")
+    _check_keys(table, _DECODER_KEYS, "in [decoder]: ")
+    default_required = ("engine_speed", "turbine_speed", "output_speed", *vehicle.driven_wheels,
+                        "atf_temperature", "gear", "shift_active")
+    required = tuple(table.get("required", default_required))
+    for name in required:
+        if name not in INPUT_KINDS:
+            raise ConfigError(f"[decoder] required: unknown input {name!r}"
+                              f"{_suggest(name, INPUT_KINDS)}")
+    settings = DecoderSettings(
+        timeout_cycles=float(table.get("timeout_cycles", 3.0)),
+        recovery_frames=int(table.get("recovery_frames", 3)),
+        max_counter_skips=int(table.get("max_counter_skips", 2)),
+        error_limit=int(table.get("error_limit", 3)),
+        required=required,
+    )
+    checks = [("timeout_cycles", settings.timeout_cycles, 1.0, 100.0),
+              ("recovery_frames", settings.recovery_frames, 1, 1000),
+              ("max_counter_skips", settings.max_counter_skips, 0, 14),
+              ("error_limit", settings.error_limit, 1, 1000)]
+    for key, value, low, high in checks:
+        if not low <= value <= high:
+            raise ConfigError(f"expected [decoder] {key} in {low}..{high}, but got {value}")
+    return settings
+
+
+def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
+                  overrides: Mapping[str, Any], needs_cycle: bool) -> MessageSpec:
+    where = f"[messages.{message.name}]"
+    _check_keys(overrides, _MESSAGE_KEYS, f"in {where}: ")
+    cycle_ms = overrides.get("cycle_time_ms", message.cycle_time)
+    if needs_cycle and not cycle_ms:
+        raise ConfigError(
+            f'message "{message.name}" (0x{message.frame_id:X}): expected a cycle time '
+            f"(GenMsgCycleTime in the DBC or {where} cycle_time_ms), but got none"
+        )
+    if overrides.get("e2e", True) is False:
+        e2e = None
+    else:
+        try:
+            e2e = e2e_settings_from_dbc(
+                message,
+                data_id=overrides.get("e2e_data_id"),
+                crc_signal=overrides.get("crc_signal"),
+                counter_signal=overrides.get("counter_signal"),
+            )
+        except DbcError as exc:
+            raise ConfigError(str(exc)) from exc
+    return MessageSpec(message.name, message.frame_id, message.length,
+                       float(cycle_ms) / 1000.0 if cycle_ms else None, e2e, bindings)
+
+
+def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
+                     source: str) -> SignalMap:
+    """Build a SignalMap from a parsed config (``{}`` gives the default map)."""
+    _check_keys(config, _TOP_KEYS, "")
+    db, sources = _load_databases(config, base_dir)
+    vehicle = _vehicle(config)
+    decoder = _decoder(config, vehicle)
+    message_cfg = _table(config, "messages")
+    for name in message_cfg:
+        _find_message(db, name, f"[messages.{name}]")
+    bound: dict[str, dict[str, SignalBinding]] = {}
+    for section, kinds in (("inputs", INPUT_KINDS), ("outputs", OUTPUT_KINDS)):
+        table = _table(config, section)
+        for key in table:
+            if key not in kinds:
+                raise ConfigError(f"unknown logical name [{section}.{key}], expected one of "
+                                  f"{list(kinds)}{_suggest(key, kinds)}")
+        result: dict[str, SignalBinding] = {}
+        for logical, kind in kinds.items():
+            cfg = table.get(logical)
+            if cfg is None:
+                message, signal = DEFAULT_BINDINGS[logical]
+                present = any(m.name == message and any(s.name == signal for s in m.signals)
+                              for m in db.messages)
+                if not present:
+                    if section == "outputs" and logical in ("estimator_faults",):
+                        continue
+                    if section == "inputs" and logical not in decoder.required:
+                        continue
+                    raise ConfigError(f"[{section}.{logical}]: expected a mapping (message, "
+                                      f"signal), since the DBC has no {message}.{signal}")
+                cfg = {"message": message, "signal": signal}
+            if not isinstance(cfg, dict):
+                raise ConfigError(f"[{section}.{logical}]: expected a table, got {cfg!r}")
+            required = section == "outputs" or logical in decoder.required
+            result[logical] = _binding(logical, kind, cfg, db, vehicle, required,
+                                       f"[{section}.{logical}]")
+        bound[section] = result
+    inputs, outputs = bound["inputs"], bound["outputs"]
+    input_messages = {}
+    for frame_id in sorted({b.frame_id for b in inputs.values()}):
+        in_message = db.get_message_by_frame_id(frame_id)
+        members = tuple(b for b in inputs.values() if b.frame_id == frame_id)
+        input_messages[frame_id] = _message_spec(in_message, members,
+                                                 message_cfg.get(in_message.name, {}), True)
+    output_ids = {b.frame_id for b in outputs.values()}
+    if len(output_ids) != 1:
+        names = {b.logical: b.message for b in outputs.values()}
+        raise ConfigError(f"expected every output in one message (one estimate frame), "
+                          f"but got {names}")
+    out_message = db.get_message_by_frame_id(output_ids.pop())
+    if out_message.frame_id in input_messages:
+        raise ConfigError(f'message "{out_message.name}" is both an input and the output')
+    output_spec = _message_spec(out_message, tuple(outputs.values()),
+                                message_cfg.get(out_message.name, {}), False)
+    return SignalMap(inputs, outputs, input_messages, output_spec, vehicle, decoder, db,
+                     tuple(sources) or (source,))

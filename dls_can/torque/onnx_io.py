@@ -1,0 +1,138 @@
+"""Export the turbine-torque network to ONNX, and read it back.
+
+The graph is built with the ``onnx.helper`` API from plain operators, so any ONNX runtime (and a
+code generator) can run it: the input normalisation as Mul/Add, each layer as MatMul/Add with
+Tanh on the hidden layers, the output de-normalisation as Mul/Add.
+
+- one input ``inputs``, float64 ``[N, 3]``, columns engine speed [rad/s], turbine speed [rad/s],
+  ATF temperature [degC] (float64 so the exported network equals the training-time one to
+  rounding, and torques of several hundred N m keep their last digits);
+- one output ``turbine_torque``, float64 ``[N, 1]`` [N m];
+- opset :data:`OPSET` (17, ai.onnx), IR version :data:`IR_VERSION` (8), so onnxruntime >= 1.11
+  and other runtimes of that age load it. Range clamping is not in the graph: the runtime model
+  clamps and reports it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from dls_can import __version__
+from dls_can.errors import ModelError
+from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp, Normalisation, pack
+
+OPSET = 17
+IR_VERSION = 8
+INPUT_NAME = "inputs"
+OUTPUT_NAME = "turbine_torque"
+
+
+def build_onnx(mlp: Mlp) -> onnx.ModelProto:
+    """The ONNX model of ``mlp`` (checked with ``onnx.checker``)."""
+    norm = mlp.normalisation
+    initializers = [
+        numpy_helper.from_array(norm.input_scale.reshape(1, -1).astype(np.float64), "input_scale"),
+        numpy_helper.from_array(
+            norm.input_offset.reshape(1, -1).astype(np.float64), "input_offset"
+        ),
+        numpy_helper.from_array(np.array([[norm.output_scale]]), "output_scale"),
+        numpy_helper.from_array(np.array([[norm.output_offset]]), "output_offset"),
+    ]
+    nodes = [
+        helper.make_node("Mul", [INPUT_NAME, "input_scale"], ["x_scaled"], name="normalise_scale"),
+        helper.make_node("Add", ["x_scaled", "input_offset"], ["a0"], name="normalise_offset"),
+    ]
+    layers = mlp.layers()
+    previous = "a0"
+    for index, (weight, bias) in enumerate(layers, start=1):
+        initializers.append(numpy_helper.from_array(np.asarray(weight, np.float64), f"W{index}"))
+        initializers.append(
+            numpy_helper.from_array(np.asarray(bias, np.float64).reshape(1, -1), f"b{index}")
+        )
+        nodes.append(helper.make_node("MatMul", [previous, f"W{index}"], [f"z{index}_w"]))
+        nodes.append(helper.make_node("Add", [f"z{index}_w", f"b{index}"], [f"z{index}"]))
+        if index < len(layers):
+            nodes.append(helper.make_node("Tanh", [f"z{index}"], [f"a{index}"]))
+            previous = f"a{index}"
+        else:
+            previous = f"z{index}"
+    nodes.append(helper.make_node("Mul", [previous, "output_scale"], ["y_scaled"]))
+    nodes.append(helper.make_node("Add", ["y_scaled", "output_offset"], [OUTPUT_NAME]))
+    columns = ", ".join(f"{n} [{u}]" for n, u in zip(INPUT_NAMES, INPUT_UNITS, strict=True))
+    graph = helper.make_graph(
+        nodes,
+        "turbine_torque_mlp",
+        [
+            helper.make_tensor_value_info(
+                INPUT_NAME, TensorProto.DOUBLE, ["N", 3], doc_string=f"columns: {columns}"
+            )
+        ],
+        [
+            helper.make_tensor_value_info(
+                OUTPUT_NAME, TensorProto.DOUBLE, ["N", 1], doc_string="turbine torque [N m]"
+            )
+        ],
+        initializer=initializers,
+        doc_string=f"{'-'.join(str(s) for s in mlp.sizes)} tanh network, paper section 4.2",
+    )
+    model = helper.make_model(
+        graph,
+        producer_name="dls-can",
+        producer_version=__version__,
+        opset_imports=[helper.make_opsetid("", OPSET)],
+    )
+    model.ir_version = IR_VERSION
+    helper.set_model_props(
+        model,
+        {
+            "input_order": ",".join(INPUT_NAMES),
+            "input_units": ",".join(INPUT_UNITS),
+            "hidden": ",".join(str(s) for s in mlp.hidden),
+        },
+    )
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def save_onnx(mlp: Mlp, path: Path) -> Path:
+    """Write ``mlp`` as an ONNX file; returns the path."""
+    onnx.save_model(build_onnx(mlp), str(path))
+    return path
+
+
+def read_mlp(path: Path) -> Mlp:
+    """Rebuild the :class:`Mlp` from an ONNX file written by :func:`save_onnx`.
+
+    Used for the plain-Python evaluation and by the firmware model, which need the weights
+    rather than a runtime. Refuses a graph that lacks the expected initializers.
+    """
+    try:
+        model = onnx.load_model(str(path))
+    except Exception as exc:  # onnx raises DecodeError, OSError, ...: all mean "not a model"
+        raise ModelError(f"{path}: Expected an ONNX model, but it cannot be read: {exc}") from exc
+    tensors = {t.name: numpy_helper.to_array(t).astype(np.float64) for t in model.graph.initializer}
+    needed = ["input_scale", "input_offset", "output_scale", "output_offset", "W1", "b1"]
+    missing = [name for name in needed if name not in tensors]
+    if missing:
+        raise ModelError(f"{path}: Expected initializers {needed}, but {missing} are missing")
+    layers = []
+    index = 1
+    while f"W{index}" in tensors:
+        layers.append((tensors[f"W{index}"], tensors[f"b{index}"].ravel()))
+        index += 1
+    sizes = (layers[0][0].shape[0], *(w.shape[1] for w, _ in layers))
+    scale = tensors["input_scale"].ravel()
+    offset = tensors["input_offset"].ravel()
+    out_scale = float(tensors["output_scale"].ravel()[0])
+    out_offset = float(tensors["output_offset"].ravel()[0])
+    normalisation = Normalisation(
+        tuple(float(v) for v in (-1.0 - offset) / scale),
+        tuple(float(v) for v in (1.0 - offset) / scale),
+        out_offset - out_scale,
+        out_offset + out_scale,
+    )
+    return Mlp(tuple(int(s) for s in sizes), pack(layers), normalisation)

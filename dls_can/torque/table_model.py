@@ -1,0 +1,56 @@
+"""The ``lut`` turbine-torque model: the network's pre-evaluated table, interpolated.
+
+What the paper's ECU ran (section 6): trilinear interpolation in a table over engine speed,
+speed ratio and ATF temperature, in plain Python per tick and vectorised numpy in batch (the
+same numbers). Inputs outside the table are clamped to its edge and flagged.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from dls_can.torque.table import TorqueLut, load_lut
+from dls_can.torque.bundle import ModelBundle, check_lut_matches, load_bundle
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+class TableTorqueModel:
+    """A :class:`~dls_can.torque.table.TorqueLut` as a :class:`~dls_can.torque.protocol.TorqueModel` ``lut``.
+
+    The bare table, e.g. one made in a test or by the firmware model's ``tabulate``; a shipped or
+    trained model is loaded through :class:`LutTorqueModel`, which verifies it first.
+    """
+
+    name = "lut"
+
+    def __init__(self, lut: TorqueLut) -> None:
+        self.lut = lut
+        self.domain = lut.domain
+
+    def turbine_torque(
+        self, engine_speed: float, turbine_speed: float, atf_temperature: float
+    ) -> tuple[float, bool]:
+        """One tick: (T_t [N m], clamped); speeds rad/s, ATF degC."""
+        return self.lut.lookup(engine_speed, turbine_speed, atf_temperature)
+
+    def turbine_torque_batch(
+        self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
+    ) -> tuple[FloatArray, BoolArray]:
+        """Vectorised lookup: (T_t [N m], clamped) arrays."""
+        return self.lut.lookup_batch(engine_speed, turbine_speed, atf_temperature)
+
+
+class LutTorqueModel(TableTorqueModel):
+    """:class:`~dls_can.torque.protocol.TorqueModel` ``lut``: a model directory's verified table."""
+
+    def __init__(self, bundle: ModelBundle | Path | str) -> None:
+        """Load and verify the model directory (or use an already verified bundle)."""
+        self.bundle = bundle if isinstance(bundle, ModelBundle) else load_bundle(bundle)
+        lut = load_lut(self.bundle.lut_path)
+        check_lut_matches(self.bundle, lut)
+        super().__init__(lut)

@@ -1,0 +1,242 @@
+"""Fit the turbine-torque network to dyno data by Levenberg-Marquardt (paper section 4.2).
+
+The paper trains by Gauss-Newton; this uses its damped form, Levenberg-Marquardt, through
+``scipy.optimize.least_squares(method="lm")`` (MINPACK's ``lmder``) with the analytic Jacobian
+of :func:`dls_can.torque.mlp.jacobian`. "lm" rather than "trf": the problem is small, dense and
+unconstrained, which is what MINPACK's LM is built for, and it converges in fewer evaluations
+than the trust-region-reflective method on it; bounds, trf's strength, are not needed.
+
+Overfitting is held off by L2 (Tikhonov) regularisation, added as extra residuals
+``sqrt(l2 * N) * theta`` so the minimised cost is ``mean(e_n^2) + l2 |theta|^2`` in the normalised
+output space: it works with LM (no callback needed, unlike early stopping) and keeps the weights
+small so the network stays smooth between dyno points, which matters for the lookup table.
+Several restarts from seeded random initial weights guard against poor local minima; the best
+restart is chosen by its regularised *training* cost, so the held-out split, drawn once from the
+seed, stays an honest estimate of the error on unseen operating points.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import least_squares
+
+from dls_can.training.dyno_data import DynoData
+from dls_can.errors import ModelError
+from dls_can.torque.mlp import PAPER_HIDDEN, Mlp, Normalisation, forward, jacobian, layer_sizes
+from dls_can.torque.protocol import TorqueModel
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.intp]
+
+
+def stderr_progress(line: str) -> None:
+    """The default progress sink: one line to stderr, flushed (stdout stays for results)."""
+    print(line, file=sys.stderr, flush=True)
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Settings of one training run; the run is reproducible for equal settings and data."""
+
+    hidden: tuple[int, ...] = PAPER_HIDDEN
+    seed: int = 0
+    restarts: int = 5
+    #: Fraction of samples held out from the fit and used only to report its error.
+    heldout_fraction: float = 0.2
+    #: L2 weight on the parameters, relative to the normalised mean squared error.
+    l2: float = 1e-5
+    #: Residual evaluations allowed per restart.
+    max_nfev: int = 3000
+
+    def __post_init__(self) -> None:
+        """Refuse settings that cannot train."""
+        if not self.hidden or any(width < 1 for width in self.hidden):
+            raise ModelError(f"Expected hidden layer sizes >= 1, but got {self.hidden}")
+        if self.restarts < 1:
+            raise ModelError(f"Expected restarts >= 1, but got {self.restarts}")
+        if not 0.0 < self.heldout_fraction < 0.9:
+            raise ModelError(
+                f"Expected heldout_fraction in (0, 0.9), but got {self.heldout_fraction}"
+            )
+        if self.l2 < 0.0:
+            raise ModelError(f"Expected l2 >= 0, but got {self.l2}")
+
+
+@dataclass(frozen=True)
+class FitMetrics:
+    """Error of a torque model against measured torque on a set of samples.
+
+    ``mse`` [N m^2] is the mean squared error; ``relative_error`` [%] is the RMS error over the
+    RMS of the measured torque (well defined where the torque passes through zero, unlike a mean
+    of per-sample ratios); ``max_abs_error`` [N m]; ``samples`` how many were compared.
+    """
+
+    mse: float
+    relative_error: float
+    max_abs_error: float
+    samples: int
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Plain dict for the manifest."""
+        return {
+            "mse": self.mse,
+            "relative_error_pct": self.relative_error,
+            "max_abs_error": self.max_abs_error,
+            "samples": self.samples,
+        }
+
+
+@dataclass(frozen=True)
+class RestartRecord:
+    """One restart's outcome: its seed, regularised cost, training metrics, evaluations."""
+
+    index: int
+    cost: float
+    training: FitMetrics
+    nfev: int
+    message: str
+    seconds: float
+
+
+@dataclass(frozen=True)
+class TrainingResult:
+    """The chosen network and how it was obtained."""
+
+    mlp: Mlp
+    config: TrainingConfig
+    training: FitMetrics
+    heldout: FitMetrics
+    train_index: IndexArray
+    heldout_index: IndexArray
+    restarts: list[RestartRecord] = field(default_factory=list)
+    best_restart: int = 0
+
+
+def fit_metrics(predicted: FloatArray, measured: FloatArray) -> FitMetrics:
+    """Compare predicted and measured torque [N m]; see :class:`FitMetrics`."""
+    error = np.asarray(predicted, float) - np.asarray(measured, float)
+    mse = float(np.mean(error**2))
+    rms_measured = float(np.sqrt(np.mean(np.asarray(measured, float) ** 2)))
+    relative = 100.0 * float(np.sqrt(mse)) / rms_measured if rms_measured > 0 else float("inf")
+    return FitMetrics(mse, relative, float(np.max(np.abs(error))), int(error.size))
+
+
+def evaluate_model(model: TorqueModel, data: DynoData) -> FitMetrics:
+    """Error of any :class:`TorqueModel` (e.g. the eq. 20 static model) on dyno samples."""
+    predicted, _ = model.turbine_torque_batch(
+        data.engine_speed, data.turbine_speed, data.atf_temperature
+    )
+    return fit_metrics(predicted, data.turbine_torque)
+
+
+def band_metrics(
+    predicted: FloatArray, measured: FloatArray, key: FloatArray, edges: Sequence[float]
+) -> list[FitMetrics | None]:
+    """:func:`fit_metrics` per band ``edges[i] <= key < edges[i+1]`` (last band closed).
+
+    E.g. the error per ATF-temperature band; None for a band without samples.
+    """
+    found: list[FitMetrics | None] = []
+    last = len(edges) - 2
+    for index, (low, high) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        inside = (key >= low) & ((key <= high) if index == last else (key < high))
+        found.append(fit_metrics(predicted[inside], measured[inside]) if inside.any() else None)
+    return found
+
+
+def split_heldout(samples: int, fraction: float, seed: int) -> tuple[IndexArray, IndexArray]:
+    """Seeded random split into (training, held-out) sample indices, both sorted."""
+    held = max(1, int(round(samples * fraction)))
+    if samples - held < 2:
+        raise ModelError(f"Expected enough samples to hold {held} out, but got {samples}")
+    order = np.random.default_rng([seed, 0x5EED]).permutation(samples)
+    return np.sort(order[held:]), np.sort(order[:held])
+
+
+def initial_parameters(sizes: Sequence[int], rng: np.random.Generator) -> FloatArray:
+    """Glorot-uniform weights and small uniform biases, flattened as :func:`dls_can.torque.mlp.pack`."""
+    parts: list[FloatArray] = []
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        limit = np.sqrt(6.0 / (n_in + n_out))
+        parts.append(rng.uniform(-limit, limit, n_in * n_out))
+        parts.append(rng.uniform(-0.1, 0.1, n_out))
+    return np.concatenate(parts)
+
+
+def train_mlp(
+    data: DynoData,
+    config: TrainingConfig | None = None,
+    progress: Callable[[str], None] | None = stderr_progress,
+) -> TrainingResult:
+    """Fit the network to ``data``: split, normalise, restart LM ``config.restarts`` times.
+
+    ``progress`` receives one line per restart (stderr by default; None for silence).
+    """
+    config = config or TrainingConfig()
+    sizes = layer_sizes(3, config.hidden)
+    train_index, heldout_index = split_heldout(len(data), config.heldout_fraction, config.seed)
+    train = data.subset(train_index)
+    inputs = train.inputs()
+    normalisation = Normalisation.from_data(inputs, train.turbine_torque)
+    x_norm = normalisation.normalise_inputs(inputs)
+    y_norm = normalisation.normalise_output(train.turbine_torque)
+    n = x_norm.shape[0]
+    reg = np.sqrt(config.l2 * n)
+    n_params = int(sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True)))
+
+    def residuals(theta: FloatArray) -> FloatArray:
+        return np.concatenate([forward(theta, x_norm, sizes) - y_norm, reg * theta])
+
+    def residual_jacobian(theta: FloatArray) -> FloatArray:
+        return np.vstack([jacobian(theta, x_norm, sizes), reg * np.eye(n_params)])
+
+    records: list[RestartRecord] = []
+    best: tuple[float, FloatArray] | None = None
+    for index in range(config.restarts):
+        started = time.perf_counter()
+        theta0 = initial_parameters(sizes, np.random.default_rng([config.seed, index]))
+        solution = least_squares(
+            residuals, theta0, jac=residual_jacobian, method="lm", max_nfev=config.max_nfev
+        )
+        theta = np.asarray(solution.x, float)
+        cost = float(np.sum(solution.fun**2) / n)
+        candidate = Mlp(sizes, theta, normalisation)
+        metrics = fit_metrics(candidate.predict(inputs), train.turbine_torque)
+        record = RestartRecord(
+            index,
+            cost,
+            metrics,
+            int(solution.nfev),
+            str(solution.message),
+            time.perf_counter() - started,
+        )
+        records.append(record)
+        if progress is not None:
+            progress(
+                f"restart {index + 1}/{config.restarts}: training MSE {metrics.mse:.4g} N m^2, "
+                f"relative error {metrics.relative_error:.2f} %, cost {cost:.4g}, "
+                f"{record.nfev} evaluations, {record.seconds:.1f} s"
+            )
+        if np.isfinite(cost) and (best is None or cost < best[0]):
+            best = (cost, theta)
+    if best is None:
+        raise ModelError("Expected at least one restart to converge to a finite cost, but none did")
+    best_index = next(r.index for r in records if r.cost == best[0])
+    mlp = Mlp(sizes, best[1], normalisation)
+    heldout = data.subset(heldout_index)
+    return TrainingResult(
+        mlp=mlp,
+        config=config,
+        training=fit_metrics(mlp.predict(inputs), train.turbine_torque),
+        heldout=fit_metrics(mlp.predict(heldout.inputs()), heldout.turbine_torque),
+        train_index=train_index,
+        heldout_index=heldout_index,
+        restarts=records,
+        best_restart=best_index,
+    )

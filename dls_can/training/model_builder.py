@@ -1,0 +1,153 @@
+"""From a dyno CSV to a verified model directory, in one call (what ``dls-can train`` runs).
+
+Reads and validates the data, trains the network, compares the eq. 20 static model on the same
+held-out samples, pre-evaluates the table and writes ONNX, LUT and manifest. Kept apart from
+the CLI so a sweep-and-retrain workflow (the bench's degraded-plant runs) can call it directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dls_can.training.dyno_data import DynoData, read_dyno_csv
+from dls_can.torque.table import DEFAULT_SHAPE, build_lut
+from dls_can.torque.bundle import ModelBundle, write_bundle
+from dls_can.torque.domain import ModelDomain
+from dls_can.torque.protocol import TorqueModel
+from dls_can.training.levenberg_marquardt import (
+    FitMetrics,
+    TrainingConfig,
+    TrainingResult,
+    band_metrics,
+    evaluate_model,
+    stderr_progress,
+    train_mlp,
+)
+
+
+@dataclass(frozen=True)
+class BuiltModel:
+    """What :func:`build_model` produced: the written bundle and the figures behind it."""
+
+    bundle: ModelBundle
+    data: DynoData
+    result: TrainingResult
+    #: The eq. 20 model's error on the held-out samples; None if it could not be built.
+    static_heldout: FitMetrics | None
+    #: Why ``static_heldout`` is None (empty otherwise).
+    static_note: str
+    #: Held-out error per ATF band: atf_low, atf_high, samples, nn and static relative error.
+    bands: list[dict[str, float | int | None]]
+
+
+def static_model(params: Any = None) -> tuple[TorqueModel | None, str]:
+    """The eq. 20 static model, or None and the reason it cannot be built.
+
+    ``params`` are :class:`dls_can.core.parameters.EstimatorParameters` (default: the shipped ones).
+    """
+    from dls_can.torque.registry import make_torque_model
+
+    try:
+        return make_torque_model("static", params=params), ""
+    except ModuleNotFoundError as exc:
+        return None, f"unavailable ({exc})"
+
+
+def heldout_bands(
+    heldout: DynoData, result: TrainingResult, static: TorqueModel | None, bands: int = 3
+) -> list[dict[str, float | int | None]]:
+    """Held-out relative error of network and static model in equal ATF-temperature bands.
+
+    The oil-temperature effect is the reason for the network: this shows where each model errs.
+    """
+    temperature = heldout.atf_temperature
+    edges = list(np.linspace(temperature.min(), temperature.max(), bands + 1))
+    measured = heldout.turbine_torque
+    nn = band_metrics(result.mlp.predict(heldout.inputs()), measured, temperature, edges)
+    if static is not None:
+        predicted, _ = static.turbine_torque_batch(
+            heldout.engine_speed, heldout.turbine_speed, temperature
+        )
+        st: list[FitMetrics | None] = band_metrics(predicted, measured, temperature, edges)
+    else:
+        st = [None] * bands
+    return [
+        {
+            "atf_low": float(low),
+            "atf_high": float(high),
+            "samples": nn_band.samples if nn_band else 0,
+            "nn_relative_error_pct": nn_band.relative_error if nn_band else None,
+            "static_relative_error_pct": st_band.relative_error if st_band else None,
+        }
+        for low, high, nn_band, st_band in zip(edges[:-1], edges[1:], nn, st, strict=True)
+    ]
+
+
+def reproduce_command(
+    data_path: Path, out: Path, config: TrainingConfig, lut_shape: tuple[int, ...]
+) -> str:
+    """The ``dls-can train`` command line that rebuilds this model."""
+    return (
+        f"dls-can train --data {data_path} --out {out} "
+        f"--hidden {','.join(str(h) for h in config.hidden)} --seed {config.seed} "
+        f"--restarts {config.restarts} --lut-shape {','.join(str(n) for n in lut_shape)} "
+        f"--heldout {config.heldout_fraction:g} --l2 {config.l2:g}"
+    )
+
+
+def build_model(
+    data_path: Path,
+    out: Path,
+    config: TrainingConfig | None = None,
+    *,
+    lut_shape: tuple[int, int, int] = DEFAULT_SHAPE,
+    params: Any = None,
+    progress: Callable[[str], None] | None = stderr_progress,
+) -> BuiltModel:
+    """Train on ``data_path`` and write the model directory ``out``; returns it verified.
+
+    ``params`` feed the static comparison (see :func:`static_heldout_metrics`); ``progress``
+    gets a line per restart (stderr by default, None for silence).
+    """
+    config = config or TrainingConfig()
+    data = read_dyno_csv(data_path)
+    domain = ModelDomain.from_data(data)
+    result = train_mlp(data, config, progress)
+    heldout = data.subset(result.heldout_index)
+    static_torque_model, note = static_model(params)
+    static = evaluate_model(static_torque_model, heldout) if static_torque_model else None
+    bands = heldout_bands(heldout, result, static_torque_model)
+    lut = build_lut(result.mlp, domain, lut_shape)
+    training: dict[str, Any] = {
+        "method": "Levenberg-Marquardt, scipy.optimize.least_squares(method='lm'), "
+        "analytic Jacobian",
+        "regularisation": "L2 on all parameters, cost = mean(e_n^2) + l2 |theta|^2",
+        "l2": config.l2,
+        "seed": config.seed,
+        "restarts": config.restarts,
+        "best_restart": result.best_restart,
+        "restart_costs": [record.cost for record in result.restarts],
+        "heldout_fraction": config.heldout_fraction,
+        "relative_error_definition": "100 * RMS(error) / RMS(measured torque)",
+        "training": result.training.as_dict(),
+        "heldout": result.heldout.as_dict(),
+        "command": reproduce_command(data_path, out, config, lut.shape),
+    }
+    comparison = {
+        "static_eq20_heldout": static.as_dict() if static is not None else note,
+        "heldout_by_atf_band": bands,
+    }
+    bundle = write_bundle(
+        out,
+        result.mlp,
+        lut,
+        training=training,
+        data={"file": data_path.name, "sha256": data.sha256, "samples": len(data)},
+        extra={"comparison": comparison},
+    )
+    return BuiltModel(bundle, data, result, static, note, bands)
