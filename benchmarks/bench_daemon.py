@@ -44,9 +44,9 @@ def baseline_loop(channel: str, seconds: float, out: Path) -> None:
 
     import can
 
-    from dls_can.signals.e2e import e2e_settings_from_dbc
-    from dls_can.estimation.estimator import Estimator
     from dls_can.core.parameters import load_parameters
+    from dls_can.estimation.estimator import Estimator
+    from dls_can.signals.e2e import e2e_settings_from_dbc
     from dls_can.signals.signal_map import SignalMap
     from dls_can.torque.static_converter import StaticConverterModel
 

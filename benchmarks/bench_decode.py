@@ -24,13 +24,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from signal_frames import PowertrainFrames  # noqa: E402
 
+from dls_can.core.sample import Estimate  # noqa: E402
+from dls_can.core.status import EstimatorStatus, FaultReason  # noqa: E402
 from dls_can.signals.batch.decoder import BatchDecoder  # noqa: E402
 from dls_can.signals.batch.encoder import BatchOutputEncoder  # noqa: E402
 from dls_can.signals.input_decoder import InputDecoder  # noqa: E402
 from dls_can.signals.output_encoder import OutputEncoder  # noqa: E402
-from dls_can.core.sample import Estimate  # noqa: E402
 from dls_can.signals.signal_map import SignalMap  # noqa: E402
-from dls_can.core.status import EstimatorStatus, FaultReason  # noqa: E402
 
 
 def _best(function, repeat: int) -> float:  # type: ignore[no-untyped-def]

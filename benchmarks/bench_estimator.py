@@ -25,12 +25,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from dls_can.core.parameters import load_parameters
+from dls_can.core.sample import Sample
 from dls_can.estimation.estimator import Estimator
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import design_observer, design_shift_observer
-from dls_can.core.parameters import load_parameters
 from dls_can.estimation.prefilter import SpeedFilterDesign, SpeedPrefilter
-from dls_can.core.sample import Sample
 from dls_can.torque.static_converter import StaticConverterModel
 
 GOAL_US = 5.0

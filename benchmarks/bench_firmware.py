@@ -31,14 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dls_can.estimation.estimator import Estimator
-from dls_can.torque.table import TorqueLut
-from dls_can.torque.table_model import TableTorqueModel
 from dls_can.core.parameters import EstimatorParameters, load_parameters
-from dls_can.signals.signal_map import SignalMap
+from dls_can.estimation.estimator import Estimator
 from dls_can.runtime.tick import EstimatorTick, TickResult
+from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.registry import default_model_dir, make_torque_model
+from dls_can.torque.table import TorqueLut
+from dls_can.torque.table_model import TableTorqueModel
 from firmware_model.c_codegen import CFLAGS, write_c
 from firmware_model.fixed_lut import tabulate
 from firmware_model.fixed_tick import FixedPointTick, table_of

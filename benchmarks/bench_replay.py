@@ -28,13 +28,13 @@ from pathlib import Path
 import can
 import numpy as np
 
-from dls_can.logs.blf_columns import read_columns
-from dls_can.signals.e2e import e2e_settings_from_dbc
-from dls_can.estimation.estimator import Estimator
-from dls_can.logs.log_reader import LogColumns
 from dls_can.core.parameters import load_parameters
-from dls_can.replay.log_replay import replay_file
 from dls_can.core.sample import Sample
+from dls_can.estimation.estimator import Estimator
+from dls_can.logs.blf_columns import read_columns
+from dls_can.logs.log_reader import LogColumns
+from dls_can.replay.log_replay import replay_file
+from dls_can.signals.e2e import e2e_settings_from_dbc
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.static_converter import StaticConverterModel
 

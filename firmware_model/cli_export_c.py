@@ -13,10 +13,10 @@ import argparse
 import hashlib
 from pathlib import Path
 
-from dls_can.torque.table_model import LutTorqueModel
 from dls_can.core.parameters import load_parameters
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.registry import default_model_dir
+from dls_can.torque.table_model import LutTorqueModel
 from firmware_model.c_codegen import write_c
 from firmware_model.fixed_tick import FixedPointTick
 from firmware_model.q_formats import format_table

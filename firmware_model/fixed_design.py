@@ -13,13 +13,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from dls_can.core.parameters import EstimatorParameters
 from dls_can.errors import ConfigError
 from dls_can.estimation.estimator import MAX_PLAUSIBLE_SPEED
-from dls_can.torque.table import TorqueLut
 from dls_can.estimation.observer_design import design_observer, design_shift_observer
-from dls_can.core.parameters import EstimatorParameters
 from dls_can.estimation.prefilter import SpeedFilterDesign
 from dls_can.signals.signal_map import SignalBinding, SignalMap
+from dls_can.torque.table import TorqueLut
 from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_observer import (
     FixedGearGains,

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dls_can.torque.table import Axis, TorqueLut
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
+from dls_can.torque.table import Axis, TorqueLut
 from firmware_model.c_semantics import INT32_MAX, INT32_MIN, div_trunc, round_shift
 from firmware_model.q_formats import Affine, FixedFormats, QFormat, affine
 

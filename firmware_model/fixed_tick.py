@@ -23,16 +23,16 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Protocol
 
-from dls_can.signals.input_decoder import InputDecoder
-from dls_can.torque.table import TorqueLut
-from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.core.parameters import EstimatorParameters
 from dls_can.core.sample import Estimate, Sample
-from dls_can.signals.layout import SignalLayout
-from dls_can.signals.signal_map import SignalMap
 from dls_can.core.status import FaultReason, fault_reason, status_of
 from dls_can.runtime.tick import TickResult
+from dls_can.signals.input_decoder import InputDecoder
+from dls_can.signals.layout import SignalLayout
+from dls_can.signals.output_encoder import MessageEncoder
+from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.domain import ModelDomain
+from dls_can.torque.table import TorqueLut
 from firmware_model.fixed_design import FixedDesign, build_design
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput, FixedOutput
 from firmware_model.fixed_lut import tabulate

@@ -14,13 +14,13 @@ from typing import Any
 import can
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
-from dls_can.runtime.daemon import Daemon, DaemonSettings
-from dls_can.logs.frame_log import FrameRecorder
 from dls_can.core.parameters import load_parameters
+from dls_can.core.status import EstimatorStatus
+from dls_can.logs.frame_log import FrameRecorder
+from dls_can.runtime.daemon import Daemon, DaemonSettings
+from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.static_converter import StaticConverterModel
-from dls_can.core.status import EstimatorStatus
-from dls_can.runtime.tick import EstimatorTick, TickResult
 
 
 class Sender(threading.Thread):

@@ -19,10 +19,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import dls_can.signals.batch.encoder as batch_encoder
-from dls_can.signals.batch.encoder import BatchOutputEncoder
-from dls_can.errors import EncodeError
-from dls_can.signals.output_encoder import OutputEncoder
 from dls_can.core.sample import Estimate
+from dls_can.errors import EncodeError
+from dls_can.signals.batch.encoder import BatchOutputEncoder
+from dls_can.signals.output_encoder import OutputEncoder
 from dls_can.signals.signal_map import SignalMap
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dls_can.errors import DlsCanError
 from dls_can.signals.batch.decoder import REASONS
 from dls_can.signals.batch.health import CAUSES, advance_health
-from dls_can.errors import DlsCanError
 from dls_can.signals.message_health import MessageHealth
 
 _BAD_CODES = [REASONS.index(name) for name in ("crc", "counter", "dlc", "range",

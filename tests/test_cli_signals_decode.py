@@ -89,10 +89,10 @@ def test_decode_damaged_log_keeps_what_it_read_and_fails(
 def test_decode_includes_estimate_frames(tmp_path: Path) -> None:
     import can
 
-    from dls_can.signals.output_encoder import OutputEncoder
     from dls_can.core.sample import Estimate
-    from dls_can.signals.signal_map import SignalMap
     from dls_can.core.status import EstimatorStatus, FaultReason
+    from dls_can.signals.output_encoder import OutputEncoder
+    from dls_can.signals.signal_map import SignalMap
 
     encoder = OutputEncoder(SignalMap.default())
     log = tmp_path / "daemon.asc"

@@ -9,8 +9,8 @@ import pytest
 from synthetic_dyno import synthetic_dyno
 
 from dls_can.cli import main
-from dls_can.training.dyno_data import file_sha256, write_dyno_csv
 from dls_can.torque.bundle import load_bundle
+from dls_can.training.dyno_data import file_sha256, write_dyno_csv
 
 
 @pytest.fixture(scope="module")
@@ -110,9 +110,9 @@ def test_bad_training_setting_is_reported(
 
 
 def test_build_model_as_a_library_call(dyno_csv: Path, tmp_path: Path) -> None:
-    from dls_can.training.model_builder import build_model
     from dls_can.core.parameters import load_parameters
     from dls_can.training.levenberg_marquardt import TrainingConfig
+    from dls_can.training.model_builder import build_model
 
     lines: list[str] = []
     built = build_model(

@@ -8,6 +8,8 @@ from pathlib import Path
 import cantools
 import pytest
 
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.errors import DbcError
 from dls_can.signals.dbc_files import (
     BENCH_DBC,
     POWERTRAIN_DBC,
@@ -18,10 +20,8 @@ from dls_can.signals.dbc_files import (
     shipped_dbc_text,
 )
 from dls_can.signals.e2e import e2e_settings_from_dbc
-from dls_can.errors import DbcError
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap
-from dls_can.core.status import EstimatorStatus, FaultReason
 
 
 def test_both_dbcs_are_shipped() -> None:

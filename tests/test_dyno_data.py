@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dls_can.errors import ConfigError, DlsCanError
 from dls_can.training.dyno_data import (
     COLUMNS,
     RPM_TO_RAD_S,
@@ -16,7 +17,6 @@ from dls_can.training.dyno_data import (
     read_dyno_csv,
     write_dyno_csv,
 )
-from dls_can.errors import ConfigError, DlsCanError
 
 HEADER = ",".join(COLUMNS)
 

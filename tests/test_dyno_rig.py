@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from dls_can.cli import main
-from dls_can.training.dyno_data import read_dyno_csv
 from dls_can.errors import ConfigError
 from dls_can.torque.registry import default_model_dir, make_torque_model
+from dls_can.training.dyno_data import read_dyno_csv
 from virtual_bench.dyno_rig import SweepRanges, dyno_sweep
 from virtual_bench.plant.engine import EngineMap
 from virtual_bench.plant.parameters import PlantParameters

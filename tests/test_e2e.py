@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from dls_can.errors import DbcError
 from dls_can.signals.dbc_files import load_shipped_dbc
 from dls_can.signals.e2e import (
     CRC8_TABLE,
@@ -15,7 +16,6 @@ from dls_can.signals.e2e import (
     crc8_sae_j1850_reference,
     e2e_settings_from_dbc,
 )
-from dls_can.errors import DbcError
 
 # AUTOSAR SWS CRC Library, CRC8 (SAE J1850) check values.
 KNOWN_ANSWERS = [

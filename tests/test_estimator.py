@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dls_can.estimation.estimator import Estimator
 from dls_can.core.parameters import load_parameters
 from dls_can.core.sample import Estimate, Sample
-from dls_can.torque.static_converter import StaticConverterModel
 from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.estimation.estimator import Estimator
 from dls_can.torque.protocol import BoolArray, FloatArray
+from dls_can.torque.static_converter import StaticConverterModel
 from tests.linear_plant import LinearPlant
 
 PARAMS = load_parameters()

@@ -17,9 +17,9 @@ from firmware_support import build_harness, converter_lut, drive_frames, gcc, ru
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dls_can.training.dyno_data import write_dyno_csv
 from dls_can.core.parameters import load_parameters
 from dls_can.signals.signal_map import SignalMap
+from dls_can.training.dyno_data import write_dyno_csv
 from firmware_model.c_codegen import C_FILES, render, write_c
 from firmware_model.fixed_design import build_design
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput
@@ -127,8 +127,8 @@ def trained_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small trained model directory (network, LUT, manifest) on synthetic dyno data."""
     from synthetic_dyno import synthetic_dyno
 
-    from dls_can.training.model_builder import build_model
     from dls_can.training.levenberg_marquardt import TrainingConfig
+    from dls_can.training.model_builder import build_model
 
     base = tmp_path_factory.mktemp("model")
     data = synthetic_dyno(samples=200, seed=6)

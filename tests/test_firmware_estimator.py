@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from firmware_support import converter_lut, drive_frames
 
-from dls_can.runtime.tick_factory import make_tick
-from dls_can.estimation.estimator import Estimator
-from dls_can.torque.table_model import TableTorqueModel
 from dls_can.core.parameters import load_parameters
-from dls_can.signals.signal_map import SignalMap
 from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.estimation.estimator import Estimator
 from dls_can.runtime.tick import EstimatorTick
+from dls_can.runtime.tick_factory import make_tick
+from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.table_model import TableTorqueModel
 from firmware_model.fixed_design import build_design, hold_ticks
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput
 from firmware_model.fixed_lut import FixedLut

@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dls_can.errors import ModelError
-from dls_can.torque.table import Axis, TorqueLut, build_lut, load_lut, save_lut
-from dls_can.torque.mlp import Mlp, Normalisation, layer_sizes, parameter_count
 from dls_can.torque.domain import ModelDomain
+from dls_can.torque.mlp import Mlp, Normalisation, layer_sizes, parameter_count
+from dls_can.torque.table import Axis, TorqueLut, build_lut, load_lut, save_lut
 
 DOMAIN = ModelDomain((84.0, 314.0), (0.0, 0.95), (30.0, 80.0))
 

@@ -10,11 +10,7 @@ import numpy as np
 import pytest
 from synthetic_dyno import synthetic_dyno
 
-from dls_can.training.dyno_data import file_sha256
 from dls_can.errors import ConfigError, ModelError
-from dls_can.torque.table import build_lut, save_lut
-from dls_can.torque.table_model import LutTorqueModel
-from dls_can.torque.mlp import Mlp
 from dls_can.torque.bundle import (
     LUT_FILE,
     MANIFEST_FILE,
@@ -23,11 +19,15 @@ from dls_can.torque.bundle import (
     load_bundle,
     write_bundle,
 )
+from dls_can.torque.domain import ModelDomain
+from dls_can.torque.mlp import Mlp
 from dls_can.torque.nn_model import OnnxTorqueModel
 from dls_can.torque.onnx_io import OPSET
-from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import TORQUE_MODEL_NAMES, default_model_dir, make_torque_model
+from dls_can.torque.table import build_lut, save_lut
+from dls_can.torque.table_model import LutTorqueModel
+from dls_can.training.dyno_data import file_sha256
 from dls_can.training.levenberg_marquardt import TrainingConfig, train_mlp
 
 

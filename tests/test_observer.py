@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from dls_can.core.parameters import load_parameters
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import design_observer, design_shift_observer
-from dls_can.core.parameters import load_parameters
 from tests.linear_plant import LinearPlant
 
 PARAMS = load_parameters()

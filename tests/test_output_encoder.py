@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from dls_can.signals.dbc_files import load_shipped_dbc
-from dls_can.errors import EncodeError
-from dls_can.signals.output_encoder import MessageEncoder, OutputEncoder
 from dls_can.core.sample import Estimate
-from dls_can.signals.signal_map import SignalMap
 from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.errors import EncodeError
+from dls_can.signals.dbc_files import load_shipped_dbc
+from dls_can.signals.output_encoder import MessageEncoder, OutputEncoder
+from dls_can.signals.signal_map import SignalMap
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from dls_can.errors import ConfigError, DlsCanError
 from dls_can.core.parameters import default_parameter_data, load_parameters
+from dls_can.errors import ConfigError, DlsCanError
 
 
 def _write(tmp_path: Path, text: str) -> Path:

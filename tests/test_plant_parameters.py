@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from dls_can.errors import ConfigError
 from dls_can.core.parameters import load_parameters
+from dls_can.errors import ConfigError
 from virtual_bench.plant.parameters import PlantParameters, parameter_keys
 
 

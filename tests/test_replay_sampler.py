@@ -11,11 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
+from dls_can.core.sample import Sample
+from dls_can.core.status import FaultReason
 from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.signals.batch.sampler import BatchSampler, SampleColumns
 from dls_can.signals.input_decoder import InputDecoder
-from dls_can.core.sample import Sample
-from dls_can.core.status import FaultReason
 
 _KINDS = ("speeds", "wheels", "temps", "bad_crc", "repeat", "short", "foreign", "error", "skip")
 _FRAMES = PowertrainFrames()

@@ -22,10 +22,10 @@ from pathlib import Path
 import can
 import pytest
 
+from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.logs.log_reader import read_log
 from dls_can.replay.log_replay import replay_file
 from dls_can.signals.signal_map import SignalMap
-from dls_can.core.status import EstimatorStatus, FaultReason
 
 HERE = Path(__file__).resolve().parent
 CHANNEL = os.environ.get("DLS_CAN_TEST_CHANNEL", "vcan0")

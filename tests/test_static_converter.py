@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dls_can.core.parameters import load_parameters
-from dls_can.torque.static_converter import StaticConverterModel
 from dls_can.torque.protocol import TorqueModel
+from dls_can.torque.static_converter import StaticConverterModel
 
 RPM = 2.0 * math.pi / 60.0
 

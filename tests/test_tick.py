@@ -6,13 +6,13 @@ import math
 
 import can
 
-from dls_can.estimation.estimator import Estimator
-from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.core.parameters import load_parameters
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.estimation.estimator import Estimator
+from dls_can.runtime.tick import EstimatorTick
+from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.static_converter import StaticConverterModel
-from dls_can.core.status import EstimatorStatus, FaultReason
-from dls_can.runtime.tick import EstimatorTick
 
 RPM = 2 * math.pi / 60
 

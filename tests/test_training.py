@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from synthetic_dyno import converter_torque, synthetic_dyno
 
-from dls_can.training.dyno_data import DynoData
 from dls_can.errors import ModelError
 from dls_can.torque.protocol import BoolArray, FloatArray
+from dls_can.training.dyno_data import DynoData
 from dls_can.training.levenberg_marquardt import (
     TrainingConfig,
     band_metrics,

@@ -29,13 +29,13 @@ from typing import Any, Protocol
 import can
 import numpy as np
 
-from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
-from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack
+from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.estimation.estimator import Estimator
 from dls_can.logs.frame_log import FrameRecorder
-from dls_can.core.parameters import EstimatorParameters, load_parameters
-from dls_can.signals.signal_map import SignalMap
+from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
+from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack
 from dls_can.runtime.tick import EstimatorTick, TickResult
+from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
 from virtual_bench.bridge import DecodedEstimate, DynoBridge

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import can
 from cantools.database import Database
 
-from dls_can.signals.dbc_files import load_shipped_dbc
 from dls_can.errors import ConfigError
+from dls_can.signals.dbc_files import load_shipped_dbc
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import MessageSpec, SignalBinding, SignalMap
 from virtual_bench.sensors import Measurement

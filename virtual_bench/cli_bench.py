@@ -15,10 +15,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dls_can.runtime.tick_factory import make_tick
 from dls_can.cli.bus_options import add_bus_options, open_bus
-from dls_can.errors import ConfigError
 from dls_can.core.parameters import EstimatorParameters, load_parameters
+from dls_can.errors import ConfigError
+from dls_can.runtime.tick_factory import make_tick
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.registry import make_torque_model
 from virtual_bench.bench_runner import BenchResult, run_in_process, run_realtime

@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dls_can.training.dyno_data import write_dyno_csv
 from dls_can.errors import ConfigError
+from dls_can.training.dyno_data import write_dyno_csv
 from virtual_bench.dyno_rig import SweepRanges, dyno_sweep
 
 

@@ -18,12 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-from dls_can.runtime.tick_factory import TickSpec, arithmetic_names
 from dls_can.cli.bus_options import add_bus_options, open_bus
-from dls_can.runtime.daemon import Daemon, DaemonSettings
-from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.errors import ConfigError
 from dls_can.logs.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
+from dls_can.runtime.daemon import Daemon, DaemonSettings
+from dls_can.runtime.daemon_metrics import DaemonMetrics
+from dls_can.runtime.tick_factory import TickSpec, arithmetic_names
 from dls_can.torque.registry import TORQUE_MODEL_NAMES
 
 

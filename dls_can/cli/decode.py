@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.cli.signals import load_signal_map
 from dls_can.errors import ConfigError, LogFormatError
 from dls_can.logs.log_reader import read_log_columns
+from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.signals.signal_map import SignalMap
 
 

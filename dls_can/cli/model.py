@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.estimation.observer_design import (
     GearDesign,
     design_observer,
     design_shift_observer,
     switching_stability,
 )
-from dls_can.core.parameters import EstimatorParameters, load_parameters
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

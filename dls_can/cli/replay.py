@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from dls_can.cli.daemon import add_tick_options, tick_spec
+from dls_can.core.status import EstimatorStatus
 from dls_can.errors import ConfigError, LogFormatError
 from dls_can.replay.log_replay import TICK_COLUMNS, ReplayResult, replay_files
-from dls_can.core.status import EstimatorStatus
 
 _UNITS = {"t": "s", "load_torque": "N m", "shaft_torque": "N m", "turbine_torque": "N m",
           "load_torque_std": "N m", "output_speed": "rad/s", "wheel_speed": "rad/s"}

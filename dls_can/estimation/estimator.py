@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import math
 
-from dls_can.estimation.observer import GearScheduledObserver
-from dls_can.estimation.observer_design import GearDesign, design_observer, design_shift_observer
 from dls_can.core.parameters import EstimatorParameters
-from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import EstimatorStatus, FaultReason, fault_reason, status_of
+from dls_can.estimation.observer import GearScheduledObserver
+from dls_can.estimation.observer_design import GearDesign, design_observer, design_shift_observer
+from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
 from dls_can.torque.protocol import TorqueModel
 
 # Fault bits and status numbers as plain ints: IntFlag arithmetic costs ~0.3 us an operation.

@@ -20,8 +20,8 @@ import numpy.typing as npt
 import scipy.linalg
 import scipy.signal
 
-from dls_can.errors import ConfigError
 from dls_can.core.parameters import EstimatorParameters
+from dls_can.errors import ConfigError
 
 Matrix = npt.NDArray[np.float64]
 

@@ -42,18 +42,18 @@ from typing import Any
 
 import numpy as np
 
+from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.errors import ConfigError
+from dls_can.logs.blf_columns import read_columns
+from dls_can.logs.log_reader import LogColumns
 from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
+from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.runtime.tick_factory import Tick, TickSpec
 from dls_can.signals.batch.decoder import REASONS, BatchDecoder
 from dls_can.signals.batch.sampler import BatchSampler
-from dls_can.logs.blf_columns import read_columns
 from dls_can.signals.dbc_files import load_shipped_dbc
-from dls_can.errors import ConfigError
-from dls_can.logs.log_reader import LogColumns
 from dls_can.signals.layout import SignalLayout, layout_of
 from dls_can.signals.signal_map import SignalMap
-from dls_can.core.status import EstimatorStatus, FaultReason
-from dls_can.runtime.tick import EstimatorTick, TickResult
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
 DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF

@@ -21,14 +21,14 @@ from itertools import chain
 import can
 import numpy as np
 
+from dls_can.core.sample import Estimate, Sample
+from dls_can.core.status import FaultReason
+from dls_can.estimation.estimator import Estimator
 from dls_can.signals.batch.encoder import BatchOutputEncoder
 from dls_can.signals.batch.sampler import SampleColumns
-from dls_can.estimation.estimator import Estimator
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.output_encoder import OutputEncoder
-from dls_can.core.sample import Estimate, Sample
 from dls_can.signals.signal_map import SignalMap
-from dls_can.core.status import FaultReason
 
 
 @dataclass(slots=True)

@@ -17,12 +17,12 @@ from typing import Any, Protocol
 
 import can
 
+from dls_can.core.parameters import EstimatorParameters, load_parameters
+from dls_can.core.status import FaultReason
 from dls_can.errors import ConfigError
 from dls_can.estimation.estimator import Estimator
-from dls_can.core.parameters import EstimatorParameters, load_parameters
-from dls_can.signals.signal_map import SignalMap
-from dls_can.core.status import FaultReason
 from dls_can.runtime.tick import EstimatorTick, TickResult
+from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
 

@@ -18,11 +18,11 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 
-from dls_can.signals.e2e import CounterCheck, E2eSettings
 from dls_can.core.sample import Sample
-from dls_can.signals.signal_map import MessageSpec, SignalMap
 from dls_can.core.status import FaultReason
+from dls_can.signals.e2e import CounterCheck, E2eSettings
 from dls_can.signals.message_health import MessageHealth, MessageState
+from dls_can.signals.signal_map import MessageSpec, SignalMap
 
 #: Every reason a frame can be rejected for, in check order (stats keys).
 REJECT_REASONS = ("error_frame", "remote_frame", "unknown_id", "dlc", "crc", "counter",

@@ -17,9 +17,9 @@ from typing import Any
 
 from cantools.database.can import Database
 
-from dls_can.signals.e2e import COUNTER_MODULUS, E2eSettings, e2e_settings_from_dbc
-from dls_can.errors import DbcError, EncodeError
 from dls_can.core.sample import Estimate
+from dls_can.errors import DbcError, EncodeError
+from dls_can.signals.e2e import COUNTER_MODULUS, E2eSettings, e2e_settings_from_dbc
 from dls_can.signals.layout import SignalLayout, layout_of
 from dls_can.signals.signal_map import SignalMap
 

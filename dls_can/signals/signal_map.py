@@ -21,9 +21,9 @@ from typing import Any
 
 from cantools.database.can import Database, Message
 
+from dls_can.errors import ConfigError, DbcError
 from dls_can.signals.dbc_files import POWERTRAIN_DBC, load_dbc, load_shipped_dbc, shipped_dbc_names
 from dls_can.signals.e2e import E2eSettings, e2e_settings_from_dbc
-from dls_can.errors import ConfigError, DbcError
 from dls_can.signals.layout import SignalLayout, layout_of
 from dls_can.signals.units import SignalKind, UnitConversion, conversion_for
 

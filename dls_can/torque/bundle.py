@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 
 from dls_can import __version__
-from dls_can.training.dyno_data import file_sha256
 from dls_can.errors import ModelError
-from dls_can.torque.table import AXIS_NAMES, TorqueLut, save_lut
+from dls_can.torque.domain import ModelDomain
 from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp
 from dls_can.torque.onnx_io import INPUT_NAME, IR_VERSION, OPSET, OUTPUT_NAME, save_onnx
-from dls_can.torque.domain import ModelDomain
+from dls_can.torque.table import AXIS_NAMES, TorqueLut, save_lut
+from dls_can.training.dyno_data import file_sha256
 
 ONNX_FILE = "turbine_torque.onnx"
 LUT_FILE = "turbine_torque_lut.npz"

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from dls_can.training.dyno_data import DynoData
 from dls_can.errors import ModelError
+from dls_can.training.dyno_data import DynoData
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -25,8 +25,8 @@ import numpy as np
 import numpy.typing as npt
 
 from dls_can.errors import ModelError
-from dls_can.torque.mlp import Mlp
 from dls_can.torque.domain import ModelDomain
+from dls_can.torque.mlp import Mlp
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from dls_can.torque.table import TorqueLut, load_lut
 from dls_can.torque.bundle import ModelBundle, check_lut_matches, load_bundle
+from dls_can.torque.table import TorqueLut, load_lut
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -26,10 +26,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
-from dls_can.training.dyno_data import DynoData
 from dls_can.errors import ModelError
 from dls_can.torque.mlp import PAPER_HIDDEN, Mlp, Normalisation, forward, jacobian, layer_sizes
 from dls_can.torque.protocol import TorqueModel
+from dls_can.training.dyno_data import DynoData
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]

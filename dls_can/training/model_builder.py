@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from dls_can.training.dyno_data import DynoData, read_dyno_csv
-from dls_can.torque.table import DEFAULT_SHAPE, build_lut
 from dls_can.torque.bundle import ModelBundle, write_bundle
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
+from dls_can.torque.table import DEFAULT_SHAPE, build_lut
+from dls_can.training.dyno_data import DynoData, read_dyno_csv
 from dls_can.training.levenberg_marquardt import (
     FitMetrics,
     TrainingConfig,

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE, CRC8_TABLE_NP
 from dls_can.errors import EncodeError
+from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE, CRC8_TABLE_NP
 from dls_can.signals.output_encoder import OutputEncoder
 
 #: Integers up to this magnitude are exact in float64; wider raw fields take the exact

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dls_can.signals.batch.decoder import REASONS
 from dls_can.errors import DlsCanError
+from dls_can.signals.batch.decoder import REASONS
 from dls_can.signals.message_health import MessageHealth
 
 #: ``MessageHealth.cause`` values by code in :attr:`HealthTrace.cause` (0: None, i.e. valid).

@@ -21,8 +21,8 @@ import numpy as np
 from dls_can.signals.batch.decoder import REASONS, BatchResult
 from dls_can.signals.batch.health import CAUSES, advance_health, count_at_most
 from dls_can.signals.input_decoder import _CAUSE_FAULT
-from dls_can.signals.signal_map import SignalMap
 from dls_can.signals.message_health import MessageHealth
+from dls_can.signals.signal_map import SignalMap
 
 
 @dataclass(slots=True)
