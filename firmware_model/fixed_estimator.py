@@ -1,14 +1,14 @@
 """The whole estimator tick in integers: raw CAN values in, raw estimate-frame values out.
 
-:class:`FixedEstimator` is the bit-true model of the generated C function ``dls_fx_step``: the
-same steps as :class:`dls_can.estimation.estimator.Estimator` (raw-to-SI conversion, plausibility, speed
+:class:`FixedEstimator` is the bit-true model of the generated C function ``dls_fx_step``: the same
+steps as :class:`dls_can.estimation.estimator.Estimator` (raw-to-SI conversion, plausibility, speed
 prefilter, outage bookkeeping, table lookup, gear-scheduled observer or shift observer or
 prediction, status rules) on int32 states with int64 accumulators, every constant from a
-:class:`~firmware_model.fixed_design.FixedDesign`. Status rules as the float estimator's, in
-integer form: FAULT when the inputs have been invalid for ``max_hold_ticks`` ticks (the float
-rule's summed time, counted) or when an observer state had to be saturated (the integer
-counterpart of a non-finite state: the state is reset); INIT until ``convergence_ticks``
-fixed-gear valid ticks; DEGRADED when any fault bit is set; OK otherwise.
+:class:`~firmware_model.fixed_design.FixedDesign`. Status rules as the float estimator's, in integer
+form: FAULT when the inputs have been invalid for ``max_hold_ticks`` ticks (the float rule's summed
+time, counted) or when an observer state had to be saturated (the integer counterpart of a
+non-finite state: the state is reset); INIT until ``convergence_ticks`` fixed-gear valid ticks;
+DEGRADED when any fault bit is set; OK otherwise.
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
 """The turbine-torque table in integers: int16 values, trilinear interpolation in int64.
 
-Mirrors :meth:`dls_can.torque.table.TorqueLut.lookup` step for step: the speed ratio from the prefiltered
-speeds (limits checked exactly by cross-multiplying, then one int64 division truncating toward
-zero), clamping of engine speed, ratio and ATF
-temperature to the grid with the ``clamped`` flag, the cell found by one multiply and shift on
-the uniform grid (``pos = (x - start) * (1/step)`` in the cell format: index above bit 16,
-fraction below), then three linear blends ``c = a + (b - a) * f`` with the fraction in Q16.
-The values are int16 with as many fraction bits as the table's largest |value| allows.
+Mirrors :meth:`dls_can.torque.table.TorqueLut.lookup` step for step: the speed ratio from the
+prefiltered speeds (limits checked exactly by cross-multiplying, then one int64 division truncating
+toward zero), clamping of engine speed, ratio and ATF temperature to the grid with the ``clamped``
+flag, the cell found by one multiply and shift on the uniform grid (``pos = (x - start) * (1/step)``
+in the cell format: index above bit 16, fraction below), then three linear blends
+``c = a + (b - a) * f`` with the fraction in Q16. The values are int16 with as many fraction
+bits as the table's largest |value| allows.
 
 :class:`dls_can.torque.table_model.TableTorqueModel` puts the float table behind a
 :class:`~dls_can.torque.protocol.TorqueModel` face, so the float estimator can run the very table
@@ -56,7 +56,7 @@ def _axis(axis: Axis, fmt: QFormat) -> FixedAxis:
 
 
 class FixedLut:
-    """A :class:`~dls_can.torque.table.TorqueLut` quantised to int16 and interpolated in integers."""
+    """A :class:`~dls_can.torque.table.TorqueLut` quantised to int16, interpolated in integers."""
 
     def __init__(self, lut: TorqueLut, formats: FixedFormats) -> None:
         self.source = lut

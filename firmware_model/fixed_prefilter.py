@@ -1,4 +1,4 @@
-"""The speed prefilter (paper Fig. 2) in integers, as :class:`dls_can.estimation.prefilter.SpeedPrefilter`.
+"""Integer twin of :class:`dls_can.estimation.prefilter.SpeedPrefilter` (paper Fig. 2).
 
 State: speed (speed format) and acceleration (acceleration format), int32. Per tick::
 

@@ -1,19 +1,19 @@
-"""``--arith fixed``: a drop-in for :class:`dls_can.runtime.tick.EstimatorTick` running the integer model.
+"""``--arith fixed``: the integer model, a drop-in for :class:`dls_can.runtime.tick.EstimatorTick`.
 
-:class:`FixedPointTick` uses the same :class:`~dls_can.signals.input_decoder.InputDecoder` as the float
-tick for E2E, timeouts and validity, reads the *raw* integers of the newest accepted frames
+:class:`FixedPointTick` uses the same :class:`~dls_can.signals.input_decoder.InputDecoder` as the
+float tick for E2E, timeouts and validity, reads the *raw* integers of the newest accepted frames
 (the decoder's ``last_payloads``, through each binding's
 :class:`~dls_can.signals.layout.SignalLayout`), runs the
 :class:`~firmware_model.fixed_estimator.FixedEstimator`, and packs its raw outputs with the same
-:class:`~dls_can.signals.output_encoder.MessageEncoder` (counter, CRC) the float tick's encoder uses.
-``TickResult.estimate`` is the float view of the raw outputs (what a receiver of the frame would
-decode), so metrics treat both arithmetics alike; ``load_torque_std`` is not carried by the frame
-and is NaN.
+:class:`~dls_can.signals.output_encoder.MessageEncoder` (counter, CRC) the float tick's encoder
+uses. ``TickResult.estimate`` is the float view of the raw outputs (what a receiver of the frame
+would decode), so metrics treat both arithmetics alike; ``load_torque_std`` is not carried by the
+frame and is NaN.
 
-The torque model must be a table for an ECU: a :class:`~dls_can.torque.table.TorqueLut` or a model with
-one (``lut``); any other model (``static``, ``nn``) is pre-evaluated on a grid first
-(:func:`~firmware_model.fixed_lut.tabulate`), so its fixed-point T_t differs from the float
-model by that table's interpolation error as well.
+The torque model must be a table for an ECU: a :class:`~dls_can.torque.table.TorqueLut` or a model
+with one (``lut``); any other model (``static``, ``nn``) is pre-evaluated on a grid first
+(:func:`~firmware_model.fixed_lut.tabulate`), so its fixed-point T_t differs from the float model by
+that table's interpolation error as well.
 """
 
 from __future__ import annotations

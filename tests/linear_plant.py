@@ -1,8 +1,8 @@
 """Test helper: the observer's own linear model (paper eq. 18) as a plant, RK4 at 1 ms.
 
-Independent of :mod:`dls_can.estimation.observer_design`: it integrates the differential equations directly,
-with T_L an external input that the tests step, and the turbine torque held over each 10 ms
-period like a real CAN input.
+Independent of :mod:`dls_can.estimation.observer_design`: it integrates the differential equations
+directly, with T_L an external input that the tests step, and the turbine torque held over each 10
+ms period like a real CAN input.
 """
 
 from __future__ import annotations

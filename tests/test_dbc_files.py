@@ -1,4 +1,4 @@
-"""Shipped DBC files: they load, their messages round-trip, and they agree with dls_can.core.status."""
+"""Shipped DBC files: they load, their messages round-trip, they agree with dls_can.core.status."""
 
 from __future__ import annotations
 

@@ -3,10 +3,10 @@
 Two clocks (issue 4):
 
 - :func:`run_in_process`: simulated time, as fast as the machine goes. The estimator's
-  :class:`~dls_can.runtime.tick.EstimatorTick` (the same one the daemon and replay drive) runs in this
-  process on a private python-can ``virtual`` bus. Sensor frames go out at their cycle times on
-  the 10 ms grid; the estimator ticks 5 ms later (half a period of bus and scheduling latency)
-  with the frames it received; its estimate frame comes back over the bus.
+  :class:`~dls_can.runtime.tick.EstimatorTick` (the same one the daemon and replay drive) runs in
+  this process on a private python-can ``virtual`` bus. Sensor frames go out at their cycle times on
+  the 10 ms grid; the estimator ticks 5 ms later (half a period of bus and scheduling latency) with
+  the frames it received; its estimate frame comes back over the bus.
 - :func:`run_realtime`: wall-clock time, the simulated car paced by 10 ms absolute deadlines,
   against an estimator elsewhere (``dls-can daemon`` or a user's ECU) on any python-can bus. The
   newest estimate frame received is held until the next one.

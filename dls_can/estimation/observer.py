@@ -8,8 +8,8 @@ discretised)::
     x_k    = x_pred + L_i (y_k - C x_pred)
 
 so the estimation error obeys e_k = (Ad_i - L_i C Ad_i) e_{k-1}; those are the eigenvalues
-:mod:`dls_can.estimation.observer_design` reports. Gear scheduling swaps (Ad_i, Bd_i, L_i) and keeps the
-state: x = [w_cr, w_w, T_s, T_L] is physical in every gear, so a gear change is bumpless.
+:mod:`dls_can.estimation.observer_design` reports. Gear scheduling swaps (Ad_i, Bd_i, L_i) and keeps
+the state: x = [w_cr, w_w, T_s, T_L] is physical in every gear, so a gear change is bumpless.
 
 Shift strategy (``Sample.shift_active``, or no supported gear engaged): the carrier equation does
 not hold (clutch torques, not T_t / R_i, drive the carrier), so T_L is frozen, w_cr is taken

@@ -1,12 +1,12 @@
 """Read recorded CAN logs (BLF, ASC, candump .log, CSV, TRC) through python-can.
 
-:func:`read_log` is an iterator of :class:`can.Message`; :func:`read_log_columns` collects the
-same frames into numpy columns for :class:`~dls_can.signals.batch.decoder.BatchDecoder`. python-can's
-readers stop silently at a truncated file and skip some unparsable lines with only a log
-warning, so this module checks what they do not: the BLF header's file size, a final newline
-(and ASC's ``End TriggerBlock``), payloads shorter than their DLC, and skipped lines. Problems
-raise :class:`~dls_can.errors.LogFormatError` naming the file and the position (frame number and
-last good timestamp), *after* every frame that could be read has been yielded.
+:func:`read_log` is an iterator of :class:`can.Message`; :func:`read_log_columns` collects the same
+frames into numpy columns for :class:`~dls_can.signals.batch.decoder.BatchDecoder`. python-can's
+readers stop silently at a truncated file and skip some unparsable lines with only a log warning, so
+this module checks what they do not: the BLF header's file size, a final newline (and ASC's ``End
+TriggerBlock``), payloads shorter than their DLC, and skipped lines. Problems raise
+:class:`~dls_can.errors.LogFormatError` naming the file and the position (frame number and last good
+timestamp), *after* every frame that could be read has been yielded.
 """
 
 from __future__ import annotations

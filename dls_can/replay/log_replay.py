@@ -1,8 +1,8 @@
 """Replay recorded logs through the estimator: what the daemon would have sent, tick by tick.
 
-Replay drives the same tick as the daemon (:class:`~dls_can.runtime.tick.EstimatorTick`, or the plugin
-``--arith`` names) with the same frames and the same tick times, so it reproduces the daemon's
-estimate frames bit for bit:
+Replay drives the same tick as the daemon (:class:`~dls_can.runtime.tick.EstimatorTick`, or the
+plugin ``--arith`` names) with the same frames and the same tick times, so it reproduces the
+daemon's estimate frames bit for bit:
 
 * **Tick times.** When the log holds estimate frames (the daemon records its own, the bench
   records the estimator's), the ticks run at their timestamps, and the fault bits only a driver
@@ -60,9 +60,9 @@ DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
 
 #: Where the bench's accuracy-metric function lives (imported only when a log has truth frames).
 
-#: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends
-#: at a tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon
-#: keeps every frame at least ``dls_can.runtime.daemon.WINDOW_MARGIN`` (10 us) after the previous tick.
+#: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends at a
+#: tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon keeps every
+#: frame at least ``dls_can.runtime.daemon.WINDOW_MARGIN`` (10 us) after the previous tick.
 SAME_INSTANT_S = 1e-6
 
 #: Gaps without frames longer than this [s] are reported.

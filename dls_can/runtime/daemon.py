@@ -1,6 +1,7 @@
 """The 10 ms daemon: a live bus in, one estimate frame out every period, whatever happens.
 
-Each tick, on an absolute monotonic deadline (:class:`~dls_can.runtime.deadline_clock.DeadlineClock`):
+Each tick, on an absolute monotonic deadline
+(:class:`~dls_can.runtime.deadline_clock.DeadlineClock`):
 
 1. drain the bus without blocking (every frame that has arrived, at most
    ``max_frames_per_tick`` so a flood cannot starve the loop; the rest wait for the next tick);
@@ -8,7 +9,8 @@ Each tick, on an absolute monotonic deadline (:class:`~dls_can.runtime.deadline_
    for it, so at the deadline only the last few frames are left to read,
 2. put each frame's timestamp on the loop's monotonic time base and into the window
    ``(previous tick, this tick]``, and feed it to the tick's decoder,
-3. run the tick (:class:`~dls_can.runtime.tick.EstimatorTick`, the same code replay and the bench run)
+3. run the tick (:class:`~dls_can.runtime.tick.EstimatorTick`, the same code replay and the
+   bench run)
    at ``now`` = the time the drain finished, with the faults only the driver knows
    (``DEADLINE_MISSED`` for a late tick, ``BUS_OFF`` while the bus is gone),
 4. send the estimate frame, and record inputs and output when ``--log`` is given.

@@ -55,7 +55,7 @@ def onnx_session(path: Path) -> ort.InferenceSession:
 
 
 class OnnxTorqueModel:
-    """:class:`~dls_can.torque.protocol.TorqueModel` ``nn``: the ONNX network, clamped to its range."""
+    """The :class:`~dls_can.torque.protocol.TorqueModel` ``nn``: the ONNX network, clamped."""
 
     name = "nn"
 

@@ -20,7 +20,7 @@ BoolArray = npt.NDArray[np.bool_]
 
 
 class TableTorqueModel:
-    """A :class:`~dls_can.torque.table.TorqueLut` as a :class:`~dls_can.torque.protocol.TorqueModel` ``lut``.
+    """A :class:`~dls_can.torque.table.TorqueLut` as the ``lut`` torque model.
 
     The bare table, e.g. one made in a test or by the firmware model's ``tabulate``; a shipped or
     trained model is loaded through :class:`LutTorqueModel`, which verifies it first.

@@ -160,7 +160,7 @@ def split_heldout(samples: int, fraction: float, seed: int) -> tuple[IndexArray,
 
 
 def initial_parameters(sizes: Sequence[int], rng: np.random.Generator) -> FloatArray:
-    """Glorot-uniform weights and small uniform biases, flattened as :func:`dls_can.torque.mlp.pack`."""
+    """Glorot-uniform weights, small uniform biases, packed as :func:`dls_can.torque.mlp.pack`."""
     parts: list[FloatArray] = []
     for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
         limit = np.sqrt(6.0 / (n_in + n_out))

@@ -1,11 +1,12 @@
 """Vectorised decoding of whole logs: arrays of frames in, one column per logical signal out.
 
-:class:`BatchDecoder` applies exactly the checks of :class:`~dls_can.signals.input_decoder.InputDecoder`
-(same order, same reasons, same arithmetic) to numpy arrays, so its per-frame verdicts and values
-equal feeding the frames one by one; a property test holds it to that. The alive-counter check
-vectorises because the reference after any frame is that frame's counter (a stale frame repeats
-the reference; a jump becomes it), so each frame only needs the previous CRC-good frame of its
-message. The CRC indexes crccheck's byte table column by column.
+:class:`BatchDecoder` applies exactly the checks of
+:class:`~dls_can.signals.input_decoder.InputDecoder` (same order, same reasons, same arithmetic) to
+numpy arrays, so its per-frame verdicts and values equal feeding the frames one by one; a property
+test holds it to that. The alive-counter check vectorises because the reference after any frame is
+that frame's counter (a stale frame repeats the reference; a jump becomes it), so each frame only
+needs the previous CRC-good frame of its message. The CRC indexes crccheck's byte table column by
+column.
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """One message's health over a whole log at once: what :class:`MessageHealth` says at each tick.
 
-:class:`~dls_can.signals.message_health.MessageHealth` is sequential (timeouts, a leaky error bucket and a
-recovery hysteresis), but almost all of its work is trivial: between *exceptional* events a good
-frame only does ``good_streak += 1``, ``errors = max(errors - 1, 0)`` and turns the message valid
-once ``good_streak >= recovery_frames``; a query only answers. The exceptional events are known
-before the state is:
+:class:`~dls_can.signals.message_health.MessageHealth` is sequential (timeouts, a leaky error bucket
+and a recovery hysteresis), but almost all of its work is trivial: between *exceptional* events a
+good frame only does ``good_streak += 1``, ``errors = max(errors - 1, 0)`` and turns the message
+valid once ``good_streak >= recovery_frames``; a query only answers. The exceptional events are
+known before the state is:
 
 - a rejected frame (it resets the streak and fills the error bucket);
 - a good frame more than ``timeout_s`` after the previous good one (it times the message out);

@@ -1,15 +1,15 @@
 """Samples at tick times from a batch-decoded log: what ``InputDecoder.sample`` returns each tick.
 
-Replay's fast path. :class:`~dls_can.signals.batch.decoder.BatchDecoder` gives every frame's verdict and
-value in one vectorised pass (equal to :class:`~dls_can.signals.input_decoder.InputDecoder` frame by
-frame, a property test holds it to that). Each message's health (timeouts, the leaky error
+Replay's fast path. :class:`~dls_can.signals.batch.decoder.BatchDecoder` gives every frame's verdict
+and value in one vectorised pass (equal to :class:`~dls_can.signals.input_decoder.InputDecoder`
+frame by frame, a property test holds it to that). Each message's health (timeouts, the leaky error
 bucket, the recovery hysteresis) is sequential: :func:`~dls_can.signals.batch.health.advance_health`
-drives the very same :class:`~dls_can.signals.message_health.MessageHealth` objects with each frame's verdict
-and asks for validity at each tick, exactly as ``InputDecoder.feed`` and ``InputDecoder.sample``
-do, with Python only at the few exceptional events; the newest accepted value of each signal at
-each tick is found by ``searchsorted``. :meth:`BatchSampler.columns` gives the result as
-per-tick columns, field for field a :class:`~dls_can.core.sample.Sample` (what replay's tick loop
-reads); a test holds them equal to the per-frame decoder's Samples.
+drives the very same :class:`~dls_can.signals.message_health.MessageHealth` objects with each
+frame's verdict and asks for validity at each tick, exactly as ``InputDecoder.feed`` and
+``InputDecoder.sample`` do, with Python only at the few exceptional events; the newest accepted
+value of each signal at each tick is found by ``searchsorted``. :meth:`BatchSampler.columns` gives
+the result as per-tick columns, field for field a :class:`~dls_can.core.sample.Sample` (what
+replay's tick loop reads); a test holds them equal to the per-frame decoder's Samples.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from dls_can.signals.signal_map import SignalMap
 class SampleColumns:
     """The Samples of consecutive ticks as columns of plain Python values, one entry per tick.
 
-    Field for field what :class:`~dls_can.core.sample.Sample` holds, except ``faults``: the int value
-    of the :class:`~dls_can.core.status.FaultReason` bits (0 when valid).
+    Field for field what :class:`~dls_can.core.sample.Sample` holds, except ``faults``: the int
+    value of the :class:`~dls_can.core.status.FaultReason` bits (0 when valid).
     """
 
     t: list[float]
