@@ -52,10 +52,10 @@ def test_json_has_the_issue_keys_and_the_running_numbers(
     assert report["switching"]["common_lyapunov_found"] is True
 
 
-def test_config_file_changes_the_design(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_params_file_changes_the_design(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "e.toml"
     path.write_text('[observer]\ndt = 0.005\ngain_design = "poles"\n')
-    report = _json(capsys, "--config", str(path))
+    report = _json(capsys, "--params", str(path))
     assert report["dt"] == 0.005
     assert report["gain_design"] == "poles"
     radii = sorted(math.hypot(re, im) for re, im in report["gears"]["1"]["error_eigenvalues"])
@@ -72,9 +72,31 @@ def test_text_lists_every_gear(capsys: pytest.CaptureFixture[str]) -> None:
     assert "Ad - L C Ad" in out
 
 
-def test_bad_config_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_params_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "bad.toml"
     path.write_text("[vehicle]\nwheel_inertia = -1.0\n")
-    assert main(["model", "--config", str(path)]) == 1
+    assert main(["model", "--params", str(path)]) == 1
     err = capsys.readouterr().err
     assert "dls-can model: error:" in err and '"vehicle.wheel_inertia"' in err and "-1.0" in err
+
+
+def test_config_is_the_signal_map_and_model_says_it_has_no_use_for_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--config`` means the signal map everywhere; ``model`` rejects it instead of reading it
+    as parameters (which it did before), and says where the parameters go."""
+    path = tmp_path / "map.toml"
+    path.write_text('[observer]\ndt = 0.005\n')  # parameters under the wrong flag
+    assert main(["model", "--json", "--config", str(path)]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "dls-can model: error: Expected the estimator parameters as --params F" in captured.err
+    assert f"--config {path}" in captured.err and "signal map" in captured.err
+
+
+def test_help_documents_params_and_config(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["model", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "--params F estimator-parameter TOML" in out
+    assert "--config F signal-map TOML" in out

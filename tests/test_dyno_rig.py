@@ -66,6 +66,19 @@ def test_dyno_sweep_command_writes_a_csv_train_reads(tmp_path: Path) -> None:
     assert len(data.engine_speed) == 40
 
 
+def test_dyno_sweep_range_flags_are_in_the_units_their_names_say(tmp_path: Path) -> None:
+    """``--engine-speed-rpm`` is rpm (read back in rad/s), ``--atf-temperature-degc`` degC."""
+    out = tmp_path / "narrow.csv"
+    assert main(["dyno-sweep", "--out", str(out), "--points", "30", "--seed", "3",
+                 "--engine-speed-rpm", "1000,2000", "--atf-temperature-degc", "40,60"]) == 0
+    data = read_dyno_csv(out)
+    rad_s_per_rpm = 2.0 * np.pi / 60.0
+    assert data.engine_speed.min() >= 1000 * rad_s_per_rpm - 1e-9
+    assert data.engine_speed.max() <= 2000 * rad_s_per_rpm + 1e-9
+    assert data.engine_speed.max() > 1800 * rad_s_per_rpm  # the range is used, not a corner
+    assert data.atf_temperature.min() >= 40.0 and data.atf_temperature.max() <= 60.0
+
+
 def test_shipped_model_loads_and_matches_its_manifest() -> None:
     directory = default_model_dir()
     manifest = json.loads((directory / "manifest.json").read_text())

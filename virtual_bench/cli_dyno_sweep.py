@@ -32,12 +32,14 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="sweep and noise seed")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="plant parameter override, e.g. converter.torque_loss_factor=0.2")
-    parser.add_argument("--engine-speed", type=_range, metavar="LO,HI",
-                        help="engine speed range [rpm] (default 600,4500)")
+    parser.add_argument("--engine-speed-rpm", type=_range, metavar="LO,HI",
+                        help="engine speed range in rpm, as the CSV's engine_speed_rpm column "
+                             "(default 600,4500; a trained model's manifest stores its domain "
+                             "in rad/s: 600 rpm = 62.8 rad/s)")
     parser.add_argument("--speed-ratio", type=_range, metavar="LO,HI",
-                        help="turbine/engine speed ratio range (default 0,1.08)")
-    parser.add_argument("--atf-temperature", type=_range, metavar="LO,HI",
-                        help="ATF temperature range [degC] (default 25,95)")
+                        help="turbine/engine speed ratio range, dimensionless (default 0,1.08)")
+    parser.add_argument("--atf-temperature-degc", type=_range, metavar="LO,HI",
+                        help="ATF temperature range in degC (default 25,95)")
     parser.set_defaults(func=run)
 
 
@@ -45,7 +47,7 @@ def _range(text: str) -> tuple[float, float]:
     try:
         low, high = (float(part) for part in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO,HI, but got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"Expected LO,HI, but got {text!r}") from None
     return low, high
 
 
@@ -54,7 +56,7 @@ def _overrides(items: list[str]) -> dict[str, Any]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ConfigError(f"--set: expected KEY=VALUE, but got {item!r}")
+            raise ConfigError(f"--set: Expected KEY=VALUE, but got {item!r}")
         try:
             overrides[key.strip()] = float(value)
         except ValueError:
@@ -66,9 +68,9 @@ def run(args: argparse.Namespace) -> int:
     """Sweep and write the CSV."""
     defaults = SweepRanges()
     ranges = SweepRanges(
-        engine_speed_rpm=args.engine_speed or defaults.engine_speed_rpm,
+        engine_speed_rpm=args.engine_speed_rpm or defaults.engine_speed_rpm,
         speed_ratio=args.speed_ratio or defaults.speed_ratio,
-        atf_temperature_degc=args.atf_temperature or defaults.atf_temperature_degc,
+        atf_temperature_degc=args.atf_temperature_degc or defaults.atf_temperature_degc,
     )
     result = dyno_sweep(args.points, seed=args.seed, ranges=ranges,
                         overrides=_overrides(args.set))

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from dls_can.core.parameters import EstimatorParameters, load_parameters
+from dls_can.errors import ConfigError
 from dls_can.estimation.observer_design import (
     GearDesign,
     design_observer,
@@ -40,7 +41,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     parser.add_argument(
-        "--config", type=Path, help="estimator parameter TOML (default: the shipped defaults)"
+        "--params",
+        type=Path,
+        metavar="F",
+        help="estimator-parameter TOML (default: the shipped parameters)",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="F",
+        help="signal-map TOML, as in the other commands; the observer design does not use one, "
+        "so giving it is an error (the parameters are --params)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
@@ -136,7 +147,13 @@ def _text(report: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Load the parameters, design the observer, print the report."""
-    report = model_report(load_parameters(args.config))
+    if args.config is not None:
+        raise ConfigError(
+            f"Expected the estimator parameters as --params F, but got --config {args.config}: "
+            "--config is the signal map in every command, and the observer design does not "
+            "use one"
+        )
+    report = model_report(load_parameters(args.params))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
