@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from dls_can.core.output_files import write_text
 from dls_can.core.status import FaultReason
 from firmware_model.c_source import BENCH, BODY, HARNESS, HEADER
 from firmware_model.fixed_design import FixedDesign
@@ -187,6 +188,6 @@ def write_c(design: FixedDesign, out: Path | str,
     paths = []
     for name, text in render(design, banner).items():
         path = directory / name
-        path.write_text(text, encoding="ascii")
+        write_text(path, text, encoding="ascii")
         paths.append(path)
     return paths

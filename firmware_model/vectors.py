@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 
+from dls_can.core.output_files import write_text
 from dls_can.errors import LogFormatError
 from firmware_model.fixed_estimator import FixedInput, FixedOutput
 
@@ -45,7 +46,7 @@ def write_inputs(path: Path, inputs: Sequence[FixedInput],
     for k, inp in enumerate(inputs):
         t_us = round((times[k] if times is not None else 0.01 * k) * 1e6)
         lines.append(",".join(str(v) for v in (k, t_us, *(getattr(inp, n) for n in INPUT_FIELDS))))
-    path.write_text("\n".join(lines) + "\n", encoding="ascii")
+    write_text(path, "\n".join(lines) + "\n", encoding="ascii")
     return path
 
 
@@ -71,7 +72,7 @@ def write_vectors(
     out_dir.mkdir(parents=True, exist_ok=True)
     inputs_path = write_inputs(out_dir / INPUTS_NAME, inputs, times)
     outputs_path = out_dir / OUTPUTS_NAME
-    outputs_path.write_text(format_outputs(outputs), encoding="ascii")
+    write_text(outputs_path, format_outputs(outputs), encoding="ascii")
     return inputs_path, outputs_path
 
 

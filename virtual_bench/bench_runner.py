@@ -187,7 +187,7 @@ class _BenchSide:
         self.sim = sim
         self.bus = bus
         self.bridge = DynoBridge(signal_map, step_size=sim.step_size)
-        self.recorder = FrameRecorder(record) if record else None
+        self.recorder = FrameRecorder(record, atomic=True) if record else None
         self.columns = _Columns()
         self.frames_sent = 0
         self.estimates = 0

@@ -9,13 +9,13 @@ an estimator on the bus given by the python-can options (``dls-can daemon`` or a
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from dls_can.cli.bus_options import add_bus_options, open_bus
+from dls_can.core.output_files import check_outputs, write_json
 from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.errors import ConfigError
 from dls_can.runtime.tick_factory import make_tick
@@ -59,7 +59,8 @@ def register(subparsers: Any) -> None:
                              "bit-true integer tick; not with the truth torque model)")
     parser.add_argument("--realtime", action="store_true",
                         help="wall-clock time against an estimator on the bus (-i/-c ...)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress bar (there is none unless stderr is a terminal)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
@@ -109,6 +110,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:24s} {Scenario.load(name).description.splitlines()[0][:90]}")
         return 0
     scenarios = _scenarios(args)
+    inputs = [*args.scenario_file, *(f for f in (args.config, args.params) if f)]
+    many = len(scenarios) * len(args.torque_model or ["static"]) > 1
+    check_outputs({"--json": args.json,
+                   **{f"--record {p}": p for p in args.record}}, inputs)
+    if args.report is not None and args.report.exists() and not args.report.is_dir():
+        raise ConfigError(f"Expected --report to be a folder, but {args.report} is a file")
+    show_progress = not args.quiet and sys.stderr.isatty()
     signal_map = SignalMap.from_toml(args.config) if args.config else SignalMap.default()
     params = load_parameters(args.params)
     models = args.torque_model or ["static"]
@@ -120,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         bus = open_bus(args)
         try:
             for scenario in scenarios:
-                progress = _Progress(scenario.name, scenario.duration, not args.quiet)
+                progress = _Progress(scenario.name, scenario.duration, show_progress)
                 try:
                     results.append(run_realtime(
                         scenario, bus, seed=args.seed, signal_map=signal_map,
@@ -131,11 +139,10 @@ def run(args: argparse.Namespace) -> int:
         finally:
             bus.shutdown()
     else:
-        many = len(scenarios) * len(models) > 1
         for scenario in scenarios:
             for model in models:
                 label = f"{scenario.name}-{model}"
-                progress = _Progress(label, scenario.duration, not args.quiet)
+                progress = _Progress(label, scenario.duration, show_progress)
                 try:
                     results.append(run_in_process(
                         scenario, torque_model=model, signal_map=signal_map, params=params,
@@ -146,10 +153,8 @@ def run(args: argparse.Namespace) -> int:
                 finally:
                     progress.close()
     rows = [r.summary() for r in results]
-    print(format_table(rows))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+    if args.json:  # files first: a closed stdout must not lose them
+        write_json(args.json, rows)
     if args.report:
         images = [
             plot_run(r.columns, f"{r.scenario} / {r.torque_model}",
@@ -157,6 +162,8 @@ def run(args: argparse.Namespace) -> int:
             for r in results
         ]
         index = write_index(rows, images, args.report)
+    print(format_table(rows))
+    if args.report:
         print(f"report: {index}")
     return 0
 

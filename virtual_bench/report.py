@@ -11,7 +11,6 @@ display.
 from __future__ import annotations
 
 import html
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
+
+from dls_can.core.output_files import write_json, write_text  # noqa: E402
 
 Columns = Mapping[str, npt.NDArray[Any]]
 
@@ -125,9 +126,9 @@ Raw numbers: <a href="metrics.json">metrics.json</a>.</p>
 {figures}
 </body></html>
 """
-    (out_dir / "metrics.json").write_text(json.dumps(list(rows), indent=2) + "\n")
+    write_json(out_dir / "metrics.json", list(rows))
     index = out_dir / "index.html"
-    index.write_text(page)
+    write_text(index, page)
     return index
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
@@ -83,6 +84,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        return _closed_stdout()
+
+
+#: Exit code of a command whose standard output was closed (128 + SIGPIPE, as a shell reports).
+EXIT_CLOSED_PIPE = 141
+
+
+def _closed_stdout() -> int:
+    """Stop quietly when the reader of stdout went away (``dls-can ... | head``), as Unix tools
+    do; every file the command writes was written before its first print."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush does not fail too
+    os.close(devnull)
+    return EXIT_CLOSED_PIPE
 
 
 if __name__ == "__main__":  # pragma: no cover

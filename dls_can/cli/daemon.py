@@ -13,12 +13,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import sys
 import time
 from pathlib import Path
 
 from dls_can.cli.bus_options import add_bus_options, open_bus
+from dls_can.core.output_files import check_outputs, write_json
 from dls_can.errors import ConfigError
 from dls_can.logs.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
 from dls_can.runtime.daemon import Daemon, DaemonSettings
@@ -81,6 +83,41 @@ def tick_spec(args: argparse.Namespace) -> TickSpec:
                     model_dir=args.model, arith=args.arith)
 
 
+def _check_options(args: argparse.Namespace, period_s: float) -> None:
+    """Refuse, before the loop starts, every option that would fail later or mean nothing."""
+    if args.metrics_port is not None and not 0 <= args.metrics_port <= 65535:
+        raise ConfigError(f"Expected --metrics-port in 0..65535, but got {args.metrics_port}")
+    if not 0.0 <= args.spin_us * 1e-6 < period_s:
+        raise ConfigError(f"Expected --spin-us in [0, {period_s * 1e6:g}) us (the "
+                          f"tick period), but got {args.spin_us:g}")
+    if not (math.isfinite(args.summary_interval) and args.summary_interval > 0):
+        raise ConfigError(f"Expected --summary-interval > 0 s, but got {args.summary_interval:g}")
+    low, high = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if args.priority != 0 and not low <= args.priority <= high:
+        raise ConfigError(f"Expected --priority 0 (do not ask) or a SCHED_FIFO priority in "
+                          f"{low}..{high}, but got {args.priority}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"Expected --duration > 0 s, but got {args.duration:g}")
+    if args.log_max_bytes < 0:
+        raise ConfigError(f"Expected --log-max-bytes >= 0, but got {args.log_max_bytes}")
+    inputs = [f for f in (args.config, args.params) if f]
+    check_outputs({"--stats-json": args.stats_json}, inputs)
+
+
+def _log_folder(folder: Path) -> Path:
+    """The ``--log`` folder, created if only its last part is missing; else ConfigError."""
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"Expected --log to be a folder, but {folder} is a file")
+    if not folder.exists():
+        if not folder.parent.is_dir():
+            raise ConfigError(f"Expected the parent folder of --log {folder} to exist, but "
+                              f"{folder.parent} does not")
+        folder.mkdir()
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"Expected --log folder {folder} to be writable, but it is not")
+    return folder
+
+
 def run(args: argparse.Namespace) -> int:
     """Build the tick, open the bus and run until stopped."""
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
@@ -100,20 +137,22 @@ def run(args: argparse.Namespace) -> int:
             "arith": spec.arith,
         }, indent=2))
         return 0
-    if args.metrics_port is not None and not 0 <= args.metrics_port <= 65535:
-        raise ConfigError(f"Expected --metrics-port in 0..65535, but got {args.metrics_port}")
+    _check_options(args, params.observer.dt)
     recorder = None
     if args.log is not None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        recorder = FrameRecorder([args.log / f"dls-can-{stamp}.{args.log_format}"],
+        recorder = FrameRecorder([_log_folder(args.log) / f"dls-can-{stamp}.{args.log_format}"],
                                  max_bytes=args.log_max_bytes)
     metrics = DaemonMetrics()
     if args.metrics_port is not None:
-        port = metrics.serve(args.metrics_port)
+        try:
+            port = metrics.serve(args.metrics_port)
+        except OSError as exc:
+            if recorder is not None:
+                recorder.close()
+            raise ConfigError(f"Expected --metrics-port {args.metrics_port} to be free on "
+                              f"127.0.0.1, but it cannot be bound: {exc.strerror or exc}") from exc
         logging.getLogger("dls_can.runtime.daemon").info("metrics on http://127.0.0.1:%d/", port)
-    if not 0.0 <= args.spin_us * 1e-6 < params.observer.dt:
-        raise ConfigError(f"Expected --spin-us in [0, {params.observer.dt * 1e6:g}) us (the "
-                          f"tick period), but got {args.spin_us:g}")
     settings = DaemonSettings(period_s=params.observer.dt, spin_s=args.spin_us * 1e-6,
                               summary_interval_s=args.summary_interval,
                               realtime_priority=args.priority or None)
@@ -125,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         metrics.close()
     if args.stats_json:
-        args.stats_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        write_json(args.stats_json, summary)
     if args.fast_exit:
         # Everything is flushed and closed; skip the interpreter's teardown of the numeric
         # libraries (about 0.25 s), so that a stop request ends the process within 100 ms.

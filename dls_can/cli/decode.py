@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from dls_can.cli.signals import load_signal_map
-from dls_can.errors import ConfigError, LogFormatError
+from dls_can.core.output_files import atomic_open, check_outputs, write_json
+from dls_can.errors import LogFormatError
 from dls_can.logs.log_reader import read_log_columns
 from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.signals.signal_map import SignalMap
@@ -73,6 +73,8 @@ def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Decode every log, write the CSV (and stats), then report the first damaged log."""
+    inputs = [*args.logs, *([args.config] if args.config else [])]
+    check_outputs({"--out": args.out, "--stats-json": args.stats_json}, inputs)
     signal_map = load_signal_map(args.config)
     decoder = BatchDecoder(signal_map, include_outputs=True)
     out = Path(args.out)
@@ -83,11 +85,7 @@ def run(args: argparse.Namespace) -> int:
     header = ["timestamp[s]", "frame_id", "message"] + [
         f"{name}[{_unit(signal_map, name)}]" if _unit(signal_map, name) else name
         for name in _columns(signal_map)]
-    try:
-        handle = out.open("w", newline="", encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"Cannot write --out {out}: {exc.strerror or exc}") from exc
-    with handle:
+    with atomic_open(out, "w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
         for log in args.logs:
@@ -108,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if args.stats_json:
         stats = {"frames": frames, "accepted": accepted, "rejected": dict(sorted(totals.items())),
                  "files": files}
-        Path(args.stats_json).write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
+        write_json(args.stats_json, stats)
     if failures:
         more = f" (and {len(failures) - 1} more damaged log(s))" if len(failures) > 1 else ""
         raise LogFormatError(f"{failures[0]}{more}")

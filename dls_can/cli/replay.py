@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from dls_can.cli.daemon import add_tick_options, tick_spec
+from dls_can.core.output_files import atomic_open, atomic_path, check_outputs, write_json
 from dls_can.core.status import EstimatorStatus
 from dls_can.errors import ConfigError, LogFormatError
 from dls_can.replay.log_replay import TICK_COLUMNS, ReplayResult, replay_files
@@ -61,7 +61,7 @@ def _header() -> list[str]:
 
 def write_csv(path: Path, results: list[ReplayResult]) -> None:
     """One CSV row per tick of every result."""
-    with path.open("w", newline="", encoding="utf-8") as handle:
+    with atomic_open(path, "w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
         writer.writerow(_header())
         names = {int(s): s.name for s in EstimatorStatus}
@@ -91,7 +91,8 @@ def write_parquet(path: Path, results: list[ReplayResult]) -> None:
     for c in TICK_COLUMNS:
         table[c] = np.concatenate([r.columns[c] for r in results]) if results else []
     table["frame"] = [p for r in results for p in r.payloads]
-    pq.write_table(pa.table(table), path)
+    with atomic_path(path) as temporary:
+        pq.write_table(pa.table(table), temporary)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
     out: Path | None = args.out
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         raise ConfigError(f'Expected --out to end in ".csv" or ".parquet", but got "{out}"')
+    inputs = [*args.logs, *(f for f in (args.config, args.params) if f)]
+    check_outputs({"--out": out, "--json": args.json}, inputs)
+    if args.dump_vectors is not None and not args.dump_vectors.is_dir():
+        check_outputs({"--dump-vectors": args.dump_vectors}, inputs)
     spec = dataclasses.replace(tick_spec(args), record_vectors=args.dump_vectors is not None)
     results = replay_files(list(args.logs), spec, jobs=args.jobs, tick_source=args.ticks,
                            max_gap_s=args.max_gap, vectors_dir=args.dump_vectors)
@@ -108,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         (write_parquet if out.suffix.lower() == ".parquet" else write_csv)(out, results)
     summaries = [r.summary() for r in results]
     if args.json:
-        args.json.write_text(json.dumps({"logs": summaries}, indent=2) + "\n", encoding="utf-8")
+        write_json(args.json, {"logs": summaries})
     for r in results:
         match = ("" if r.matching_frames is None
                  else f", {r.matching_frames}/{r.recorded_frames} equal to the recorded frames")

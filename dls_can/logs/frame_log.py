@@ -8,6 +8,9 @@ every ``flush_interval`` seconds, so a crash loses at most that much; the files 
 python-can's own readers (a BLF file whose header was never rewritten still iterates, since
 python-can's reader walks the objects to end of file). With ``max_bytes`` the files rotate
 (python-can's :class:`can.SizedRotatingLogger`), as a daemon that runs for days needs.
+A live recording never overwrites an existing file. With ``atomic`` (a recording made in one
+go, as the bench's) the frames go to a temporary file in the same folder, renamed into place
+at :meth:`FrameRecorder.close`, so the named file is never a partial one.
 
 SQLite is not offered: python-can's ``SqliteWriter`` was seen to drop frames still queued at stop.
 """
@@ -15,6 +18,7 @@ SQLite is not offered: python-can's ``SqliteWriter`` was seen to drop frames sti
 from __future__ import annotations
 
 import os
+import tempfile
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -38,6 +42,7 @@ class FrameRecorder:
         flush_interval: float = 1.0,
         max_bytes: int = 0,
         clock: Callable[[], float] = time.monotonic,
+        atomic: bool = False,
     ) -> None:
         self.paths = [Path(p) for p in paths]
         if not self.paths:
@@ -48,10 +53,23 @@ class FrameRecorder:
                     f'Expected log file "{path}" to end in one of {", ".join(RECORDABLE_SUFFIXES)}'
                     f', but got "{path.suffix}"'
                 )
+            if path.exists() and not atomic:
+                raise ConfigError(f'Expected log file "{path}" to be new, but it exists; '
+                                  "refusing to overwrite a recording")
             path.parent.mkdir(parents=True, exist_ok=True)
+        if atomic and max_bytes:
+            raise ConfigError("Expected either atomic recording or rotation, but got both")
+        self._temporary: list[Path] = []
+        if atomic:
+            for path in self.paths:
+                handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                                suffix=f".tmp{path.suffix}")
+                os.close(handle)
+                self._temporary.append(Path(name))
+        targets = self._temporary or self.paths
         self._writers: list[can.Listener] = [
             can.SizedRotatingLogger(str(p), max_bytes=max_bytes) if max_bytes else can.Logger(p)
-            for p in self.paths
+            for p in targets
         ]
         self._flush_interval = flush_interval
         self._clock = clock
@@ -89,6 +107,11 @@ class FrameRecorder:
         self._closed = True
         for writer in self._writers:
             writer.stop()
+        umask = os.umask(0)
+        os.umask(umask)
+        for temporary, path in zip(self._temporary, self.paths, strict=False):
+            os.chmod(temporary, 0o666 & ~umask)
+            os.replace(temporary, path)
 
     def __enter__(self) -> FrameRecorder:
         return self

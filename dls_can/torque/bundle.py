@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from dls_can import __version__
+from dls_can.core.output_files import write_json
 from dls_can.errors import ModelError
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp
@@ -146,7 +147,7 @@ def write_bundle(
         },
     }
     manifest.update(extra or {})
-    (directory / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    write_json(directory / MANIFEST_FILE, manifest)
     return load_bundle(directory)
 
 

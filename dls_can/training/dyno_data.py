@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from dls_can.core.output_files import atomic_open
 from dls_can.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
@@ -207,7 +208,7 @@ def write_dyno_csv(
                 f'{path}: sample {int(bad[0])}: Expected column "{name}" within '
                 f"[{low:g}, {high:g}], but got {column[bad[0]]:g}"
             )
-    with path.open("w", encoding="utf-8", newline="") as stream:
+    with atomic_open(path, "w", encoding="utf-8", newline="") as stream:
         for comment in comments:
             for line in comment.splitlines() or [""]:
                 stream.write(f"# {line}\n")
