@@ -1,4 +1,4 @@
-"""Outputs never destroy inputs, are never half-written, are checked before the work, hold no NaN."""
+"""Outputs never destroy inputs, are never half-written, are checked first, hold no NaN."""
 
 from __future__ import annotations
 
