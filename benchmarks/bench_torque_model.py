@@ -40,8 +40,8 @@ from dls_can.errors import DlsCanError
 from dls_can.torque.bundle import load_bundle, write_bundle
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.mlp import Mlp, Normalisation, PlainMlp, layer_sizes, parameter_count
-from dls_can.torque.nn_model import OnnxTorqueModel, onnx_session
-from dls_can.torque.onnx_io import INPUT_NAME, read_mlp
+from dls_can.torque.nn_model import OnnxTorqueModel
+from dls_can.torque.onnx_io import INPUT_NAME, onnx_session, read_mlp
 from dls_can.torque.registry import default_model_dir, make_torque_model
 from dls_can.torque.table import build_lut
 from dls_can.torque.table_model import LutTorqueModel

@@ -4,4 +4,6 @@ A 4-state linear observer (Kim, Hong and Yi) on transmission output and wheel sp
 estimated turbine torque, with the DBC signal layer, a 10 ms loop, log replay and a virtual bench.
 """
 
-__version__ = "0.1.0"
+from dls_can.version import __version__
+
+__all__ = ["__version__"]

@@ -1,4 +1,11 @@
-"""The package's shape: dependency direction, documented public API, module size."""
+"""The package's shape: dependency direction, documented public API, module size.
+
+The layers and their ranks are written once, in :data:`LAYERS` (and in docs/architecture.md):
+a module may import its own layer and the layers of lower rank, nothing else, and no two
+modules may import each other, directly or round a loop. Imports are read with ``ast`` from
+the source (every ``import`` statement, at module level, in functions and under
+``TYPE_CHECKING`` alike), so a lazy import does not hide an arrow.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +13,7 @@ import ast
 import importlib
 import inspect
 import pkgutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -29,6 +37,175 @@ def _imported_top_levels(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             names.add(node.module.split(".")[0])
     return names
+
+
+#: The layers of ``dls_can``: name -> (rank, module prefixes). A module imports only its own
+#: layer and layers of lower rank; layers of equal rank do not import each other.
+LAYERS: dict[str, tuple[float, tuple[str, ...]]] = {
+    "base": (0, ("dls_can.errors", "dls_can.version", "dls_can.core", "dls_can.data")),
+    "signals": (1, ("dls_can.signals",)),
+    "logs": (1, ("dls_can.logs",)),
+    # the column-wise twins of the per-frame signal layer, reading its compiled tables
+    "signals.batch": (1.5, ("dls_can.signals.batch",)),
+    "torque": (2, ("dls_can.torque",)),
+    "estimation": (3, ("dls_can.estimation",)),
+    "training": (3, ("dls_can.training",)),
+    "runtime": (4, ("dls_can.runtime",)),
+    "replay": (5, ("dls_can.replay",)),
+    "cli": (6, ("dls_can.cli", "dls_can.__main__")),
+    "package": (7, ("dls_can",)),  # the top ``__init__``: re-exports, imported by no module
+}
+#: Layers the column-wise signal twins serve: the tick the daemon and the bench drive stays
+#: per-frame, so only replay's batch path and ``dls-can decode`` use them.
+BATCH_USERS = frozenset({"signals.batch", "replay", "cli"})
+
+
+def module_name(path: Path) -> str:
+    """Dotted module name of a source file under :data:`ROOT`."""
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _all_modules() -> dict[str, Path]:
+    return {module_name(p): p for package in PACKAGES for p in _modules(package)}
+
+
+def imported_modules(path: Path, known: set[str]) -> set[str]:
+    """The modules among ``known`` that ``path`` imports (relative imports resolved).
+
+    ``from pkg import name`` counts as importing ``pkg.name`` when that is a module, else ``pkg``.
+    """
+    name = module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                target = alias.name
+                while target and target not in known:
+                    target = target.rpartition(".")[0]
+                if target:
+                    found.add(target)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                source = ".".join([*base, node.module] if node.module else base)
+            else:
+                source = node.module or ""
+            for alias in node.names:
+                if f"{source}.{alias.name}" in known:
+                    found.add(f"{source}.{alias.name}")
+                elif source in known:
+                    found.add(source)
+    found.discard(name)
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the first-party modules it imports, for every module of :data:`PACKAGES`."""
+    modules = _all_modules()
+    known = set(modules)
+    return {name: imported_modules(path, known) for name, path in modules.items()}
+
+
+def layer_of(module: str) -> str:
+    """The :data:`LAYERS` entry of a ``dls_can`` module (the longest matching prefix)."""
+    best, length = "", -1
+    for layer, (_, prefixes) in LAYERS.items():
+        for prefix in prefixes:
+            exact_only = prefix == "dls_can"
+            matches = module == prefix or (not exact_only and module.startswith(prefix + "."))
+            if matches and len(prefix) > length:
+                best, length = layer, len(prefix)
+    if not best:
+        raise AssertionError(f"module {module} is in no layer of LAYERS: add it there")
+    return best
+
+
+def layer_violations(graph: dict[str, set[str]]) -> list[str]:
+    """Every import from a ``dls_can`` layer into one of equal or higher rank."""
+    found = []
+    for module, targets in sorted(graph.items()):
+        if not module.startswith("dls_can"):
+            continue
+        mine = layer_of(module)
+        for target in sorted(t for t in targets if t.startswith("dls_can")):
+            theirs = layer_of(target)
+            if theirs == mine:
+                continue
+            if LAYERS[theirs][0] >= LAYERS[mine][0]:
+                found.append(f"{module} ({mine}, rank {LAYERS[mine][0]:g}) imports {target} "
+                             f"({theirs}, rank {LAYERS[theirs][0]:g})")
+            elif theirs == "signals.batch" and mine not in BATCH_USERS:
+                found.append(f"{module} ({mine}) imports {target}: the column-wise twins serve "
+                             f"only {sorted(BATCH_USERS)}")
+    return found
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``graph``: one per strongly connected component of > 1 module."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(node: str) -> Iterator[None]:  # Tarjan's algorithm, iterative via generators
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        on_stack.add(node)
+        for succ in sorted(graph.get(node, ())):
+            if succ not in index:
+                yield from visit(succ)
+                low[node] = min(low[node], low[succ])
+            elif succ in on_stack:
+                low[node] = min(low[node], index[succ])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                member = stack.pop()
+                on_stack.discard(member)
+                component.append(member)
+                if member == node:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+        yield
+
+    for node in sorted(graph):
+        if node not in index:
+            for _ in visit(node):
+                pass
+    return cycles
+
+
+def test_every_dls_can_module_is_in_a_layer() -> None:
+    for module in import_graph():
+        if module.startswith("dls_can"):
+            layer_of(module)
+
+
+def test_layers_import_only_lower_layers() -> None:
+    violations = layer_violations(import_graph())
+    assert not violations, "imports against the layer order:\n" + "\n".join(violations)
+
+
+def test_no_import_cycles() -> None:
+    cycles = import_cycles(import_graph())
+    assert not cycles, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+def test_layer_checks_catch_what_they_forbid() -> None:
+    """The checks themselves: an upward arrow, a sibling arrow, a batch user and a cycle."""
+    graph = {"dls_can.core.sample": {"dls_can.signals.layout"},
+             "dls_can.signals.layout": {"dls_can.logs.frame_log"},
+             "dls_can.runtime.tick": {"dls_can.signals.batch.sampler"},
+             "dls_can.torque.a": {"dls_can.torque.b"}, "dls_can.torque.b": {"dls_can.torque.a"},
+             "dls_can.replay.x": {"dls_can.runtime.tick", "dls_can.signals.batch.decoder"}}
+    assert len(layer_violations(graph)) == 3
+    assert import_cycles(graph) == [["dls_can.torque.a", "dls_can.torque.b"]]
 
 
 @pytest.mark.parametrize("path", _modules("dls_can"), ids=lambda p: p.name)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from synthetic_dyno import synthetic_dyno
 
+from dls_can.core.digest import file_sha256
 from dls_can.errors import ConfigError, ModelError
 from dls_can.torque.bundle import (
     LUT_FILE,
@@ -27,7 +28,6 @@ from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import TORQUE_MODEL_NAMES, default_model_dir, make_torque_model
 from dls_can.torque.table import build_lut, save_lut
 from dls_can.torque.table_model import LutTorqueModel
-from dls_can.training.dyno_data import file_sha256
 from dls_can.training.levenberg_marquardt import TrainingConfig, train_mlp
 
 
@@ -35,7 +35,8 @@ from dls_can.training.levenberg_marquardt import TrainingConfig, train_mlp
 def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[ModelBundle, Mlp]:
     data = synthetic_dyno(samples=200, seed=4)
     result = train_mlp(data, TrainingConfig(restarts=1, seed=2), progress=None)
-    domain = ModelDomain.from_data(data)
+    domain = ModelDomain.from_samples(data.engine_speed, data.turbine_speed,
+                                      data.atf_temperature)
     directory = tmp_path_factory.mktemp("model")
     bundle = write_bundle(
         directory,

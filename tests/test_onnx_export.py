@@ -10,8 +10,15 @@ import pytest
 
 from dls_can.errors import ModelError
 from dls_can.torque.mlp import Mlp, Normalisation, layer_sizes, parameter_count
-from dls_can.torque.nn_model import onnx_session
-from dls_can.torque.onnx_io import INPUT_NAME, OPSET, OUTPUT_NAME, build_onnx, read_mlp, save_onnx
+from dls_can.torque.onnx_io import (
+    INPUT_NAME,
+    OPSET,
+    OUTPUT_NAME,
+    build_onnx,
+    onnx_session,
+    read_mlp,
+    save_onnx,
+)
 
 
 def _mlp(hidden: tuple[int, ...], seed: int = 0) -> Mlp:

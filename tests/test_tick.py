@@ -77,6 +77,7 @@ def test_inputs_stopping_times_out_to_degraded() -> None:
 
 
 def test_step_columns_is_step_sample_tick_by_tick() -> None:
+    from dls_can.replay.batch_path import step_columns
     from dls_can.signals.batch.sampler import SampleColumns
     from tests.test_estimator import _varied_samples
 
@@ -95,9 +96,9 @@ def test_step_columns_is_step_sample_tick_by_tick() -> None:
     expected = [one.step_sample(s, faults=FaultReason(d)) for s, d in zip(samples, driver,
                                                                            strict=True)]
     half = len(samples) // 2  # two calls: the estimator state and alive counter carry on
-    table_a, sent_a = many.step_columns(SampleColumns(*(c[:half] for c in _fields(columns))),
+    table_a, sent_a = step_columns(many, SampleColumns(*(c[:half] for c in _fields(columns))),
                                         driver[:half])
-    table_b, sent_b = many.step_columns(SampleColumns(*(c[half:] for c in _fields(columns))),
+    table_b, sent_b = step_columns(many, SampleColumns(*(c[half:] for c in _fields(columns))),
                                         driver[half:])
     rows = [*table_a.tolist(), *table_b.tolist()]
     payloads = [bytes(p) for p in (*sent_a, *sent_b)]

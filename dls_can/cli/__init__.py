@@ -20,8 +20,8 @@ import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 
-from dls_can import __version__
 from dls_can.errors import DlsCanError
+from dls_can.version import __version__
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = ("signals", "decode", "train", "model", "daemon", "replay")

@@ -12,11 +12,11 @@ daemon's estimate frames bit for bit:
   1 us: the bench stamps frames sent at a tick with the tick's time), which is the window the
   daemon drains into (it places every frame in ``(previous tick + 10 us, this tick]``).
   The estimate frames themselves are not fed (the daemon does not receive its own frames).
-* **Two paths.** With :class:`EstimatorTick` the log is decoded in one vectorised pass
-  (:class:`BatchDecoder`), each tick's sample comes from :meth:`BatchSampler.columns` (the
-  messages' health as ``MessageHealth`` computes it), and :meth:`EstimatorTick.step_columns`
-  runs the daemon's own ``Estimator.step_values`` tick by tick and encodes the frames together;
-  property tests hold each batch step equal to its per-frame counterpart. Any other tick (the
+* **Two paths.** With :class:`EstimatorTick` the log goes through
+  :mod:`dls_can.replay.batch_path`: decoded in one vectorised pass, each tick's sample from the
+  messages' health as ``MessageHealth`` computes it, the daemon's own ``Estimator.step_values``
+  tick by tick, the frames encoded together; property tests hold each batch step equal to its
+  per-frame counterpart. Any other tick (the
   fixed-point plugin) gets every input frame through ``receive``, as on the bus.
 * **Checks.** Out-of-order timestamps (frames are replayed in time order), gaps without frames
   (in grid mode ticks stop ``max_gap_s`` after the last frame and resume at the next), and
@@ -47,12 +47,11 @@ from dls_can.errors import ConfigError
 from dls_can.logs.blf_columns import read_columns
 from dls_can.logs.log_reader import LogColumns
 from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
+from dls_can.replay.batch_path import Rows, run_batch
 from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.runtime.tick_factory import Tick, TickSpec
-from dls_can.signals.batch.decoder import REASONS, BatchDecoder
-from dls_can.signals.batch.sampler import BatchSampler
 from dls_can.signals.dbc_files import load_shipped_dbc
-from dls_can.signals.layout import SignalLayout, layout_of
+from dls_can.signals.layout import layout_of
 from dls_can.signals.signal_map import SignalMap
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
@@ -123,19 +122,6 @@ class ReplayResult:
         }
 
 
-def _vector_extract(layout: SignalLayout, payloads: np.ndarray) -> np.ndarray:
-    """Raw values of ``layout`` in every row of an (N, 8) payload array (sign-extended)."""
-    if payloads.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
-    words = np.ascontiguousarray(payloads).view("<u8").reshape(-1)
-    if layout.big_endian:
-        words = words.byteswap() >> np.uint64(8 * (8 - layout.message_length))
-    raw = ((words >> np.uint64(layout.lsb)) & np.uint64(layout.mask)).astype(np.int64)
-    if layout.signed:
-        raw = np.where(raw >> (layout.length - 1), raw - (1 << layout.length), raw)
-    return raw
-
-
 def _order(columns: LogColumns, problems: list[str]) -> np.ndarray | None:
     """Frame indices in time order (None: already in order); out-of-order timestamps reported
     by position."""
@@ -200,7 +186,7 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
         tick_times = t[recorded]
         faults_binding = signal_map.outputs.get("estimator_faults")
         if faults_binding is not None:
-            raw = _vector_extract(faults_binding.layout, payloads[recorded])
+            raw = faults_binding.layout.extract_array(payloads[recorded])
             driver = (raw & int(DRIVER_FAULTS)).tolist()
         else:
             driver = [0] * recorded.size
@@ -212,7 +198,7 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     fed_mask = fed & ~is_estimate
     if isinstance(tick, EstimatorTick):
         with _cyclic_gc_paused():
-            out_cols, out_payloads, rejected = _run_batch(
+            out_cols, out_payloads, rejected = run_batch(
                 tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick,
                 fed_mask, tick_times, driver)
     else:
@@ -246,10 +232,6 @@ def _cyclic_gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-#: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
-_Rows = tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]
-
-
 def _matching(replayed: np.ndarray, recorded: np.ndarray, recorded_dlcs: np.ndarray) -> int:
     """How many replayed payloads equal the recorded frames (same length, same bytes)."""
     length = replayed.shape[1]
@@ -274,32 +256,10 @@ def _row(result: TickResult) -> tuple[float, ...]:
             e.output_speed, e.wheel_speed, s.gear, s.shift_active, int(e.status), int(e.faults))
 
 
-def _run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
-               payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray, remotes: np.ndarray,
-               frame_tick: np.ndarray, fed: np.ndarray, tick_times: np.ndarray,
-               driver: list[int]) -> _Rows:
-    """Fast path: batch decode, column samples, then the tick's estimate-and-encode over all."""
-    batch = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors,
-                                            remote_frames=remotes)
-    ticks = int(tick_times.size)
-    never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
-    samples = BatchSampler(signal_map).columns(batch, never, tick_times)
-    codes = np.bincount(batch.reason[fed].astype(np.int64), minlength=len(REASONS))
-    rejected = Counter({REASONS[c]: int(n) for c, n in enumerate(codes.tolist()) if c and n})
-    table, frames = tick.step_columns(samples, driver)
-    cols = {"t": tick_times, "load_torque": table[:, 0], "shaft_torque": table[:, 1],
-            "turbine_torque": table[:, 2], "output_speed": table[:, 3],
-            "wheel_speed": table[:, 4], "load_torque_std": table[:, 5],
-            "gear": np.array(samples.gear, dtype=np.int64),
-            "shift_active": np.array(samples.shift_active, dtype=bool),
-            "status": table[:, 6], "faults": table[:, 7]}
-    return cols, frames, rejected
-
-
 def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
                    payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray,
                    remotes: np.ndarray, frame_tick: np.ndarray, fed: np.ndarray,
-                   tick_times: np.ndarray, driver: list[int]) -> _Rows:
+                   tick_times: np.ndarray, driver: list[int]) -> Rows:
     """Any tick implementation: every frame through ``tick.receive`` as the daemon does."""
     import can
 
@@ -340,7 +300,7 @@ def _sent_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:
     layout = binding.layout
     frames = np.zeros((sent.shape[0], 8), dtype=np.uint8)
     frames[:, : min(8, sent.shape[1])] = sent[:, :8]
-    raw = _vector_extract(layout, frames)
+    raw = layout.extract_array(frames)
     conversion = binding.conversion
     values = (raw * layout.scale + layout.offset) * conversion.scale + conversion.offset
     if layout.not_available:
@@ -362,7 +322,7 @@ def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, 
     if truth_rows.size == 0 or result.ticks == 0:
         return
     layout = layout_of(message, message.get_signal_by_name("BENCH_TrueLoadTorque"))
-    tl_true_frames = _vector_extract(layout, payloads[truth_rows]) * layout.scale + layout.offset
+    tl_true_frames = layout.extract_array(payloads[truth_rows]) * layout.scale + layout.offset
     tick_t = result.columns["t"]
     latest = np.searchsorted(t[truth_rows], tick_t, side="right") - 1
     usable = latest >= 0
@@ -388,7 +348,7 @@ def _braking(bench: Any, ids: np.ndarray, errors: np.ndarray, payloads: np.ndarr
     if rows.size == 0:
         return np.zeros(tick_t.size, dtype=bool)
     layout = layout_of(message, message.get_signal_by_name("BENCH_BrakeTorque"))
-    brake = _vector_extract(layout, payloads[rows]) * layout.scale + layout.offset
+    brake = layout.extract_array(payloads[rows]) * layout.scale + layout.offset
     latest = np.searchsorted(t[rows], tick_t, side="right") - 1
     return (latest >= 0) & (brake[np.maximum(latest, 0)] > 0.0)
 

@@ -14,18 +14,14 @@ last tick (with their timestamps, on the same time base as ``now``) and the tick
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
-from itertools import chain
 
 import can
-import numpy as np
 
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import FaultReason
 from dls_can.estimation.estimator import Estimator
-from dls_can.signals.batch.encoder import BatchOutputEncoder
-from dls_can.signals.batch.sampler import SampleColumns
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.output_encoder import OutputEncoder
 from dls_can.signals.signal_map import SignalMap
@@ -87,35 +83,6 @@ class EstimatorTick:
         frame_id, payload = self.encoder.encode(estimate)
         self.ticks += 1
         return TickResult(sample, estimate, frame_id, payload)
-
-    def step_columns(self, columns: SampleColumns,
-                     driver_faults: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`step_sample` for many consecutive ticks at once (replay's fast path).
-
-        The estimator runs tick by tick exactly as in :meth:`step_sample`
-        (:meth:`Estimator.step_values`, the one implementation :meth:`Estimator.step` wraps),
-        with each tick's ``driver_faults`` bits added to its sample's; the frames are then
-        encoded together (:class:`BatchOutputEncoder`: the same payloads, counter continuing).
-        Returns an (N, 8) float64 table of the ticks' values (columns as
-        :data:`~dls_can.estimation.estimator.StepValues`: T_L, T_s, T_t, w_cr, w_w, T_L std, status,
-        fault bits) and the payloads as an (N, message length) uint8 array.
-        """
-        step = self.estimator.step_values
-        values = [
-            step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
-            for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in zip(
-                columns.engine_speed, columns.turbine_speed, columns.output_speed,
-                columns.wheel_speed, columns.atf_temperature, columns.gear,
-                columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
-        ]
-        # one flat pass over the tuples: faster than np.array(values) on a list of tuples
-        table = np.fromiter(chain.from_iterable(values), dtype=np.float64,
-                            count=8 * len(values)).reshape(-1, 8)
-        flags = table[:, 6:].astype(np.int64)
-        payloads = BatchOutputEncoder(self.encoder).encode_array(
-            table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
-        self.ticks += len(values)
-        return table, payloads
 
     def __call__(
         self,

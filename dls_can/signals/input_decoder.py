@@ -21,15 +21,12 @@ from dataclasses import dataclass
 from dls_can.core.sample import Sample
 from dls_can.core.status import FaultReason
 from dls_can.signals.e2e import CounterCheck, E2eSettings
-from dls_can.signals.message_health import MessageHealth, MessageState
+from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth, MessageState
 from dls_can.signals.signal_map import MessageSpec, SignalMap
 
 #: Every reason a frame can be rejected for, in check order (stats keys).
 REJECT_REASONS = ("error_frame", "remote_frame", "unknown_id", "dlc", "crc", "counter",
                   "counter_stale", "not_available", "range")
-
-_CAUSE_FAULT = {"timeout": FaultReason.INPUT_TIMEOUT, "e2e": FaultReason.E2E_ERROR,
-                "signal": FaultReason.SIGNAL_INVALID}
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,7 +191,7 @@ class InputDecoder:
         for name in self._required:
             health = self._binding_message[name].health
             if not health.is_valid(now):
-                faults |= _CAUSE_FAULT.get(health.cause or "timeout", FaultReason.INPUT_TIMEOUT)
+                faults |= CAUSE_FAULT.get(health.cause or "timeout", FaultReason.INPUT_TIMEOUT)
         v = self.values
         left, right = self._driven
         wheel = 0.5 * (v.get(left, math.nan) + v.get(right, math.nan))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 from cantools.database.can import Message, Signal
 
 from dls_can.errors import DbcError
@@ -57,6 +58,18 @@ class SignalLayout:
         raw = ((big if self.big_endian else little) >> self.lsb) & self.mask
         if self.signed and raw >> (self.length - 1):
             raw -= 1 << self.length
+        return raw
+
+    def extract_array(self, payloads: np.ndarray) -> np.ndarray:
+        """:meth:`extract` for every row of an (N, 8) uint8 payload array (zero-padded): int64."""
+        if payloads.shape[0] == 0:
+            return np.zeros(0, dtype=np.int64)
+        words = np.ascontiguousarray(payloads).view("<u8").reshape(-1)
+        if self.big_endian:
+            words = words.byteswap() >> np.uint64(8 * (8 - self.message_length))
+        raw = ((words >> np.uint64(self.lsb)) & np.uint64(self.mask)).astype(np.int64)
+        if self.signed:
+            raw = np.where(raw >> (self.length - 1), raw - (1 << self.length), raw)
         return raw
 
     def physical(self, raw: int) -> float:

@@ -11,8 +11,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dls_can.core.status import FaultReason
+
 #: Reject reasons that count as E2E failures (vs. signal-content failures).
 E2E_REASONS = frozenset({"dlc", "crc", "counter", "counter_stale"})
+
+#: Why a message turns invalid (:attr:`MessageHealth.cause`), and the estimator fault bit each
+#: cause sets in a Sample (one table for the per-frame decoder and the batch sampler).
+CAUSE_FAULT: dict[str, FaultReason] = {"timeout": FaultReason.INPUT_TIMEOUT,
+                                       "e2e": FaultReason.E2E_ERROR,
+                                       "signal": FaultReason.SIGNAL_INVALID}
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,14 +17,21 @@ from typing import Any
 
 import numpy as np
 
-from dls_can import __version__
+from dls_can.core.digest import file_sha256
 from dls_can.core.output_files import write_json
 from dls_can.errors import ModelError
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp
-from dls_can.torque.onnx_io import INPUT_NAME, IR_VERSION, OPSET, OUTPUT_NAME, save_onnx
+from dls_can.torque.onnx_io import (
+    INPUT_NAME,
+    IR_VERSION,
+    OPSET,
+    OUTPUT_NAME,
+    onnx_session,
+    save_onnx,
+)
 from dls_can.torque.table import AXIS_NAMES, TorqueLut, save_lut
-from dls_can.training.dyno_data import file_sha256
+from dls_can.version import __version__
 
 ONNX_FILE = "turbine_torque.onnx"
 LUT_FILE = "turbine_torque_lut.npz"
@@ -60,8 +67,6 @@ def lut_deviation(
 
     Also as a percentage of the table's torque span, so tables of different converters compare.
     """
-    from dls_can.torque.nn_model import onnx_session
-
     rng = np.random.default_rng(seed)
     domain = lut.domain
     w_e = rng.uniform(*domain.engine_speed, points)

@@ -14,7 +14,6 @@ import numpy as np
 import numpy.typing as npt
 
 from dls_can.errors import ModelError
-from dls_can.training.dyno_data import DynoData
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -48,13 +47,29 @@ class ModelDomain:
             )
 
     @classmethod
-    def from_data(cls, data: DynoData) -> ModelDomain:
-        """The bounding box of the dyno samples in (w_e, r, T_oil)."""
-        ratio = data.speed_ratio()
+    def from_samples(cls, engine_speed: npt.ArrayLike, turbine_speed: npt.ArrayLike,
+                     atf_temperature: npt.ArrayLike) -> ModelDomain:
+        """The bounding box of operating points in (w_e, r = w_t / w_e, T_oil).
+
+        Parameters
+        ----------
+        engine_speed, turbine_speed : array_like
+            Engine (pump) and turbine speed of each point [rad/s].
+        atf_temperature : array_like
+            ATF temperature of each point [degC].
+
+        Returns
+        -------
+        ModelDomain
+            The smallest box holding every point (speed ratio floored at 0).
+        """
+        w_e = np.asarray(engine_speed, dtype=np.float64)
+        ratio = np.asarray(turbine_speed, dtype=np.float64) / w_e
+        temp = np.asarray(atf_temperature, dtype=np.float64)
         return cls(
-            (float(data.engine_speed.min()), float(data.engine_speed.max())),
+            (float(w_e.min()), float(w_e.max())),
             (max(0.0, float(ratio.min())), float(ratio.max())),
-            (float(data.atf_temperature.min()), float(data.atf_temperature.max())),
+            (float(temp.min()), float(temp.max())),
         )
 
     @classmethod

@@ -14,11 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import onnxruntime as ort
 
-from dls_can.errors import ModelError
 from dls_can.torque.bundle import ModelBundle, load_bundle
-from dls_can.torque.onnx_io import INPUT_NAME, OUTPUT_NAME
+from dls_can.torque.onnx_io import INPUT_NAME, OUTPUT_NAME, onnx_session
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -26,32 +24,6 @@ BoolArray = npt.NDArray[np.bool_]
 #: Rows per onnxruntime call in batch: bounds the intermediate buffers for long replays (a whole
 #: log at once allocates 8 doubles per sample per layer) at no cost in throughput.
 BATCH_CHUNK = 65536
-
-
-def onnx_session(path: Path) -> ort.InferenceSession:
-    """A single-threaded CPU session for ``path``, its input and output checked."""
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    options.inter_op_num_threads = 1
-    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    options.log_severity_level = 3
-    try:
-        session = ort.InferenceSession(
-            str(path), sess_options=options, providers=["CPUExecutionProvider"]
-        )
-    except Exception as exc:  # onnxruntime raises its own Fail/InvalidGraph types
-        raise ModelError(
-            f"{path}: Expected an ONNX model onnxruntime can load, but: {exc}"
-        ) from exc
-    inputs = [(i.name, i.type, list(i.shape)) for i in session.get_inputs()]
-    outputs = [o.name for o in session.get_outputs()]
-    if len(inputs) != 1 or inputs[0][0] != INPUT_NAME or inputs[0][1] != "tensor(double)":
-        raise ModelError(
-            f'{path}: Expected one input "{INPUT_NAME}" of tensor(double) [N, 3], but got {inputs}'
-        )
-    if outputs != [OUTPUT_NAME]:
-        raise ModelError(f'{path}: Expected one output "{OUTPUT_NAME}", but got {outputs}')
-    return session
 
 
 class OnnxTorqueModel:

@@ -1,4 +1,4 @@
-"""Export the turbine-torque network to ONNX, and read it back.
+"""The turbine-torque network as an ONNX file: export, read back, and open a runtime session.
 
 The graph is built with the ``onnx.helper`` API from plain operators, so any ONNX runtime (and a
 code generator) can run it: the input normalisation as Mul/Add, each layer as MatMul/Add with
@@ -11,19 +11,26 @@ Tanh on the hidden layers, the output de-normalisation as Mul/Add.
 - opset :data:`OPSET` (17, ai.onnx), IR version :data:`IR_VERSION` (8), so onnxruntime >= 1.11
   and other runtimes of that age load it. Range clamping is not in the graph: the runtime model
   clamps and reports it.
+
+:func:`onnx_session` opens a file in onnxruntime (what the ``nn`` model runs); the ``onnx``
+package is imported only by the functions that build or read a graph, so running a model needs
+only onnxruntime.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import onnx
-from onnx import TensorProto, helper, numpy_helper
+import onnxruntime as ort
 
-from dls_can import __version__
 from dls_can.errors import ModelError
 from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp, Normalisation, pack
+from dls_can.version import __version__
+
+if TYPE_CHECKING:
+    import onnx
 
 OPSET = 17
 IR_VERSION = 8
@@ -33,6 +40,9 @@ OUTPUT_NAME = "turbine_torque"
 
 def build_onnx(mlp: Mlp) -> onnx.ModelProto:
     """The ONNX model of ``mlp`` (checked with ``onnx.checker``)."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
     norm = mlp.normalisation
     initializers = [
         numpy_helper.from_array(norm.input_scale.reshape(1, -1).astype(np.float64), "input_scale"),
@@ -100,6 +110,8 @@ def build_onnx(mlp: Mlp) -> onnx.ModelProto:
 
 def save_onnx(mlp: Mlp, path: Path) -> Path:
     """Write ``mlp`` as an ONNX file; returns the path."""
+    import onnx
+
     onnx.save_model(build_onnx(mlp), str(path))
     return path
 
@@ -110,6 +122,9 @@ def read_mlp(path: Path) -> Mlp:
     Used for the plain-Python evaluation and by the firmware model, which need the weights
     rather than a runtime. Refuses a graph that lacks the expected initializers.
     """
+    import onnx
+    from onnx import numpy_helper
+
     try:
         model = onnx.load_model(str(path))
     except Exception as exc:  # onnx raises DecodeError, OSError, ...: all mean "not a model"
@@ -136,3 +151,29 @@ def read_mlp(path: Path) -> Mlp:
         out_offset + out_scale,
     )
     return Mlp(tuple(int(s) for s in sizes), pack(layers), normalisation)
+
+
+def onnx_session(path: Path) -> ort.InferenceSession:
+    """A single-threaded CPU session for ``path``, its input and output checked."""
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = 3
+    try:
+        session = ort.InferenceSession(
+            str(path), sess_options=options, providers=["CPUExecutionProvider"]
+        )
+    except Exception as exc:  # onnxruntime raises its own Fail/InvalidGraph types
+        raise ModelError(
+            f"{path}: Expected an ONNX model onnxruntime can load, but: {exc}"
+        ) from exc
+    inputs = [(i.name, i.type, list(i.shape)) for i in session.get_inputs()]
+    outputs = [o.name for o in session.get_outputs()]
+    if len(inputs) != 1 or inputs[0][0] != INPUT_NAME or inputs[0][1] != "tensor(double)":
+        raise ModelError(
+            f'{path}: Expected one input "{INPUT_NAME}" of tensor(double) [N, 3], but got {inputs}'
+        )
+    if outputs != [OUTPUT_NAME]:
+        raise ModelError(f'{path}: Expected one output "{OUTPUT_NAME}", but got {outputs}')
+    return session

@@ -10,7 +10,6 @@ that names the file, the row (1-based line number) and the column.
 from __future__ import annotations
 
 import csv
-import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from dls_can.core.digest import file_sha256
 from dls_can.core.output_files import atomic_open
 from dls_can.errors import ConfigError
 
@@ -88,15 +88,6 @@ class DynoData:
             self.source,
             self.sha256,
         )
-
-
-def file_sha256(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with path.open("rb") as stream:
-        for block in iter(lambda: stream.read(1 << 16), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _parse_cell(path: Path, line: int, column: str, text: str) -> float:

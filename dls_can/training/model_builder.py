@@ -116,7 +116,8 @@ def build_model(
     """
     config = config or TrainingConfig()
     data = read_dyno_csv(data_path)
-    domain = ModelDomain.from_data(data)
+    domain = ModelDomain.from_samples(data.engine_speed, data.turbine_speed,
+                                      data.atf_temperature)
     result = train_mlp(data, config, progress)
     heldout = data.subset(result.heldout_index)
     static_torque_model, note = static_model(params)

@@ -30,10 +30,10 @@ import numpy as np
 
 from dls_can.errors import DlsCanError
 from dls_can.signals.batch.decoder import REASONS
-from dls_can.signals.message_health import MessageHealth
+from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth
 
 #: ``MessageHealth.cause`` values by code in :attr:`HealthTrace.cause` (0: None, i.e. valid).
-CAUSES: tuple[str | None, ...] = (None, "timeout", "e2e", "signal")
+CAUSES: tuple[str | None, ...] = (None, *CAUSE_FAULT)
 _CAUSE_CODE = {cause: code for code, cause in enumerate(CAUSES)}
 
 _BAD, _GAP_GOOD, _STALE_QUERY = 0, 1, 2  # kinds of exceptional event

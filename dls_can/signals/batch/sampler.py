@@ -20,8 +20,7 @@ import numpy as np
 
 from dls_can.signals.batch.decoder import REASONS, BatchResult
 from dls_can.signals.batch.health import CAUSES, advance_health, count_at_most
-from dls_can.signals.input_decoder import _CAUSE_FAULT
-from dls_can.signals.message_health import MessageHealth
+from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth
 from dls_can.signals.signal_map import SignalMap
 
 
@@ -68,7 +67,7 @@ class BatchSampler:
                                for name in signal_map.required_inputs})
         # FaultReason bit of each batch_health cause code (None counts as a timeout, as in
         # InputDecoder.sample's ``health.cause or "timeout"``).
-        self._cause_bits = np.array([int(_CAUSE_FAULT[cause or "timeout"]) for cause in CAUSES],
+        self._cause_bits = np.array([int(CAUSE_FAULT[cause or "timeout"]) for cause in CAUSES],
                                     dtype=np.int64)
 
     def _latest(self, result: BatchResult, name: str, frame_tick: np.ndarray, ticks: int,

@@ -1,0 +1,88 @@
+"""Replay's column-wise path for the float tick: a whole log per pass instead of frame by frame.
+
+The float :class:`~dls_can.runtime.tick.EstimatorTick` is ``decode -> sample -> estimate ->
+encode``; here each stage but the estimator runs on whole columns, with the twin of the tick's
+own per-frame piece, held equal to it by property tests:
+
+    BatchDecoder (every frame's verdict and SI values, as InputDecoder.feed)
+    -> BatchSampler.columns (each tick's Sample, MessageHealth's own rules)
+    -> Estimator.step_values tick by tick (the one implementation Estimator.step wraps)
+    -> BatchOutputEncoder (the tick's OutputEncoder over all frames, alive counter continuing)
+
+The batch pieces live in :mod:`dls_can.signals.batch`; only replay uses them, so the runtime's
+tick stays per-frame (what the daemon and the bench drive) and this module wires the batch
+twins to the tick's own estimator and encoder.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from itertools import chain
+
+import numpy as np
+
+from dls_can.runtime.tick import EstimatorTick
+from dls_can.signals.batch.decoder import REASONS, BatchDecoder
+from dls_can.signals.batch.encoder import BatchOutputEncoder
+from dls_can.signals.batch.sampler import BatchSampler, SampleColumns
+from dls_can.signals.signal_map import SignalMap
+
+#: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
+Rows = tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]
+
+
+def step_columns(tick: EstimatorTick, columns: SampleColumns,
+                 driver_faults: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """``tick.step_sample`` for many consecutive ticks at once.
+
+    The tick's estimator runs tick by tick exactly as in
+    :meth:`~dls_can.runtime.tick.EstimatorTick.step_sample` (``Estimator.step_values``, the one
+    implementation ``Estimator.step`` wraps), with each tick's ``driver_faults`` bits added to its
+    sample's; the frames are then encoded together (:class:`BatchOutputEncoder` around the tick's
+    own encoder: the same payloads, counter continuing). Returns an (N, 8) float64 table of the
+    ticks' values (columns as :data:`~dls_can.estimation.estimator.StepValues`: T_L, T_s, T_t,
+    w_cr, w_w, T_L std, status, fault bits) and the payloads as an (N, message length) uint8 array.
+    """
+    step = tick.estimator.step_values
+    values = [
+        step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
+        for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in zip(
+            columns.engine_speed, columns.turbine_speed, columns.output_speed,
+            columns.wheel_speed, columns.atf_temperature, columns.gear,
+            columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
+    ]
+    # one flat pass over the tuples: faster than np.array(values) on a list of tuples
+    table = np.fromiter(chain.from_iterable(values), dtype=np.float64,
+                        count=8 * len(values)).reshape(-1, 8)
+    flags = table[:, 6:].astype(np.int64)
+    payloads = BatchOutputEncoder(tick.encoder).encode_array(
+        table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
+    tick.ticks += len(values)
+    return table, payloads
+
+
+def run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+              payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray, remotes: np.ndarray,
+              frame_tick: np.ndarray, fed: np.ndarray, tick_times: np.ndarray,
+              driver: list[int]) -> Rows:
+    """Batch decode, column samples, then the tick's estimate-and-encode over all ticks.
+
+    Frame ``i`` is fed before tick ``frame_tick[i]`` where ``fed[i]``; ``driver`` holds each
+    tick's driver-only fault bits.
+    """
+    batch = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors,
+                                            remote_frames=remotes)
+    ticks = int(tick_times.size)
+    never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
+    samples = BatchSampler(signal_map).columns(batch, never, tick_times)
+    codes = np.bincount(batch.reason[fed].astype(np.int64), minlength=len(REASONS))
+    rejected = Counter({REASONS[c]: int(n) for c, n in enumerate(codes.tolist()) if c and n})
+    table, frames = step_columns(tick, samples, driver)
+    cols = {"t": tick_times, "load_torque": table[:, 0], "shaft_torque": table[:, 1],
+            "turbine_torque": table[:, 2], "output_speed": table[:, 3],
+            "wheel_speed": table[:, 4], "load_torque_std": table[:, 5],
+            "gear": np.array(samples.gear, dtype=np.int64),
+            "shift_active": np.array(samples.shift_active, dtype=bool),
+            "status": table[:, 6], "faults": table[:, 7]}
+    return cols, frames, rejected
