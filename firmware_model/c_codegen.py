@@ -15,6 +15,7 @@ from pathlib import Path
 
 from dls_can.core.output_files import write_text
 from dls_can.core.status import FaultReason
+from dls_can.errors import ConfigError
 from firmware_model.c_source import BENCH, BODY, HARNESS, HEADER
 from firmware_model.fixed_design import FixedDesign
 from firmware_model.vectors import INPUT_HEADER, OUTPUT_HEADER
@@ -73,7 +74,7 @@ def _nested(ctype: str, name: str, dims: Sequence[int], values: Sequence[Sequenc
 def _check(design: FixedDesign) -> None:
     gears = sorted(design.gears)
     if gears != list(range(1, len(gears) + 1)):
-        raise ValueError(f"Expected gears numbered 1..N for the C tables, but got {gears}")
+        raise ConfigError(f"Expected gears numbered 1..N for the C tables, but got {gears}")
     for f in design.filters:
         if f.dt.add or f.k1.add or f.k2.add:
             raise ValueError("Expected prefilter constants without offset")

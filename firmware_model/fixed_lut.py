@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dls_can.errors import ConfigError
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.table import Axis, TorqueLut
@@ -74,7 +75,7 @@ class FixedLut:
         #: Shift from the blend's Q(table + 16) to the torque format.
         self.out_shift = table.frac_bits + CELL_FRAC - formats.torque.frac_bits
         if self.out_shift < 0:
-            raise ValueError(
+            raise ConfigError(
                 f"Expected the table format ({table.q_name}) plus 16 blend bits to be at least as "
                 f"fine as the torque format ({formats.torque.q_name}), but it is coarser"
             )

@@ -26,6 +26,7 @@ from typing import Protocol
 from dls_can.core.parameters import EstimatorParameters
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import FaultReason, fault_reason, status_of
+from dls_can.errors import ConfigError
 from dls_can.runtime.tick import TickResult
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.layout import SignalLayout
@@ -186,5 +187,8 @@ class FixedPointTick:
     def dump_vectors(self, directory: Path | str) -> tuple[Path, Path]:
         """Write the recorded ticks as test vectors (needs ``record=True``)."""
         if not self.record:
-            raise ValueError("Expected a FixedPointTick built with record=True to dump vectors")
+            raise ConfigError(
+                "Expected a FixedPointTick built with record=True to dump vectors, but got "
+                "record=False"
+            )
         return write_vectors(directory, self.inputs, self.outputs, self.times)

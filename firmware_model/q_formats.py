@@ -23,6 +23,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from dls_can.errors import ConfigError
 from firmware_model.c_semantics import round_shift
 
 #: Largest multiplier magnitude (exclusive): products of int32 inputs stay below 2^59.
@@ -122,7 +123,7 @@ def _max_shift(coefficients: Sequence[float], limit: int = MULT_LIMIT, cap: int 
     while shift > 0 and _nearest(biggest * 2.0**shift) >= limit:
         shift -= 1
     if _nearest(biggest * 2.0**shift) >= limit:
-        raise ValueError(f"Expected a coefficient below {limit} at shift 0, but got {biggest}")
+        raise ConfigError(f"Expected a coefficient below {limit} at shift 0, but got {biggest}")
     return shift
 
 
@@ -186,7 +187,7 @@ def derive_formats(
     temp_int = int_bits_for(max_temperature) + 1
     table_int = int_bits_for(max_table_torque)
     if speed_int > 24 or torque_int > 24 or accel_int > 28 or table_int > 14:
-        raise ValueError(
+        raise ConfigError(
             f"Expected signal ranges that fit int32 words with >= 7 fraction bits, but got speed "
             f"{max_speed} rad/s, torque {max_output_torque} N m, table {max_table_torque} N m"
         )

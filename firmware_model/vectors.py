@@ -80,23 +80,23 @@ def _rows(path: Path, header: str) -> list[list[int]]:
     try:
         lines = path.read_text(encoding="ascii").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
-        raise LogFormatError(f"{path}: cannot read vector file: {exc}") from exc
+        raise LogFormatError(f"{path}: Expected a readable vector file, but got: {exc}") from exc
     if not lines or lines[0] != header:
         seen = lines[0] if lines else "(empty file)"
-        raise LogFormatError(f'{path}: expected header "{header}", but got "{seen}"')
+        raise LogFormatError(f'{path}: Expected header "{header}", but got "{seen}"')
     width = header.count(",") + 1
     rows = []
     for number, line in enumerate(lines[1:], start=2):
         parts = line.split(",")
         if len(parts) != width:
             raise LogFormatError(
-                f"{path} line {number}: expected {width} integers, but got {len(parts)}"
+                f"{path} line {number}: Expected {width} integers, but got {len(parts)}"
             )
         try:
             rows.append([int(p) for p in parts])
         except ValueError:
             raise LogFormatError(
-                f"{path} line {number}: expected integers, but got {line!r}"
+                f"{path} line {number}: Expected integers, but got {line!r}"
             ) from None
     return rows
 

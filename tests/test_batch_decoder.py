@@ -13,6 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
+from dls_can.errors import DecodeError
 from dls_can.signals.batch.decoder import REASONS, BatchDecoder
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.signal_map import SignalMap, build_signal_map
@@ -229,5 +230,5 @@ def test_rejected_counts_and_column() -> None:
 
 def test_shape_mismatch_is_a_clear_error() -> None:
     decoder = BatchDecoder(SignalMap.default())
-    with pytest.raises(ValueError, match=r"payloads \(N, 8\)"):
+    with pytest.raises(DecodeError, match=r"payloads \(N, 8\)"):
         decoder.decode(np.zeros(3), np.zeros(3), np.zeros((3, 7), dtype=np.uint8), np.zeros(3))

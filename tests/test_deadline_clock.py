@@ -7,6 +7,7 @@ import signal
 import threading
 import time
 
+from dls_can.errors import ConfigError
 from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack, sleep_until_ns
 
 
@@ -98,5 +99,5 @@ def test_spin_polls_before_the_deadline_and_never_returns_early() -> None:
 def test_spin_longer_than_the_period_is_refused() -> None:
     import pytest
 
-    with pytest.raises(ValueError, match=r"spin_s in \[0, 0.01\) s, but got 0.02"):
+    with pytest.raises(ConfigError, match=r"spin_s in \[0, 0.01\) s, but got 0.02"):
         DeadlineClock(0.01, spin_s=0.02)

@@ -106,7 +106,7 @@ def test_short_row_and_too_few_rows_are_refused(tmp_path: Path) -> None:
 
 
 def test_missing_or_empty_file(tmp_path: Path) -> None:
-    with pytest.raises(DynoDataError, match="cannot read"):
+    with pytest.raises(DynoDataError, match="Expected a readable dyno CSV, but got"):
         read_dyno_csv(tmp_path / "absent.csv")
     with pytest.raises(DynoDataError, match="header line"):
         read_dyno_csv(_write(tmp_path, ["# only a comment"]))

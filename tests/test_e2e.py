@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dls_can.errors import DbcError
+from dls_can.errors import ConfigError, DbcError
 from dls_can.signals.dbc_files import load_shipped_dbc
 from dls_can.signals.e2e import (
     CRC8_TABLE,
@@ -97,7 +97,7 @@ def test_reset_accepts_any_next_value() -> None:
 
 
 def test_max_skips_out_of_range() -> None:
-    with pytest.raises(ValueError, match="max_skips"):
+    with pytest.raises(ConfigError, match="max_skips"):
         CounterCheck(max_skips=15)
 
 

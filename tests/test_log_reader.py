@@ -98,7 +98,7 @@ def test_corrupt_blf_object(logs: dict[str, Path], tmp_path: Path) -> None:
 def test_unknown_suffix_and_missing_file(tmp_path: Path) -> None:
     with pytest.raises(LogFormatError, match=r"suffix one of .*'\.xyz'"):
         list(read_log(tmp_path / "trace.xyz"))
-    with pytest.raises(LogFormatError, match=r"missing\.blf: cannot read"):
+    with pytest.raises(LogFormatError, match=r"missing\.blf: Expected a readable log, but got"):
         list(read_log(tmp_path / "missing.blf"))
 
 

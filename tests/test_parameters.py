@@ -155,7 +155,7 @@ def test_ambiguous_ratio_key_is_refused(tmp_path: Path) -> None:
 
 
 def test_unreadable_and_malformed_files(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match="Expected a readable parameter file, but got"):
         load_parameters(tmp_path / "absent.toml")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_parameters(_write(tmp_path, "[vehicle\nmass = 1\n"))

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dls_can.core.parameters import SpeedFilterParameters, load_parameters
+from dls_can.errors import ConfigError
 from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign, SpeedPrefilter
 
 DT = 0.01
@@ -116,6 +117,6 @@ def test_the_estimators_four_prefilters_are_four_speed_prefilters(ops: list) -> 
 def test_the_four_prefilters_share_one_period() -> None:
     fast = SpeedFilterDesign(TUNING.engine_speed, DT)
     slow = SpeedFilterDesign(TUNING.wheel_speed, 0.02)
-    with pytest.raises(ValueError, match=r"Expected one period for the four prefilters, but got "
+    with pytest.raises(ConfigError, match=r"Expected one period for the four prefilters, but got "
                                          r"\[0.01, 0.01, 0.01, 0.02\]"):
         EstimatorPrefilters(fast, fast, fast, slow)

@@ -135,7 +135,7 @@ def test_required_input_must_be_mapped(tmp_path: Path) -> None:
     start = text.index("[inputs.output_speed]")
     end = text.index("[inputs.gear]")
     path = _write(tmp_path, text[:start] + text[end:])
-    with pytest.raises(ConfigError, match=r"\[inputs.output_speed\]: expected a mapping"):
+    with pytest.raises(ConfigError, match=r"\[inputs.output_speed\]: Expected a mapping"):
         SignalMap.from_toml(path)
 
 

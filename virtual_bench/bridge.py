@@ -76,7 +76,7 @@ class DynoBridge:
         for spec in signal_map.input_messages.values():
             if spec.cycle_time_s is None:
                 raise ConfigError(
-                    f'message "{spec.name}" (0x{spec.frame_id:X}): expected a GenMsgCycleTime '
+                    f'message "{spec.name}" (0x{spec.frame_id:X}): Expected a GenMsgCycleTime '
                     "for the bench to send it at, but the DBC declares none"
                 )
             encoder = MessageEncoder(signal_map.database, spec.name, fill_missing=True)
@@ -97,7 +97,7 @@ class DynoBridge:
         steps = round(period_s / self.step_size)
         if steps < 1 or abs(steps * self.step_size - period_s) > 1e-9:
             raise ConfigError(
-                f"expected a cycle time that is a multiple of the {self.step_size * 1e3:g} ms "
+                f"Expected a cycle time that is a multiple of the {self.step_size * 1e3:g} ms "
                 f"simulator step, but got {period_s * 1e3:g} ms"
             )
         return steps

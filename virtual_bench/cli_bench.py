@@ -174,7 +174,7 @@ def _plugin_tick(args: argparse.Namespace, signal_map: SignalMap, params: Estima
     if args.arith == "float":
         return None
     if model == "truth":
-        raise ConfigError(f"--arith {args.arith}: expected a torque model static, nn or lut, but "
+        raise ConfigError(f"--arith {args.arith}: Expected a torque model static, nn or lut, but "
                           "got truth (the true turbine torque is not a function of the speeds)")
     torque = make_torque_model(model, model_dir=args.model, params=params)
     return make_tick(args.arith, signal_map, params, torque)

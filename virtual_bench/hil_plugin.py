@@ -94,7 +94,7 @@ def _bus_kwargs(items: list[str]) -> dict[str, Any]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep:
-            raise pytest.UsageError(f"--hil-bus-kwargs: expected KEY=VALUE, but got {item!r}")
+            raise pytest.UsageError(f"--hil-bus-kwargs: Expected KEY=VALUE, but got {item!r}")
         kwargs[key] = value
     return kwargs
 

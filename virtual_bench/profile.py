@@ -25,13 +25,13 @@ class Profile:
         """Check the points (at least one, times strictly rising) and store them."""
         if len(times) == 0 or len(times) != len(values):
             raise ConfigError(
-                f"{where}: expected equally many times and values (at least one), "
+                f"{where}: Expected equally many times and values (at least one), "
                 f"but got {len(times)} times and {len(values)} values"
             )
         for i in range(1, len(times)):
             if not times[i] > times[i - 1]:
                 raise ConfigError(
-                    f"{where}: expected times strictly rising, but got {times[i - 1]} "
+                    f"{where}: Expected times strictly rising, but got {times[i - 1]} "
                     f"then {times[i]} at point {i}"
                 )
         self.times = [float(t) for t in times]
@@ -50,7 +50,7 @@ class Profile:
     ) -> Profile:
         """Value ``v_k`` from time ``t_k`` on; each change takes ``transition`` seconds."""
         if transition < 0.0:
-            raise ConfigError(f"{where}: expected transition >= 0, but got {transition}")
+            raise ConfigError(f"{where}: Expected transition >= 0, but got {transition}")
         times: list[float] = []
         values: list[float] = []
         for k, (t, v) in enumerate(points):
@@ -60,7 +60,7 @@ class Profile:
                 continue
             if t <= times[-1]:
                 raise ConfigError(
-                    f"{where}: expected step times strictly rising and at least the transition "
+                    f"{where}: Expected step times strictly rising and at least the transition "
                     f"({transition} s) apart, but got {t} after {times[-1]}"
                 )
             ramp = max(transition, 1e-6)
@@ -85,7 +85,7 @@ class Profile:
                 for column in (time_column, value_column):
                     if column not in header:
                         raise ConfigError(
-                            f'{where}: expected column "{column}" in {path.name}, '
+                            f'{where}: Expected column "{column}" in {path.name}, '
                             f"but got columns {header}"
                         )
                 times: list[float] = []
@@ -96,11 +96,13 @@ class Profile:
                         values.append(float(row[value_column]) * scale)
                     except (TypeError, ValueError) as exc:
                         raise ConfigError(
-                            f"{where}: expected numbers in {path.name} line {line}, but got "
+                            f"{where}: Expected numbers in {path.name} line {line}, but got "
                             f"{row[time_column]!r}, {row[value_column]!r}"
                         ) from exc
         except OSError as exc:
-            raise ConfigError(f"{where}: cannot read CSV file {path}: {exc}") from exc
+            raise ConfigError(
+                f"{where}: Expected a readable CSV file {path}, but got: {exc}"
+            ) from exc
         return cls(times, values, where)
 
     def __call__(self, t: float) -> float:

@@ -79,11 +79,11 @@ class Scenario:
         """Check that exactly one driver input is given and the duration is positive."""
         if (self.throttle is None) == (self.speed is None):
             raise ConfigError(
-                f"{self.source}: expected exactly one of [driver] throttle_pct or speed_kph/"
+                f"{self.source}: Expected exactly one of [driver] throttle_pct or speed_kph/"
                 f"speed_mps, but got {'both' if self.throttle is not None else 'neither'}"
             )
         if not self.duration > 0.0:
-            raise ConfigError(f'{self.source}: expected "duration" > 0, but got {self.duration}')
+            raise ConfigError(f'{self.source}: Expected "duration" > 0, but got {self.duration}')
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> Scenario:
@@ -96,7 +96,7 @@ class Scenario:
         path = Path(name_or_path)
         if path.suffix != ".toml" or not path.is_file():
             raise ConfigError(
-                f"expected a built-in scenario ({', '.join(builtin_names())}) or an existing "
+                f"Expected a built-in scenario ({', '.join(builtin_names())}) or an existing "
                 f'.toml file, but got "{text_name}"'
             )
         return cls.from_file(path)
@@ -108,10 +108,10 @@ class Scenario:
             data = tomllib.loads(path.read_text())
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(
-                f"{path}: expected valid TOML, but got a syntax error: {exc}"
+                f"{path}: Expected valid TOML, but got a syntax error: {exc}"
             ) from exc
         except OSError as exc:
-            raise ConfigError(f"{path}: cannot read scenario file: {exc}") from exc
+            raise ConfigError(f"{path}: Expected a readable scenario file, but got: {exc}") from exc
         return _Parser(path, data).scenario()
 
 

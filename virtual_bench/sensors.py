@@ -77,7 +77,7 @@ class SensorConfig:
         for key, value in values.items():
             if key not in known:
                 raise ConfigError(
-                    f"{source}: expected a sensor setting ({', '.join(sorted(known))}), "
+                    f"{source}: Expected a sensor setting ({', '.join(sorted(known))}), "
                     f'but got unknown key "{key}"'
                 )
             current = getattr(self, key)
@@ -89,14 +89,14 @@ class SensorConfig:
                 ok = isinstance(value, int | float) and not isinstance(value, bool) and value >= 0
             if not ok:
                 raise ConfigError(
-                    f'{source}: expected key "{key}" a {type(current).__name__}'
+                    f'{source}: Expected key "{key}" a {type(current).__name__}'
                     f"{'' if isinstance(current, bool) else ' >= 0'}, but got {value!r}"
                 )
             changes[key] = float(value) if isinstance(current, float) else value
         result = replace(self, **changes)
         if result.sample_rate_hz <= 2.0 * result.lowpass_cutoff_hz:
             raise ConfigError(
-                f'{source}: expected "sample_rate_hz" above twice "lowpass_cutoff_hz" '
+                f'{source}: Expected "sample_rate_hz" above twice "lowpass_cutoff_hz" '
                 f"({2 * result.lowpass_cutoff_hz}), but got {result.sample_rate_hz}"
             )
         return result

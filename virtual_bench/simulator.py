@@ -91,7 +91,7 @@ class Trace:
             return self.columns[name]
         except KeyError:
             raise ConfigError(
-                f'expected a trace column ({", ".join(self.columns)}), but got "{name}"'
+                f'Expected a trace column ({", ".join(self.columns)}), but got "{name}"'
             ) from None
 
     def __len__(self) -> int:
@@ -116,7 +116,7 @@ class Simulator:
         """
         tasks = round(_TASK_PERIOD / step_size)
         if step_size <= 0.0 or abs(tasks * step_size - _TASK_PERIOD) > 1e-12:
-            raise ConfigError(f"expected a step_size that divides 10 ms, but got {step_size}")
+            raise ConfigError(f"Expected a step_size that divides 10 ms, but got {step_size}")
         self.step_size = step_size
         self._task_steps = tasks
         self.scenario = scenario
@@ -244,7 +244,7 @@ class Simulator:
     def advance(self, dt: float) -> None:
         """Advance by ``dt`` seconds (a whole number of 1 ms steps, rounded)."""
         if dt < 0.0:
-            raise ConfigError(f"expected advance(dt) with dt >= 0, but got {dt}")
+            raise ConfigError(f"Expected advance(dt) with dt >= 0, but got {dt}")
         for _ in range(round(dt / self.step_size)):
             self.step()
 
@@ -556,7 +556,7 @@ class Simulator:
         lo, hi = 0.5, 70.0
         if self._traction_surplus(hi, gear) > 0.0 or self._traction_surplus(lo, gear) < 0.0:
             raise ConfigError(
-                f"{self.scenario.source}: expected [initial] steady = true to find a speed in "
+                f"{self.scenario.source}: Expected [initial] steady = true to find a speed in "
                 f"gear {gear} where the throttle balances the road load, but there is none"
             )
         for _ in range(50):

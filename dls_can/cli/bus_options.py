@@ -28,7 +28,7 @@ def open_bus(args: argparse.Namespace, *, prefix: str | None = None, **kwargs: A
     except (argparse.ArgumentError, can.CanError, OSError, ValueError) as exc:
         cause = exc.__cause__ or exc
         described = {k: v for k, v in vars(args).items() if k in _BUS_KEYS}
-        raise BusError(f"Cannot open CAN bus {described}: {cause}") from exc
+        raise BusError(f"Expected a CAN bus that opens ({described}), but got: {cause}") from exc
 
 
 _BUS_KEYS = ("interface", "channel", "bitrate", "bus_kwargs")

@@ -159,7 +159,7 @@ class _Table:
 
     def __init__(self, data: Any, path: str, source: str) -> None:
         if not isinstance(data, dict):
-            raise ConfigError(f'{source}: expected "{path}" to be a table, but got {data!r}')
+            raise ConfigError(f'{source}: Expected "{path}" to be a table, but got {data!r}')
         self.data: dict[str, Any] = data
         self.path = path
         self.source = source
@@ -220,17 +220,17 @@ def _check_number(
     hint: str,
 ) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f'{source}: expected "{key}" to be a number, but got {value!r}')
+        raise ConfigError(f'{source}: Expected "{key}" to be a number, but got {value!r}')
     x = float(value)
     suffix = f" ({hint})" if hint else ""
     if not math.isfinite(x):
-        raise ConfigError(f'{source}: expected "{key}" to be finite, but got {x}{suffix}')
+        raise ConfigError(f'{source}: Expected "{key}" to be finite, but got {x}{suffix}')
     if low is not None and (x <= low if low_open else x < low):
         op = ">" if low_open else ">="
-        raise ConfigError(f'{source}: expected "{key}" value {op} {low}, but got {x}{suffix}')
+        raise ConfigError(f'{source}: Expected "{key}" value {op} {low}, but got {x}{suffix}')
     if high is not None and (x >= high if high_open else x > high):
         op = "<" if high_open else "<="
-        raise ConfigError(f'{source}: expected "{key}" value {op} {high}, but got {x}{suffix}')
+        raise ConfigError(f'{source}: Expected "{key}" value {op} {high}, but got {x}{suffix}')
     return x
 
 
@@ -270,11 +270,11 @@ def _gears(t: _Table) -> dict[int, GearParameters]:
         t.used.add(name)
         if not name.isdigit() or int(name) < 1:
             raise ConfigError(
-                f'{t.source}: expected gear keys 1, 2, ... under "{t.path}", but got "{name}"'
+                f'{t.source}: Expected gear keys 1, 2, ... under "{t.path}", but got "{name}"'
             )
         numbers[int(name)] = name
     if not numbers:
-        raise ConfigError(f'{t.source}: expected at least one gear under "{t.path}", but got none')
+        raise ConfigError(f'{t.source}: Expected at least one gear under "{t.path}", but got none')
     for n in range(1, max(numbers) + 1):
         if n not in numbers:
             raise ConfigError(
@@ -286,7 +286,7 @@ def _gears(t: _Table) -> dict[int, GearParameters]:
         lower, upper = gears[n - 1].ratio_input_over_output, gears[n].ratio_input_over_output
         if upper >= lower:
             raise ConfigError(
-                f'{t.source}: expected "{t.path}.{n}.ratio_input_over_output" value < {lower} '
+                f'{t.source}: Expected "{t.path}.{n}.ratio_input_over_output" value < {lower} '
                 f"(gear {n - 1}'s ratio: higher gears have smaller input/output ratios), "
                 f"but got {upper}"
             )
@@ -316,7 +316,7 @@ def _converter(t: _Table) -> ConverterParameters:
     raw = t.get("capacity_factor_coefficients")
     if not isinstance(raw, list) or len(raw) != 3:
         raise ConfigError(
-            f'{t.source}: expected "{key}" to be a list of 3 numbers [c2, c1, c0], but got {raw!r}'
+            f'{t.source}: Expected "{key}" to be a list of 3 numbers [c2, c1, c0], but got {raw!r}'
         )
     coeffs = tuple(
         _check_number(c, f"{key}[{i}]", t.source, None, None, False, False, "")
@@ -324,14 +324,14 @@ def _converter(t: _Table) -> ConverterParameters:
     )
     c2, c1, c0 = coeffs
     if c0 <= 0.0:
-        raise ConfigError(f'{t.source}: expected "{key}[2]" (C_p at stall) value > 0, but got {c0}')
+        raise ConfigError(f'{t.source}: Expected "{key}[2]" (C_p at stall) value > 0, but got {c0}')
     coupling = t.number("torque_ratio_coupling_point", low=0.0, high=1.0, low_open=True)
     blend = t.number("coupling_blend_start", low=0.0, high=1.0, low_open=True, high_open=True)
     for i in range(11):
         r = blend * i / 10.0
         if c2 * r * r + c1 * r + c0 <= 0.0:
             raise ConfigError(
-                f'{t.source}: expected C_p(r) from "{key}" > 0 for 0 <= r <= '
+                f'{t.source}: Expected C_p(r) from "{key}" > 0 for 0 <= r <= '
                 f'"coupling_blend_start" {blend}, but got {c2 * r * r + c1 * r + c0} at r = {r}'
             )
     min_we = t.number("min_engine_speed", low=0.0, low_open=True)
@@ -372,14 +372,14 @@ def _observer(t: _Table) -> ObserverParameters:
     design = t.get("gain_design")
     if design not in ("kalman", "poles"):
         raise ConfigError(
-            f'{t.source}: expected "{t.key("gain_design")}" to be "kalman" or "poles", '
+            f'{t.source}: Expected "{t.key("gain_design")}" to be "kalman" or "poles", '
             f"but got {design!r}"
         )
     key = t.key("placement_poles")
     raw = t.get("placement_poles")
     if not isinstance(raw, list) or len(raw) != 4:
         raise ConfigError(
-            f'{t.source}: expected "{key}" to be a list of 4 numbers, but got {raw!r}'
+            f'{t.source}: Expected "{key}" to be a list of 4 numbers, but got {raw!r}'
         )
     poles = tuple(
         _check_number(p, f"{key}[{i}]", t.source, None, 0.0, False, True, "stable poles, 1/s")
@@ -444,7 +444,9 @@ def load_parameters(path: Path | None = None) -> EstimatorParameters:
         try:
             user = tomllib.loads(Path(path).read_text(encoding="utf-8"))
         except OSError as exc:
-            raise ConfigError(f"{path}: cannot read parameter file: {exc.strerror}") from exc
+            raise ConfigError(
+                f"{path}: Expected a readable parameter file, but got: {exc.strerror}"
+            ) from exc
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
         data = _merge(data, user)

@@ -15,6 +15,7 @@ import numpy as np
 import scipy.linalg
 
 from dls_can.core.parameters import SpeedFilterParameters
+from dls_can.errors import ConfigError
 
 
 class SpeedFilterDesign:
@@ -92,8 +93,8 @@ class EstimatorPrefilters:
                  output: SpeedFilterDesign, wheel: SpeedFilterDesign) -> None:
         designs = (engine, turbine, output, wheel)
         if len({d.dt for d in designs}) != 1:
-            raise ValueError(f"Expected one period for the four prefilters, but got "
-                             f"{[d.dt for d in designs]}")
+            raise ConfigError(f"Expected one period for the four prefilters, but got "
+                              f"{[d.dt for d in designs]}")
         self._dt = engine.dt
         self._gains = tuple(g for d in designs for g in (d.gain_speed, d.gain_acceleration))
         self.reset()

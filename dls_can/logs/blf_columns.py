@@ -72,7 +72,9 @@ def _read_blf(file: Path) -> LogColumns:
     try:
         raw = file.read_bytes()
     except OSError as exc:
-        raise LogFormatError(f"{file}: cannot read log: {exc.strerror or exc}") from exc
+        raise LogFormatError(
+            f"{file}: Expected a readable log, but got: {exc.strerror or exc}"
+        ) from exc
     if len(raw) < FILE_HEADER_STRUCT.size:
         raise _NotUniform  # let python-can's reader word the error
     header = FILE_HEADER_STRUCT.unpack_from(raw)

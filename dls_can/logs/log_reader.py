@@ -102,13 +102,15 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     file = Path(path)
     suffix = file.suffix.lower()
     if suffix not in SUPPORTED_SUFFIXES:
-        raise LogFormatError(f"{file}: expected a log file with suffix one of "
+        raise LogFormatError(f"{file}: Expected a log file with suffix one of "
                              f"{sorted(SUPPORTED_SUFFIXES)}, but got {suffix or 'none'!r}")
     try:
         size = file.stat().st_size
         reader, text = _open_reader(file, suffix)
     except OSError as exc:
-        raise LogFormatError(f"{file}: cannot read log: {exc.strerror or exc}") from exc
+        raise LogFormatError(
+            f"{file}: Expected a readable log, but got: {exc.strerror or exc}"
+        ) from exc
     except Exception as exc:  # python-can raises struct.error, BLFParseError ... on bad headers
         kind = SUPPORTED_SUFFIXES[suffix]
         raise LogFormatError(f"{file}: not a valid {kind} log: {exc}") from exc
@@ -133,12 +135,12 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
                 if (not message.is_remote_frame and not message.is_error_frame
                         and len(message.data) < message.dlc):
                     raise LogFormatError(
-                        f"{file}: corrupt log at {_position(count, last_t, text)}: expected "
+                        f"{file}: corrupt log at {_position(count, last_t, text)}: Expected "
                         f"{message.dlc} data bytes (DLC), but got {len(message.data)}"
                     )
                 if text is not None and text.damaged:
                     raise LogFormatError(
-                        f"{file}: corrupt log at line {text.damaged[0]}: expected UTF-8 text, "
+                        f"{file}: corrupt log at line {text.damaged[0]}: Expected UTF-8 text, "
                         f"but got undecodable bytes ({_position(count, last_t)})"
                     )
                 count += 1
@@ -147,7 +149,7 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     finally:
         can_logger.removeHandler(handler)
     if text is not None and text.damaged:
-        raise LogFormatError(f"{file}: corrupt log at line {text.damaged[0]}: expected UTF-8 "
+        raise LogFormatError(f"{file}: corrupt log at line {text.damaged[0]}: Expected UTF-8 "
                              f"text, but got undecodable bytes (after {count} frames)")
     if handler.messages:
         raise LogFormatError(f"{file}: {len(handler.messages)} unreadable line(s) skipped by "
@@ -161,7 +163,7 @@ def _check_complete(file: Path, suffix: str, size: int, reader: object, count: i
     if suffix == ".blf":
         declared = int(getattr(reader, "file_size", 0) or 0)
         if declared and size < declared:
-            raise LogFormatError(f"{file}: truncated BLF log at {where}: expected "
+            raise LogFormatError(f"{file}: truncated BLF log at {where}: Expected "
                                  f"{declared} bytes (header), but got {size}")
         return
     if size == 0:
@@ -170,10 +172,10 @@ def _check_complete(file: Path, suffix: str, size: int, reader: object, count: i
         handle.seek(max(0, size - 64))
         tail = handle.read()
     if not tail.endswith(b"\n"):
-        raise LogFormatError(f"{file}: truncated log at {where}: expected the last line to "
+        raise LogFormatError(f"{file}: truncated log at {where}: Expected the last line to "
                              f"end with a newline, but it does not")
     if suffix == ".asc" and b"end triggerblock" not in tail.lower():
-        raise LogFormatError(f'{file}: truncated ASC log at {where}: expected a final '
+        raise LogFormatError(f'{file}: truncated ASC log at {where}: Expected a final '
                              f'"End TriggerBlock" line, but got none')
 
 

@@ -180,7 +180,7 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     is_estimate = (ids == output.frame_id) & ~errors & ~remotes
     recorded = np.flatnonzero(is_estimate)
     if tick_source not in ("auto", "log", "grid"):
-        raise ValueError(f'Expected tick_source "auto", "log" or "grid", but got {tick_source!r}')
+        raise ConfigError(f'Expected tick_source "auto", "log" or "grid", but got {tick_source!r}')
     use_log = tick_source == "log" or (tick_source == "auto" and recorded.size > 0)
     if use_log:
         tick_times = t[recorded]

@@ -166,7 +166,7 @@ class Daemon:
             if raise_errors:
                 if isinstance(exc, BusError):
                     raise
-                raise BusError(f"Cannot open the CAN bus: {exc}") from exc
+                raise BusError(f"Expected a CAN bus that opens, but got: {exc}") from exc
             self._next_reconnect = now + self.settings.reconnect_interval_s
             LOG.debug("bus still unavailable: %s", exc)
             return False

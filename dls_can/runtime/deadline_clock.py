@@ -32,6 +32,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from dls_can.errors import ConfigError
+
 CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1
 PR_SET_TIMERSLACK = 29
@@ -109,7 +111,7 @@ class DeadlineClock:
         spin_s: float = 0.0,
     ) -> None:
         if not 0.0 <= spin_s < period_s:
-            raise ValueError(f"Expected spin_s in [0, {period_s}) s, but got {spin_s}")
+            raise ConfigError(f"Expected spin_s in [0, {period_s}) s, but got {spin_s}")
         self.period_ns = round(period_s * 1e9)
         self.late_threshold_ns = round(late_threshold_s * 1e9)
         self.max_catch_up = max_catch_up

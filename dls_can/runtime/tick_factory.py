@@ -56,7 +56,7 @@ def make_tick(arith: str, signal_map: SignalMap, params: EstimatorParameters,
     """
     if arith == "float":
         if options:
-            raise ConfigError(f"--arith float: expected no tick options, but got {sorted(options)}"
+            raise ConfigError(f"--arith float: Expected no tick options, but got {sorted(options)}"
                               " (test vectors come from --arith fixed)")
         return EstimatorTick(signal_map, Estimator(params, torque_model))
     found = [ep for ep in entry_points(group=ARITHMETIC_GROUP) if ep.name == arith]

@@ -51,7 +51,9 @@ def load_dbc(path: str | Path) -> Database:
     try:
         text = file.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
-        raise DbcError(f"Cannot read DBC file {file}: {exc.strerror or exc}") from exc
+        raise DbcError(
+            f"{file}: Expected a readable DBC file, but got: {exc.strerror or exc}"
+        ) from exc
     return load_dbc_string(text, source=str(file))
 
 
@@ -62,9 +64,9 @@ def load_dbc_string(text: str, *, source: str = "<string>") -> Database:
     except Exception as exc:  # cantools raises several unrelated types; wrap them all
         raise DbcError(f"{source}{_line_suffix(exc)}: invalid DBC: {_reason(exc)}") from exc
     if not isinstance(db, Database):  # pragma: no cover - database_format="dbc" gives CAN
-        raise DbcError(f"{source}: expected a CAN database, but got {type(db).__name__}")
+        raise DbcError(f"{source}: Expected a CAN database, but got {type(db).__name__}")
     if not db.messages:
-        raise DbcError(f"{source}: expected at least one message (BO_), but got none")
+        raise DbcError(f"{source}: Expected at least one message (BO_), but got none")
     return db
 
 

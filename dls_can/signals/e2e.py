@@ -19,7 +19,7 @@ import numpy as np
 from cantools.database.can import Message, Signal
 from crccheck.crc import Crc, Crc8SaeJ1850
 
-from dls_can.errors import DbcError
+from dls_can.errors import ConfigError, DbcError
 
 #: DBC message attribute holding the 16-bit data ID mixed into the CRC.
 DATA_ID_ATTRIBUTE = "DlsE2eDataId"
@@ -131,24 +131,24 @@ def e2e_settings_from_dbc(
     where = f'message "{message.name}" (0x{message.frame_id:X})'
     if not crc_name or not counter_name:
         raise DbcError(
-            f"{where}: expected both {CRC_SIGNAL_ATTRIBUTE} and {COUNTER_SIGNAL_ATTRIBUTE}, "
+            f"{where}: Expected both {CRC_SIGNAL_ATTRIBUTE} and {COUNTER_SIGNAL_ATTRIBUTE}, "
             f"but got crc={crc_name!r}, counter={counter_name!r}"
         )
     raw_id = data_id if data_id is not None else _attribute(message, DATA_ID_ATTRIBUTE)
     if raw_id is None:
         raw_id = message.frame_id
     if not isinstance(raw_id, int) or not 0 <= raw_id <= 0xFFFF:
-        raise DbcError(f"{where}: expected {DATA_ID_ATTRIBUTE} in 0..65535, but got {raw_id!r}")
+        raise DbcError(f"{where}: Expected {DATA_ID_ATTRIBUTE} in 0..65535, but got {raw_id!r}")
     crc = _signal(message, str(crc_name), "CRC")
     counter = _signal(message, str(counter_name), "counter")
     if crc.length != 8 or crc.start % 8 != 0 or crc.byte_order != "little_endian":
         raise DbcError(
-            f'{where}: expected CRC signal "{crc.name}" to be 8 bits on a byte boundary, '
+            f'{where}: Expected CRC signal "{crc.name}" to be 8 bits on a byte boundary, '
             f"but got {crc.length} bits at bit {crc.start} ({crc.byte_order})"
         )
     if counter.length != 4 or counter.byte_order != "little_endian":
         raise DbcError(
-            f'{where}: expected counter signal "{counter.name}" to be 4 bits little-endian, '
+            f'{where}: Expected counter signal "{counter.name}" to be 4 bits little-endian, '
             f"but got {counter.length} bits ({counter.byte_order})"
         )
     return E2eSettings(
@@ -169,7 +169,7 @@ def _signal(message: Message, name: str, role: str) -> Signal:
     except KeyError:
         names = [signal.name for signal in message.signals]
         raise DbcError(
-            f'message "{message.name}": expected {role} signal "{name}", one of {names}'
+            f'message "{message.name}": Expected {role} signal "{name}", one of {names}'
         ) from None
 
 
@@ -186,7 +186,7 @@ class CounterCheck:
 
     def __init__(self, max_skips: int = 2) -> None:
         if not 0 <= max_skips <= COUNTER_MODULUS - 2:
-            raise ValueError(f"Expected max_skips in 0..14, but got {max_skips}")
+            raise ConfigError(f"Expected max_skips in 0..14, but got {max_skips}")
         self.max_skips = max_skips
         self.last: int | None = None
 

@@ -101,9 +101,9 @@ def layout_of(message: Message, signal: Signal) -> SignalLayout:
     """Build the layout of ``signal`` in ``message``; DbcError for float or multiplexed signals."""
     where = f'signal "{signal.name}" of message "{message.name}" (0x{message.frame_id:X})'
     if signal.is_float:
-        raise DbcError(f"{where}: expected an integer signal, but got an IEEE float signal")
+        raise DbcError(f"{where}: Expected an integer signal, but got an IEEE float signal")
     if signal.multiplexer_ids:
-        raise DbcError(f"{where}: expected a plain signal, but got a multiplexed one")
+        raise DbcError(f"{where}: Expected a plain signal, but got a multiplexed one")
     length = message.length
     if signal.byte_order == "big_endian":
         msb = (length - 1 - signal.start // 8) * 8 + signal.start % 8
@@ -113,7 +113,7 @@ def layout_of(message: Message, signal: Signal) -> SignalLayout:
         lsb = signal.start
         big = False
     if lsb < 0 or lsb + signal.length > 8 * length:
-        raise DbcError(f"{where}: expected the signal inside {length} bytes, but it is not")
+        raise DbcError(f"{where}: Expected the signal inside {length} bytes, but it is not")
     choices: dict[int, object] = dict(signal.choices or {})
     not_available = frozenset(
         int(raw)

@@ -84,7 +84,7 @@ class MessageEncoder:
         if not self._names.issuperset(values):
             unknown = sorted(set(values) - self._names)
             raise EncodeError(
-                f'message "{self.name}": expected signals of {sorted(self._names)}, '
+                f'message "{self.name}": Expected signals of {sorted(self._names)}, '
                 f"but got unknown {unknown}"
             )
         raws = []
@@ -95,7 +95,7 @@ class MessageEncoder:
                 value = None
             else:
                 raise EncodeError(
-                    f'message "{self.name}" (0x{self.frame_id:X}): expected a value for '
+                    f'message "{self.name}" (0x{self.frame_id:X}): Expected a value for '
                     f'signal "{name}", but got none'
                 )
             raws.append(self._raw(name, plan, value))
@@ -131,7 +131,7 @@ class MessageEncoder:
             if self.fill_missing:
                 return 0
             raise EncodeError(
-                f'message "{self.name}": expected signal "{name}" value to be a number '
+                f'message "{self.name}": Expected signal "{name}" value to be a number '
                 f'(no "not available" raw is declared), but got {value!r}'
             )
         if value < low:

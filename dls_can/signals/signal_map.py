@@ -180,7 +180,9 @@ class SignalMap:
         try:
             config = tomllib.loads(file.read_text(encoding="utf-8"))
         except OSError as exc:
-            raise ConfigError(f"Cannot read config {file}: {exc.strerror or exc}") from exc
+            raise ConfigError(
+                f"{file}: Expected a readable signal-map file, but got: {exc.strerror or exc}"
+            ) from exc
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{file}: invalid TOML: {exc}") from exc
         try:
@@ -244,7 +246,7 @@ def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str) -> None
 def _table(config: Mapping[str, Any], key: str) -> dict[str, Any]:
     value = config.get(key, {})
     if not isinstance(value, dict):
-        raise ConfigError(f"expected [{key}] to be a table, but got {type(value).__name__}")
+        raise ConfigError(f"Expected [{key}] to be a table, but got {type(value).__name__}")
     return value
 
 
@@ -253,7 +255,7 @@ def _load_databases(config: Mapping[str, Any], base_dir: Path | None) -> tuple[D
     names = [entries] if isinstance(entries, str) else entries
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise ConfigError(
-            f"expected `dbc` to be a file name or a list of them, but got {entries!r}"
+            f"Expected `dbc` to be a file name or a list of them, but got {entries!r}"
         )
     merged: Database | None = None
     sources = []
@@ -267,7 +269,7 @@ def _load_databases(config: Mapping[str, Any], base_dir: Path | None) -> tuple[D
             sources.append(f"dls_can.dbc/{name}")
         else:
             raise ConfigError(
-                f"expected `dbc` file {name!r} (looked for {path} and shipped "
+                f"Expected `dbc` file {name!r} (looked for {path} and shipped "
                 f"{shipped_dbc_names()}), but it does not exist"
             )
         if merged is None:
@@ -290,7 +292,7 @@ def _find_message(db: Database, name: str, what: str) -> Message:
     except KeyError:
         names = [m.name for m in db.messages]
         raise ConfigError(
-            f'{what}: expected message "{name}" in the DBC, but it has none of that name'
+            f'{what}: Expected message "{name}" in the DBC, but it has none of that name'
             f"{_suggest(name, names)}"
         ) from None
 
@@ -301,13 +303,13 @@ def _gear_values(binding_cfg: Mapping[str, Any], signal_choices: Mapping[Any, An
     if configured is not None:
         if not isinstance(configured, dict):
             raise ConfigError(
-                f"{what}.gear_values: expected a table raw -> gear, got {configured!r}"
+                f"{what}.gear_values: Expected a table raw -> gear, got {configured!r}"
             )
         try:
             return {int(raw, 0): int(gear) for raw, gear in configured.items()}
         except (TypeError, ValueError) as exc:
             raise ConfigError(
-                f"{what}.gear_values: expected integer raw values and gears, got {configured!r}"
+                f"{what}.gear_values: Expected integer raw values and gears, got {configured!r}"
             ) from exc
     if not signal_choices:
         return None  # the raw value is the gear number itself
@@ -328,7 +330,7 @@ def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: Databas
              vehicle: VehicleSettings, required: bool, what: str) -> SignalBinding:
     _check_keys(cfg, _BINDING_KEYS, f"in {what}: ")
     if "message" not in cfg or "signal" not in cfg:
-        raise ConfigError(f"{what}: expected keys `message` and `signal`, but got {sorted(cfg)}")
+        raise ConfigError(f"{what}: Expected keys `message` and `signal`, but got {sorted(cfg)}")
     message = _find_message(db, str(cfg["message"]), what)
     try:
         signal = message.get_signal_by_name(str(cfg["signal"]))
@@ -338,7 +340,7 @@ def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: Databas
         hint = f"; it is in message {elsewhere}" if elsewhere else _suggest(
             str(cfg["signal"]), [s.name for s in message.signals])
         raise ConfigError(
-            f'{what}: expected signal "{cfg["signal"]}" in message "{message.name}" '
+            f'{what}: Expected signal "{cfg["signal"]}" in message "{message.name}" '
             f"(0x{message.frame_id:X}), but it has none of that name{hint}"
         ) from None
     try:
@@ -358,10 +360,10 @@ def _vehicle(config: Mapping[str, Any]) -> VehicleSettings:
     _check_keys(table, _VEHICLE_KEYS, "in [vehicle]: ")
     radius = table.get("tire_radius_m", 0.287)
     if not isinstance(radius, int | float) or not 0.1 <= radius <= 1.5:
-        raise ConfigError(f"expected [vehicle] tire_radius_m in 0.1..1.5 m, but got {radius!r}")
+        raise ConfigError(f"Expected [vehicle] tire_radius_m in 0.1..1.5 m, but got {radius!r}")
     axle = table.get("driven_axle", "front")
     if axle not in ("front", "rear"):
-        raise ConfigError(f'expected [vehicle] driven_axle "front" or "rear", but got {axle!r}')
+        raise ConfigError(f'Expected [vehicle] driven_axle "front" or "rear", but got {axle!r}')
     return VehicleSettings(float(radius), axle)
 
 
@@ -388,7 +390,7 @@ def _decoder(config: Mapping[str, Any], vehicle: VehicleSettings) -> DecoderSett
               ("error_limit", settings.error_limit, 1, 1000)]
     for key, value, low, high in checks:
         if not low <= value <= high:
-            raise ConfigError(f"expected [decoder] {key} in {low}..{high}, but got {value}")
+            raise ConfigError(f"Expected [decoder] {key} in {low}..{high}, but got {value}")
     return settings
 
 
@@ -399,7 +401,7 @@ def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
     cycle_ms = overrides.get("cycle_time_ms", message.cycle_time)
     if needs_cycle and not cycle_ms:
         raise ConfigError(
-            f'message "{message.name}" (0x{message.frame_id:X}): expected a cycle time '
+            f'message "{message.name}" (0x{message.frame_id:X}): Expected a cycle time '
             f"(GenMsgCycleTime in the DBC or {where} cycle_time_ms), but got none"
         )
     if overrides.get("e2e", True) is False:
@@ -447,11 +449,11 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
                         continue
                     if section == "inputs" and logical not in decoder.required:
                         continue
-                    raise ConfigError(f"[{section}.{logical}]: expected a mapping (message, "
+                    raise ConfigError(f"[{section}.{logical}]: Expected a mapping (message, "
                                       f"signal), since the DBC has no {message}.{signal}")
                 cfg = {"message": message, "signal": signal}
             if not isinstance(cfg, dict):
-                raise ConfigError(f"[{section}.{logical}]: expected a table, got {cfg!r}")
+                raise ConfigError(f"[{section}.{logical}]: Expected a table, got {cfg!r}")
             required = section == "outputs" or logical in decoder.required
             result[logical] = _binding(logical, kind, cfg, db, vehicle, required,
                                        f"[{section}.{logical}]")
@@ -466,7 +468,7 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
     output_ids = {b.frame_id for b in outputs.values()}
     if len(output_ids) != 1:
         names = {b.logical: b.message for b in outputs.values()}
-        raise ConfigError(f"expected every output in one message (one estimate frame), "
+        raise ConfigError(f"Expected every output in one message (one estimate frame), "
                           f"but got {names}")
     out_message = db.get_message_by_frame_id(output_ids.pop())
     if out_message.frame_id in input_messages:

@@ -98,6 +98,6 @@ def conversion_for(
     if kind is SignalKind.TORQUE and key in _TORQUE:
         return UnitConversion(unit, _TORQUE[key], 0.0)
     raise ConfigError(
-        f"{what}: expected a unit of {kind.name.lower().replace('_', ' ')}, one of "
+        f"{what}: Expected a unit of {kind.name.lower().replace('_', ' ')}, one of "
         f"{accepted_units(kind)}, but got {unit!r} (set `unit` in the config to override the DBC)"
     )

@@ -124,7 +124,9 @@ def read_dyno_csv(path: Path | str) -> DynoData:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise DynoDataError(f"{path}: cannot read dyno data: {exc.strerror or exc}") from exc
+        raise DynoDataError(
+            f"{path}: Expected a readable dyno CSV, but got: {exc.strerror or exc}"
+        ) from exc
     except UnicodeDecodeError as exc:
         raise DynoDataError(f"{path}: Expected UTF-8 text, but got undecodable bytes") from exc
     numbered = [

@@ -237,14 +237,14 @@ class PlantParameters:
             group_name, _, name = key.partition(".")
             if group_name not in groups or not name:
                 raise ConfigError(
-                    f'{source}: expected a parameter key "group.name" with group one of '
+                    f'{source}: Expected a parameter key "group.name" with group one of '
                     f'{sorted(groups)}, but got "{key}"'
                 )
             group = groups[group_name]
             known = {f.name: f for f in fields(group)}
             if name not in known:
                 raise ConfigError(
-                    f'{source}: expected key "{key}" to name a parameter of "{group_name}" '
+                    f'{source}: Expected key "{key}" to name a parameter of "{group_name}" '
                     f'({", ".join(sorted(known))}), but got unknown "{name}"'
                 )
             groups[group_name] = replace(
@@ -281,18 +281,18 @@ class PlantParameters:
         for key, value, low, high in checks:
             if not low <= value <= high:
                 raise ConfigError(
-                    f'{source}: expected parameter "{key}" value in [{low}, {high}], '
+                    f'{source}: Expected parameter "{key}" value in [{low}, {high}], '
                     f"but got {value}"
                 )
         if self.converter.model not in ("eq20", "kotwicki"):
             raise ConfigError(
-                f'{source}: expected parameter "converter.model" "eq20" or "kotwicki", '
+                f'{source}: Expected parameter "converter.model" "eq20" or "kotwicki", '
                 f'but got "{self.converter.model}"'
             )
         ratios = self.transmission.gear_ratios
         if len(ratios) != 4 or any(b >= a for a, b in zip(ratios, ratios[1:], strict=False)):
             raise ConfigError(
-                f'{source}: expected parameter "transmission.gear_ratios" four falling ratios, '
+                f'{source}: Expected parameter "transmission.gear_ratios" four falling ratios, '
                 f"but got {list(ratios)}"
             )
 
@@ -302,24 +302,24 @@ def _coerce(key: str, current: Any, value: Any, source: str) -> Any:
     if isinstance(current, bool | str):
         if type(value) is not type(current):
             raise ConfigError(
-                f'{source}: expected parameter "{key}" of type {type(current).__name__}, '
+                f'{source}: Expected parameter "{key}" of type {type(current).__name__}, '
                 f"but got {value!r}"
             )
         return value
     if isinstance(current, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f'{source}: expected parameter "{key}" a number, but got {value!r}')
+            raise ConfigError(f'{source}: Expected parameter "{key}" a number, but got {value!r}')
         return float(value)
     if isinstance(current, tuple):
         if not isinstance(value, list | tuple) or not all(
             isinstance(v, int | float) and not isinstance(v, bool) for v in value
         ):
             raise ConfigError(
-                f'{source}: expected parameter "{key}" a list of numbers, but got {value!r}'
+                f'{source}: Expected parameter "{key}" a list of numbers, but got {value!r}'
             )
         if len(value) != len(current):
             raise ConfigError(
-                f'{source}: expected parameter "{key}" {len(current)} numbers, but got {len(value)}'
+                f'{source}: Expected parameter "{key}" {len(current)} numbers, but got {len(value)}'
             )
         return tuple(float(v) for v in value)
     raise ConfigError(f'{source}: parameter "{key}" cannot be overridden')  # pragma: no cover

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dls_can.errors import DecodeError
 from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE_NP, E2eSettings
 from dls_can.signals.input_decoder import REJECT_REASONS, CompiledField, compile_fields
 from dls_can.signals.signal_map import SignalMap
@@ -145,8 +146,9 @@ class BatchDecoder:
         lengths = np.asarray(dlcs, dtype=np.int64)
         n = t.shape[0]
         if data.shape != (n, 8) or frame_ids.shape != (n,) or lengths.shape != (n,):
-            raise ValueError(f"Expected timestamps (N,), ids (N,), payloads (N, 8), dlcs (N,) with "
-                             f"N={n}, but got {frame_ids.shape}, {data.shape}, {lengths.shape}")
+            raise DecodeError(f"Expected timestamps (N,), ids (N,), payloads (N, 8), dlcs (N,) "
+                              f"with N={n}, but got {frame_ids.shape}, {data.shape}, "
+                              f"{lengths.shape}")
         reason = np.zeros(n, dtype=np.int8)
         flagged = False
         if error_frames is not None and np.any(error_frames):

@@ -71,7 +71,7 @@ class BatchOutputEncoder:
         if e2e is not None:
             if not (e2e.length <= self._length and 0 <= e2e.crc_byte < self._length):
                 raise EncodeError(
-                    f'message "{message.name}": expected the E2E CRC byte and length inside '
+                    f'message "{message.name}": Expected the E2E CRC byte and length inside '
                     f"{self._length} bytes, but got byte {e2e.crc_byte} of {e2e.length}"
                 )
             crc = CRC8_TABLE[_CRC_INIT ^ (e2e.data_id & 0xFF)]
