@@ -43,3 +43,11 @@ class ModelError(DlsCanError, ValueError):
 
 class BusError(DlsCanError, OSError):
     """The CAN bus could not be opened or has gone away."""
+
+
+class MissingDependencyError(DlsCanError, ImportError):
+    """A module a feature needs is not importable: an extra not installed, or a broken plugin.
+
+    The message names the feature and the command that fixes it, e.g.
+    ``pip install 'dls-can[plot]'``.
+    """

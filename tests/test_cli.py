@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import functools
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -53,3 +56,45 @@ def test_a_command_loads_only_its_own_module() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"
+
+
+def _broken_plugin(tmp_path: Path) -> dict[str, str]:
+    """A distribution on PYTHONPATH whose ``dls_can.commands`` entry point fails to import."""
+    info = tmp_path / "broken_plugin-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(
+        "[dls_can.commands]\nbroken-cmd = broken_plugin_cli\n")
+    (tmp_path / "broken_plugin_cli.py").write_text("import a_module_that_is_not_installed\n")
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (
+        str(tmp_path), os.environ.get("PYTHONPATH"))))}
+
+
+def test_a_broken_plugin_stays_listed_and_says_why_it_cannot_run(tmp_path: Path) -> None:
+    """cantools' ``_ErrorSubparser``: listed in --help, and running it names the import error
+    (exit 1, no traceback), instead of being dropped and then an "invalid choice"."""
+    env = _broken_plugin(tmp_path)
+    run = functools.partial(subprocess.run, capture_output=True, text=True, env=env)
+    listing = run([sys.executable, "-m", "dls_can", "--help"])
+    assert listing.returncode == 0
+    assert "broken-cmd" in listing.stdout and "(unavailable)" in listing.stdout
+    assert "bench" in listing.stdout  # the healthy commands are still there
+    for argv in (["broken-cmd"], ["broken-cmd", "--any", "option"]):
+        result = run([sys.executable, "-m", "dls_can", *argv])
+        assert result.returncode == 1, result.stderr
+        assert "invalid choice" not in result.stderr and "Traceback" not in result.stderr
+        assert result.stderr.strip() == (
+            "dls-can broken-cmd: error: Expected the command's module broken_plugin_cli to "
+            "import, but got ModuleNotFoundError: No module named "
+            "'a_module_that_is_not_installed'")
+    helped = run([sys.executable, "-m", "dls_can", "broken-cmd", "--help"])
+    assert helped.returncode == 0 and "This command cannot run" in helped.stdout
+
+
+def test_unknown_options_of_a_working_command_are_still_refused(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["model", "--no-such-option"])
+    assert exc.value.code == 2
+    assert "unrecognized arguments: --no-such-option" in capsys.readouterr().err

@@ -1,10 +1,12 @@
-"""The DBC files ship as package data: found via importlib.resources, also from a built wheel."""
+"""Package data ships: the DBC files (found via importlib.resources, also from a built wheel)
+and the PEP 561 ``py.typed`` marker that tells type checkers dls_can's hints are for them."""
 
 from __future__ import annotations
 
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
 from importlib import resources
 from pathlib import Path
@@ -28,6 +30,14 @@ def test_editable_install_maps_package_to_the_dbc_folder() -> None:
     assert (folder / "powertrain.dbc").read_text() == (ROOT / "dbc" / "powertrain.dbc").read_text()
 
 
+def test_py_typed_marker_is_package_data() -> None:
+    """The fast half of the wheel check below: the marker exists and setuptools is told to ship
+    it (the slow test builds the wheel and finds it inside)."""
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "py.typed" in config["tool"]["setuptools"]["package-data"]["dls_can"]
+    assert resources.files("dls_can").joinpath("py.typed").is_file()
+
+
 @pytest.mark.slow
 def test_wheel_contains_dbcs_and_loads_them_when_installed(tmp_path: Path) -> None:
     source = tmp_path / "src"  # build from a copy: the shared working tree stays untouched
@@ -45,6 +55,7 @@ def test_wheel_contains_dbcs_and_loads_them_when_installed(tmp_path: Path) -> No
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
     assert {"dls_can/dbc/powertrain.dbc", "dls_can/dbc/bench.dbc"} <= names
+    assert "dls_can/py.typed" in names  # PEP 561: the installed package declares its types
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q",
                     "--target", str(target), str(wheel)], check=True, cwd=tmp_path)

@@ -9,6 +9,11 @@ Commands that live in the other packages (``bench`` in ``virtual_bench``, ``expo
 ``firmware_model``) are plugins: modules named by entry points in the group
 :data:`PLUGIN_GROUP` with the same ``register(subparsers)``. So ``dls_can`` never imports the
 bench or the firmware model, as python-can never imports a backend it is not asked for.
+
+A command whose module cannot be imported (a broken plugin, a missing extra) stays listed, as
+cantools' ``_ErrorSubparser`` keeps it: ``--help`` shows it as unavailable with the reason, and
+running it fails with that reason (a :class:`MissingDependencyError`) instead of argparse's
+"invalid choice".
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 
-from dls_can.errors import DlsCanError
+from dls_can.errors import DlsCanError, MissingDependencyError
 from dls_can.version import __version__
 
 #: Subcommand modules, in the order ``--help`` lists them.
@@ -61,11 +66,38 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     for name, module in modules.items():
         try:
             command = importlib.import_module(module)
-        except ImportError as exc:  # a broken plugin must not take the whole CLI down
-            print(f"dls-can: warning: command {name!r} unavailable: {exc}", file=sys.stderr)
+        except Exception as exc:  # a broken plugin must not take the whole CLI down
+            _register_unavailable(subparsers, name, module, exc)
             continue
         command.register(subparsers)
     return parser
+
+
+def _register_unavailable(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+    name: str,
+    module: str,
+    exc: Exception,
+) -> None:
+    """List command ``name`` whose module failed to import; running it raises the reason."""
+    if isinstance(exc, MissingDependencyError):
+        reason = str(exc)
+    else:
+        reason = (f"Expected the command's module {module} to import, but got "
+                  f"{type(exc).__name__}: {exc}")
+    parser = subparsers.add_parser(name, help=f"(unavailable) {reason}",
+                                   description=f"This command cannot run: {reason}")
+    parser.set_defaults(func=_Unavailable(reason), unavailable=True)
+
+
+class _Unavailable:
+    """The ``func`` of an unavailable command: raises why it cannot run."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+    def __call__(self, args: argparse.Namespace) -> int:
+        raise MissingDependencyError(self.reason)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -73,7 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[1:]
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and not getattr(args, "unavailable", False):
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
