@@ -8,7 +8,10 @@ and nothing else: any other object in the stream (error frames, CAN FD, markers,
 version 2) sends the whole file to :func:`dls_can.logs.log_reader.read_log_columns`, which is
 python-can's reader with its corruption checks, so the result is always the same columns
 (a test holds the two to equality). Timestamps are computed exactly as python-can computes them
-(``start + ticks / 1e9`` or ``/ 1e5``, both correctly rounded). A truncated file or a damaged
+(``start + ticks / 1e9`` or ``/ 1e5``, both correctly rounded). The python-can internals this
+needs (the header layout, its start-time conversion) are read only in
+:mod:`dls_can.logs.python_can_blf`, which names the python-can versions checked; with any other
+version the whole file goes through python-can's reader. A truncated file or a damaged
 container stops the read there: the frames before it are kept and ``error`` says where.
 """
 
@@ -21,10 +24,10 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from can.io.blf import FILE_HEADER_STRUCT, systemtime_to_timestamp
 
 from dls_can.errors import LogFormatError
 from dls_can.logs.log_reader import LogColumns, read_log_columns
+from dls_can.logs.python_can_blf import HeaderReader, fast_blf_header
 
 _BASE = struct.Struct("<4sHHLL")  # signature, header size, header version, object size, type
 _CONTAINER = struct.Struct("<H6xL4x")  # compression method, uncompressed size
@@ -51,8 +54,11 @@ def read_columns(path: str | Path) -> LogColumns:
     file = Path(path)
     if file.suffix.lower() != ".blf":
         return read_log_columns(file)
+    header = fast_blf_header()
+    if header is None:  # a python-can whose BLF internals were not checked: its own reader
+        return read_log_columns(file)
     try:
-        return _read_blf(file)
+        return _read_blf(file, header)
     except _NotUniform:
         return read_log_columns(file)
 
@@ -68,21 +74,19 @@ def _inflate(container: tuple[int, int, memoryview]) -> bytes | zlib.error:
         return exc
 
 
-def _read_blf(file: Path) -> LogColumns:
+def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
     try:
         raw = file.read_bytes()
     except OSError as exc:
         raise LogFormatError(
             f"{file}: Expected a readable log, but got: {exc.strerror or exc}"
         ) from exc
-    if len(raw) < FILE_HEADER_STRUCT.size:
-        raise _NotUniform  # let python-can's reader word the error
-    header = FILE_HEADER_STRUCT.unpack_from(raw)
-    if header[0] != b"LOGG":
-        raise _NotUniform
-    declared_size = int(header[10])
-    start = systemtime_to_timestamp(header[14:22])
-    pos = int(header[1])
+    header = read_header(raw)
+    if header is None:
+        raise _NotUniform  # too short or not LOGG: let python-can's reader word the error
+    declared_size = header.file_size
+    start = header.start
+    pos = header.header_size
     view = memoryview(raw)
     containers: list[tuple[int, int, memoryview]] = []  # (byte position, compression, body)
     error: str | None = None

@@ -21,9 +21,9 @@ daemon's estimate frames bit for bit:
 * **Checks.** Out-of-order timestamps (frames are replayed in time order), gaps without frames
   (in grid mode ticks stop ``max_gap_s`` after the last frame and resume at the next), and
   corrupt or truncated files are reported by file and position; everything readable is replayed.
-* **Bench truth.** Where the log holds the bench's ``BENCH_TruthTorques`` frames, the accuracy
-  metrics of ``dls-can bench`` (:mod:`dls_can.replay.accuracy`) are computed from the replayed
-  estimates and the true load.
+* **Truth.** Where an installed truth source (:mod:`dls_can.replay.truth`; the virtual bench
+  contributes one for its recordings) finds the true load in the log, the accuracy metrics of
+  ``dls-can bench`` (:mod:`dls_can.replay.accuracy`) are computed from the replayed estimates.
 
 :func:`replay_files` runs many logs, in parallel processes with ``jobs > 1``.
 """
@@ -48,16 +48,13 @@ from dls_can.logs.blf_columns import read_columns
 from dls_can.logs.log_reader import LogColumns
 from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
 from dls_can.replay.batch_path import Rows, run_batch
+from dls_can.replay.truth import LogFrames, log_truth
 from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.runtime.tick_factory import Tick, TickSpec
-from dls_can.signals.dbc_files import load_shipped_dbc
-from dls_can.signals.layout import layout_of
 from dls_can.signals.signal_map import SignalMap
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
 DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
-
-#: Where the bench's accuracy-metric function lives (imported only when a log has truth frames).
 
 #: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends at a
 #: tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon keeps every
@@ -215,7 +212,7 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
         recorded_frames=int(recorded.size))
     if use_log:
         result_.matching_frames = _matching(out_payloads, payloads[recorded], dlcs[recorded])
-    _bench_accuracy(result_, signal_map, t, ids, payloads, errors, out_payloads)
+    _accuracy(result_, signal_map, t, ids, payloads, errors, out_payloads)
     return result_
 
 
@@ -308,49 +305,31 @@ def _sent_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:
     return values
 
 
-def _bench_accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
-                    payloads: np.ndarray, errors: np.ndarray, sent: np.ndarray) -> None:
-    """Accuracy against the bench's truth frames, when the log has them (else nothing).
+def _accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
+              payloads: np.ndarray, errors: np.ndarray, sent: np.ndarray) -> None:
+    """Accuracy against the log's truth, when an installed truth source finds some.
 
-    As in ``dls-can bench``: the estimate as its frame carries it against the true load, here
-    the latest ``BENCH_TruthTorques`` frame at or before each tick (the bench reads the plant's
-    truth at the tick itself, so figures differ by the truth frame's 0.1 N m resolution and age).
+    As in ``dls-can bench``: the estimate as its frame carries it against the source's true
+    load at each tick, standstill (from the measured wheel speed) and the source's own
+    exclusions left out (:mod:`dls_can.replay.truth`).
     """
-    bench = load_shipped_dbc("bench.dbc")
-    message = bench.get_message_by_name("BENCH_TruthTorques")
-    truth_rows = np.flatnonzero((ids == message.frame_id) & ~errors)
-    if truth_rows.size == 0 or result.ticks == 0:
+    if result.ticks == 0:
         return
-    layout = layout_of(message, message.get_signal_by_name("BENCH_TrueLoadTorque"))
-    tl_true_frames = layout.extract_array(payloads[truth_rows]) * layout.scale + layout.offset
     tick_t = result.columns["t"]
-    latest = np.searchsorted(t[truth_rows], tick_t, side="right") - 1
-    usable = latest >= 0
+    truth = log_truth(LogFrames(t, ids, payloads, errors), tick_t)
+    if truth is None:
+        return
+    usable = np.isfinite(truth.load_torque)
     cols = result.columns
     sent_load = _sent_load_torque(sent, signal_map)
     settings = MetricSettings()
-    # Standstill (from the measured wheel speed) and braking (the bench's BENCH_TruthRoad brake
-    # torque) are excluded, as the bench excludes them.
     speed = np.abs(cols["wheel_speed"]) * signal_map.vehicle.tire_radius_m
-    excluded = ~(speed >= settings.min_speed) | _braking(bench, ids, errors, payloads, t, tick_t)
+    excluded = ~(speed >= settings.min_speed) | truth.excluded
     metrics = accuracy_metrics(
-        tick_t[usable], tl_true_frames[latest[usable]], sent_load[usable],
+        tick_t[usable], truth.load_torque[usable], sent_load[usable],
         cols["shift_active"][usable], settings, excluded=excluded[usable])
     result.accuracy = asdict(metrics)
-    result.accuracy_note = "standstill and braking excluded, as in dls-can bench"
-
-
-def _braking(bench: Any, ids: np.ndarray, errors: np.ndarray, payloads: np.ndarray,
-             t: np.ndarray, tick_t: np.ndarray) -> np.ndarray:
-    """Per tick: the newest ``BENCH_TruthRoad`` frame at or before it says the brake is on."""
-    message = bench.get_message_by_name("BENCH_TruthRoad")
-    rows = np.flatnonzero((ids == message.frame_id) & ~errors)
-    if rows.size == 0:
-        return np.zeros(tick_t.size, dtype=bool)
-    layout = layout_of(message, message.get_signal_by_name("BENCH_BrakeTorque"))
-    brake = layout.extract_array(payloads[rows]) * layout.scale + layout.offset
-    latest = np.searchsorted(t[rows], tick_t, side="right") - 1
-    return (latest >= 0) & (brake[np.maximum(latest, 0)] > 0.0)
+    result.accuracy_note = truth.note
 
 
 def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",
