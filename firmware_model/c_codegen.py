@@ -14,7 +14,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from dls_can.core.output_files import write_text
-from dls_can.core.status import FaultReason
+from dls_can.core.status import ALL_FAULT_BITS, FaultReason
 from dls_can.errors import ConfigError
 from firmware_model.c_source import BENCH, BODY, HARNESS, HEADER
 from firmware_model.fixed_design import FixedDesign
@@ -105,7 +105,8 @@ def constants(design: FixedDesign) -> str:
         f"#define FAULT_SIGNAL_INVALID {int(FaultReason.SIGNAL_INVALID)}\n"
         f"#define FAULT_SHIFT_IN_PROGRESS {int(FaultReason.SHIFT_IN_PROGRESS)}\n"
         f"#define FAULT_GEAR_UNSUPPORTED {int(FaultReason.GEAR_UNSUPPORTED)}\n"
-        f"#define FAULT_MODEL_CLAMPED {int(FaultReason.MODEL_CLAMPED)}\n",
+        f"#define FAULT_MODEL_CLAMPED {int(FaultReason.MODEL_CLAMPED)}\n"
+        f"#define FAULT_ALL_BITS {ALL_FAULT_BITS}u\n",
         "/* raw -> SI: engine, turbine, output, wheel (sum of the two raws), ATF */\n",
         _array("int32_t", "IN_MULT", [a.mult for a in ins]),
         _array("int64_t", "IN_ADD", [a.add for a in ins]),

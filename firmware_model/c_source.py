@@ -385,7 +385,7 @@ void dls_fx_step(dls_fx_state_t *s, const dls_fx_input_t *in, dls_fx_output_t *o
     }
     torque = lut_lookup(w[0], w[1], s->atf, &clamped);
 
-    faults = (int32_t)((uint32_t)in->faults & 0xFFu);
+    faults = (int32_t)((uint32_t)in->faults & FAULT_ALL_BITS);
     gear = (in->gear >= 0 && in->gear < GEAR_TABLE_SIZE) ? GEAR_TABLE[in->gear] : 0;
     shift = (in->shift_active >= 0 && in->shift_active < SHIFT_TABLE_SIZE)
                 ? SHIFT_TABLE[in->shift_active] : 1;

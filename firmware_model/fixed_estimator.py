@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.core.status import ALL_FAULT_BITS, EstimatorStatus, FaultReason
 from firmware_model.c_semantics import Saturation
 from firmware_model.fixed_design import FixedDesign
 from firmware_model.fixed_observer import FixedObserver
@@ -132,7 +132,7 @@ class FixedEstimator:
         """Observer update, status and raw outputs."""
         d = self.design
         obs = self.observer
-        faults = inp.faults & 0xFF
+        faults = inp.faults & ALL_FAULT_BITS
         gear = _table(d.gear_table, inp.gear, 0)
         shift = _table(d.shift_table, inp.shift_active, 1)
         if restart:

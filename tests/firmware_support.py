@@ -92,7 +92,7 @@ def drive_frames(seconds: float = 30.0, seed: int = 3,
         if not outage:
             frames.append(can.Message(timestamp=t + 0.001, arbitration_id=0x1B0,
                                       data=wheel_payload))
-        if k % 10 == 0:
+        if k % 10 == 0 and not 27.0 <= t < 29.5:  # the ATF message lost: its value held
             frames.append(can.Message(timestamp=t + 0.002, arbitration_id=0x3A0, data=temps.encode(
                 {"TCU_AtfTemperature": 40.0 + 1.5 * t, "TCU_LinePressure": 6.5})))
         yield t + 0.005, frames

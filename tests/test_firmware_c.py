@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dls_can.core.parameters import load_parameters
+from dls_can.core.status import FaultReason
 from dls_can.signals.signal_map import SignalMap
 from dls_can.training.dyno_data import write_dyno_csv
 from firmware_model.c_codegen import C_FILES, render, write_c
@@ -70,6 +71,7 @@ def test_c_is_bit_identical_on_the_drive_through_every_status_path(
     for now, frames in drive_frames():
         tick(frames, now)
     assert {o.status for o in tick.outputs} == {0, 1, 2, 3}
+    assert any(o.faults & FaultReason.TEMPERATURE_HELD for o in tick.outputs)
     inputs_path, outputs_path = tick.dump_vectors(tmp_path / "v")
     c_text = run_harness(harness, inputs_path, tmp_path / "c.csv")
     assert c_text == outputs_path.read_text(encoding="ascii")
@@ -93,7 +95,7 @@ _TICK = st.builds(
     gear=st.one_of(st.integers(0, 7), st.sampled_from([-1, 8, 255, -(1 << 31)])),
     shift_active=st.one_of(st.integers(0, 1), st.sampled_from([-1, 2, (1 << 31) - 1])),
     valid=st.one_of(st.just(1), st.integers(-3, 3)),
-    faults=st.one_of(st.just(0), st.integers(0, 255), st.integers(-(1 << 31), (1 << 31) - 1)),
+    faults=st.one_of(st.just(0), st.integers(0, 511), st.integers(-(1 << 31), (1 << 31) - 1)),
 )
 
 

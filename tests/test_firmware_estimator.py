@@ -59,8 +59,8 @@ def test_load_torque_matches_the_float_estimator_within_one_newton_metre(drive) 
     diff = np.abs(drive["tl_fx"] - drive["tl_fl"])
     assert diff.max() <= 1.0, f"max |T_L fixed - float| = {diff.max():.3f} N m"
     assert np.abs(drive["ts_fx"] - drive["ts_fl"]).max() <= 2.0
-    # T_t goes out at 1 N m resolution: the fixed raw is the float one rounded, +-1 LSB
-    assert np.abs(drive["tt_fx"] - drive["tt_fl"]).max() <= 1.0
+    # T_t goes out at 2 N m resolution: the fixed raw is the float one rounded, +-1 LSB
+    assert np.abs(drive["tt_fx"] - drive["tt_fl"]).max() <= 2.0
     assert drive["saturations"][0] == 0
 
 

@@ -34,7 +34,7 @@ def test_estimate_frame_decodes_with_cantools() -> None:
     decoded = signal_map.database.decode_message(frame_id, data, decode_choices=False)
     assert decoded["DLS_LoadTorque"] == pytest.approx(123.4)
     assert decoded["DLS_ShaftTorque"] == pytest.approx(-456.7)
-    assert decoded["DLS_TurbineTorque"] == 90  # 1 N m resolution
+    assert decoded["DLS_TurbineTorque"] == 90  # 2 N m resolution
     assert decoded["DLS_Status"] == EstimatorStatus.DEGRADED
     assert FaultReason(decoded["DLS_FaultReason"]) == faults
     spec = signal_map.output_message.e2e
@@ -57,7 +57,7 @@ def test_nan_encodes_not_available_and_saturates_out_of_range() -> None:
     decoded = signal_map.database.decode_message(0x2C0, data, decode_choices=True)
     assert str(decoded["DLS_LoadTorque"]) == "SNA"
     assert decoded["DLS_ShaftTorque"] == pytest.approx(3276.7)
-    assert decoded["DLS_TurbineTorque"] == -511
+    assert decoded["DLS_TurbineTorque"] == -510
     assert str(decoded["DLS_Status"]) == "INIT"
 
 

@@ -16,10 +16,15 @@ from dls_can.core.status import FaultReason
 from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.signals.batch.sampler import BatchSampler, SampleColumns
 from dls_can.signals.input_decoder import InputDecoder
+from dls_can.signals.signal_map import SignalMap, build_signal_map
 
 _KINDS = ("speeds", "wheels", "temps", "bad_crc", "repeat", "short", "foreign", "error", "skip")
 _FRAMES = PowertrainFrames()
 _MAP = _FRAMES.signal_map
+#: The default map with the ATF temperature held 0.45 s only (stale from 0.3 s, the timeout),
+#: so random streams outlast it.
+_SHORT_HOLD = build_signal_map({"decoder": {"temperature_hold_s": 0.45}}, base_dir=None,
+                               source="short hold")
 
 
 def _stream(ops: list[tuple[str, float]]) -> list[tuple[float, int, bytes, bool]]:
@@ -52,8 +57,9 @@ def _stream(ops: list[tuple[str, float]]) -> list[tuple[float, int, bytes, bool]
     return out
 
 
-def _per_frame(frames: list[tuple[float, int, bytes, bool]], ticks: list[float]) -> list[Sample]:
-    decoder = InputDecoder(_MAP)
+def _per_frame(frames: list[tuple[float, int, bytes, bool]], ticks: list[float],
+               signal_map: SignalMap = _MAP, uses_temperature: bool = True) -> list[Sample]:
+    decoder = InputDecoder(signal_map, uses_temperature=uses_temperature)
     samples = []
     j = 0
     for now in ticks:
@@ -65,8 +71,8 @@ def _per_frame(frames: list[tuple[float, int, bytes, bool]], ticks: list[float])
     return samples
 
 
-def _decoded(frames: list[tuple[float, int, bytes, bool]],
-             ticks: list[float]) -> tuple[BatchResult, np.ndarray, np.ndarray]:
+def _decoded(frames: list[tuple[float, int, bytes, bool]], ticks: list[float],
+             signal_map: SignalMap = _MAP) -> tuple[BatchResult, np.ndarray, np.ndarray]:
     """(batch-decoded frames, tick each frame is fed before, tick times) as replay makes them."""
     n = len(frames)
     t = np.array([f[0] for f in frames], dtype=float)
@@ -76,7 +82,7 @@ def _decoded(frames: list[tuple[float, int, bytes, bool]],
         payloads[i, : len(f[2])] = np.frombuffer(f[2], dtype=np.uint8)
     dlcs = np.array([len(f[2]) for f in frames], dtype=np.int64)
     errors = np.array([f[3] for f in frames], dtype=bool)
-    result = BatchDecoder(_MAP).decode(t, ids, payloads, dlcs, error_frames=errors)
+    result = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors)
     tick_times = np.array(ticks, dtype=float)
     frame_tick = np.searchsorted(tick_times, t, side="left")
     return result, frame_tick, tick_times
@@ -92,8 +98,10 @@ def _as_samples(c: SampleColumns) -> list[Sample]:
                 strict=True)]
 
 
-def _batch(frames: list[tuple[float, int, bytes, bool]], ticks: list[float]) -> list[Sample]:
-    return _as_samples(BatchSampler(_MAP).columns(*_decoded(frames, ticks)))
+def _batch(frames: list[tuple[float, int, bytes, bool]], ticks: list[float],
+           signal_map: SignalMap = _MAP, uses_temperature: bool = True) -> list[Sample]:
+    sampler = BatchSampler(signal_map, uses_temperature=uses_temperature)
+    return _as_samples(sampler.columns(*_decoded(frames, ticks, signal_map)))
 
 
 def _same(a: Sample, b: Sample) -> bool:
@@ -119,15 +127,17 @@ _TICK_STEPS = st.sampled_from([0.01, 0.007, 0.023])
     ops=_OPS,
     tick_step=_TICK_STEPS,
     offset=st.floats(0.0, 0.01),
+    hold=st.sampled_from([(_MAP, True), (_SHORT_HOLD, True), (_SHORT_HOLD, False)]),
 )
-def test_batch_sampler_equals_per_frame_decoder(ops, tick_step, offset) -> None:
+def test_batch_sampler_equals_per_frame_decoder(ops, tick_step, offset, hold) -> None:
+    """Also with the ATF temperature held past a short hold, and not an input at all."""
     frames = _stream(ops)
     if not frames:
         return
     end = frames[-1][0] + 0.1
     ticks = [offset + k * tick_step for k in range(int(end / tick_step) + 1)]
-    expected = _per_frame(frames, ticks)
-    got = _batch(frames, ticks)
+    expected = _per_frame(frames, ticks, *hold)
+    got = _batch(frames, ticks, *hold)
     assert len(got) == len(expected)
     for k, (a, b) in enumerate(zip(expected, got, strict=True)):
         assert _same(a, b), (k, a, b)

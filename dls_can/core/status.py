@@ -31,13 +31,19 @@ class FaultReason(IntFlag):
     GEAR_UNSUPPORTED = 1 << 5  # neutral, park, reverse or an unknown gear
     BUS_OFF = 1 << 6  # the CAN interface is gone
     DEADLINE_MISSED = 1 << 7  # the previous tick was late
+    #: The ATF temperature message is stale or invalid: the newest valid temperature is held
+    #: (DEGRADED, never FAULT for the temperature alone; see ``docs/estimator.md``). Beyond the
+    #: decoder's ``temperature_hold_s`` INPUT_TIMEOUT is set beside it.
+    TEMPERATURE_HELD = 1 << 8
 
 
 #: Status by its number (EstimatorStatus values are 0..3).
 _STATUSES = tuple(sorted(EstimatorStatus, key=int))
-#: Every combination of the 8 fault bits, built once: constructing an IntFlag member costs
+#: Every defined fault bit OR-ed: what the DLS_FaultReason signal carries (9 bits).
+ALL_FAULT_BITS = int(FaultReason(sum(int(f) for f in FaultReason)))
+#: Every combination of the fault bits, built once: constructing an IntFlag member costs
 #: ~0.3 us, and the tick and replay turn int bits into FaultReason on every tick.
-_FAULT_REASONS = tuple(FaultReason(bits) for bits in range(256))
+_FAULT_REASONS = tuple(FaultReason(bits) for bits in range(ALL_FAULT_BITS + 1))
 
 
 def status_of(value: int) -> EstimatorStatus:
@@ -46,5 +52,5 @@ def status_of(value: int) -> EstimatorStatus:
 
 
 def fault_reason(bits: int) -> FaultReason:
-    """The FaultReason of these int bits, prebuilt for the 8 defined bits."""
-    return _FAULT_REASONS[bits] if 0 <= bits < 256 else FaultReason(bits)
+    """The FaultReason of these int bits, prebuilt for the defined bits."""
+    return _FAULT_REASONS[bits] if 0 <= bits <= ALL_FAULT_BITS else FaultReason(bits)

@@ -27,6 +27,7 @@ from dls_can.signals.batch.decoder import REASONS, BatchDecoder
 from dls_can.signals.batch.encoder import BatchOutputEncoder
 from dls_can.signals.batch.sampler import BatchSampler, SampleColumns
 from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.protocol import uses_temperature
 
 #: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
 Rows = tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]
@@ -75,7 +76,9 @@ def run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np
                                             remote_frames=remotes)
     ticks = int(tick_times.size)
     never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
-    samples = BatchSampler(signal_map).columns(batch, never, tick_times)
+    sampler = BatchSampler(signal_map,
+                           uses_temperature=uses_temperature(tick.estimator.torque_model))
+    samples = sampler.columns(batch, never, tick_times)
     codes = np.bincount(batch.reason[fed].astype(np.int64), minlength=len(REASONS))
     rejected = Counter({REASONS[c]: int(n) for c, n in enumerate(codes.tolist()) if c and n})
     table, frames = step_columns(tick, samples, driver)

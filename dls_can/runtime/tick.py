@@ -25,6 +25,7 @@ from dls_can.estimation.estimator import Estimator
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.output_encoder import OutputEncoder
 from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.protocol import uses_temperature
 
 
 @dataclass(slots=True)
@@ -51,7 +52,8 @@ class EstimatorTick:
 
     def __init__(self, signal_map: SignalMap, estimator: Estimator) -> None:
         self.signal_map = signal_map
-        self.decoder = InputDecoder(signal_map)
+        self.decoder = InputDecoder(signal_map,
+                                    uses_temperature=uses_temperature(estimator.torque_model))
         self.encoder = OutputEncoder(signal_map)
         self.estimator = estimator
         self.ticks = 0

@@ -10,6 +10,14 @@ Checks, in order, and the reason a failure is counted under:
 ``error_frame``, ``remote_frame``, ``unknown_id``, ``dlc``, ``crc``, ``counter`` /
 ``counter_stale``, then per mapped signal ``not_available`` and ``range``. A required signal
 failing rejects the frame; an optional one (e.g. throttle) only becomes NaN.
+
+The ATF temperature changes slowly, so its message going stale or invalid does not invalidate
+the sample: the newest valid temperature is held with TEMPERATURE_HELD (DEGRADED), and after
+``[decoder] temperature_hold_s`` with INPUT_TIMEOUT beside it, still valid. Only until its
+message has been valid at a sample is there nothing to hold (INPUT_TIMEOUT, invalid, as at
+start-up). With a torque
+model that does not take the temperature (``uses_temperature=False``, the static model) it is
+not an input at all: no bit, whatever its message does.
 """
 
 from __future__ import annotations
@@ -27,6 +35,18 @@ from dls_can.signals.signal_map import MessageSpec, SignalMap
 #: Every reason a frame can be rejected for, in check order (stats keys).
 REJECT_REASONS = ("error_frame", "remote_frame", "unknown_id", "dlc", "crc", "counter",
                   "counter_stale", "not_available", "range")
+
+#: Inputs held at their newest valid value when their message is stale (see module doc).
+HELD_INPUTS = ("atf_temperature",)
+
+
+def split_required(signal_map: SignalMap, uses_temperature: bool) -> tuple[tuple[str, ...],
+                                                                            tuple[str, ...]]:
+    """The required inputs that decide validity, and those held when stale (shared with the
+    batch sampler). Without ``uses_temperature`` the held inputs are dropped altogether."""
+    required = signal_map.required_inputs
+    held = tuple(n for n in required if n in HELD_INPUTS) if uses_temperature else ()
+    return tuple(n for n in required if n not in HELD_INPUTS), held
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,7 +117,7 @@ class _MessageDecoder:
 class InputDecoder:
     """Decode and validate input frames of a :class:`SignalMap`; hand out Samples."""
 
-    def __init__(self, signal_map: SignalMap) -> None:
+    def __init__(self, signal_map: SignalMap, *, uses_temperature: bool = True) -> None:
         self.signal_map = signal_map
         self._messages = {fid: _MessageDecoder(spec, signal_map)
                           for fid, spec in signal_map.input_messages.items()}
@@ -109,7 +129,9 @@ class InputDecoder:
         self.last_payloads: dict[int, bytes] = {}
         self._binding_message = {name: self._messages[b.frame_id]
                                  for name, b in signal_map.inputs.items()}
-        self._required = tuple(signal_map.required_inputs)
+        self._required, self._held = split_required(signal_map, uses_temperature)
+        self._hold_s = signal_map.decoder.temperature_hold_s
+        self._hold_ready: set[str] = set()  # held inputs whose message was valid at a sample
         self._driven = signal_map.vehicle.driven_wheels
 
     def feed(self, timestamp: float, arbitration_id: int, data: bytes, *,
@@ -192,6 +214,19 @@ class InputDecoder:
             health = self._binding_message[name].health
             if not health.is_valid(now):
                 faults |= CAUSE_FAULT.get(health.cause or "timeout", FaultReason.INPUT_TIMEOUT)
+        valid = faults == FaultReason.NONE
+        for name in self._held:
+            if self._binding_message[name].health.is_valid(now):
+                self._hold_ready.add(name)
+            else:
+                last = self.timestamps[name]
+                if name not in self._hold_ready:  # never valid at a tick: nothing to hold
+                    faults |= FaultReason.INPUT_TIMEOUT
+                    valid = False
+                else:
+                    faults |= FaultReason.TEMPERATURE_HELD
+                    if now - last > self._hold_s:
+                        faults |= FaultReason.INPUT_TIMEOUT
         v = self.values
         left, right = self._driven
         wheel = 0.5 * (v.get(left, math.nan) + v.get(right, math.nan))
@@ -207,7 +242,7 @@ class InputDecoder:
             gear=0 if math.isnan(gear) else int(gear),
             shift_active=False if math.isnan(shift) else shift != 0.0,
             throttle=v.get("throttle", math.nan),
-            valid=faults == FaultReason.NONE,
+            valid=valid,
             faults=faults,
         )
 

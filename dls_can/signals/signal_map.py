@@ -102,6 +102,9 @@ class DecoderSettings:
     max_counter_skips: int = 2
     error_limit: int = 3
     required: tuple[str, ...] = ()
+    #: How long the newest valid ATF temperature is held once its message is stale [s]
+    #: (TEMPERATURE_HELD; INPUT_TIMEOUT beside it after this). See docs/estimator.md.
+    temperature_hold_s: float = 30.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,7 +227,7 @@ class SignalMap:
 _TOP_KEYS = {"dbc", "vehicle", "decoder", "inputs", "outputs", "messages"}
 _VEHICLE_KEYS = {"tire_radius_m", "driven_axle"}
 _DECODER_KEYS = {"timeout_cycles", "recovery_frames", "max_counter_skips", "error_limit",
-                 "required"}
+                 "required", "temperature_hold_s"}
 _BINDING_KEYS = {"message", "signal", "unit", "gear_values"}
 _MESSAGE_KEYS = {"cycle_time_ms", "e2e", "e2e_data_id", "crc_signal", "counter_signal"}
 
@@ -383,11 +386,13 @@ def _decoder(config: Mapping[str, Any], vehicle: VehicleSettings) -> DecoderSett
         max_counter_skips=int(table.get("max_counter_skips", 2)),
         error_limit=int(table.get("error_limit", 3)),
         required=required,
+        temperature_hold_s=float(table.get("temperature_hold_s", 30.0)),
     )
     checks = [("timeout_cycles", settings.timeout_cycles, 1.0, 100.0),
               ("recovery_frames", settings.recovery_frames, 1, 1000),
               ("max_counter_skips", settings.max_counter_skips, 0, 14),
-              ("error_limit", settings.error_limit, 1, 1000)]
+              ("error_limit", settings.error_limit, 1, 1000),
+              ("temperature_hold_s", settings.temperature_hold_s, 0.0, 600.0)]
     for key, value, low, high in checks:
         if not low <= value <= high:
             raise ConfigError(f"Expected [decoder] {key} in {low}..{high}, but got {value}")

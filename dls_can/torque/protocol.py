@@ -3,7 +3,9 @@
 Implementations: ``static`` (paper eq. 20, :mod:`dls_can.torque.static_converter`), ``nn`` (the ONNX
 network) and ``lut`` (its interpolated table). Speeds are rad/s, temperature degC, torque N m.
 Each returns, beside the torque, whether its inputs had to be clamped to the model's valid range,
-so the estimator can flag it in its status.
+so the estimator can flag it in its status. A model that does not take the temperature says so
+with ``uses_temperature = False`` (see :func:`uses_temperature`): its input decoder then does not
+require the ATF message at all.
 """
 
 from __future__ import annotations
@@ -35,3 +37,8 @@ class TorqueModel(Protocol):
     ) -> tuple[FloatArray, BoolArray]:
         """Many samples at once (replay); equal to calling :meth:`turbine_torque` per sample."""
         ...
+
+
+def uses_temperature(model: object) -> bool:
+    """Whether ``model`` reads the ATF temperature (its ``uses_temperature``; True if unsaid)."""
+    return bool(getattr(model, "uses_temperature", True))

@@ -36,6 +36,8 @@ class StaticConverterModel:
     """Paper eq. 20 as a :class:`~dls_can.torque.protocol.TorqueModel` (name ``static``)."""
 
     name = "static"
+    #: Paper eq. 20 has no temperature term: the ATF message is not an input.
+    uses_temperature = False
 
     def __init__(self, params: ConverterParameters) -> None:
         self.params = params

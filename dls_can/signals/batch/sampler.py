@@ -18,8 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dls_can.core.status import FaultReason
 from dls_can.signals.batch.decoder import REASONS, BatchResult
 from dls_can.signals.batch.health import CAUSES, advance_health, count_at_most
+from dls_can.signals.input_decoder import split_required
 from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth
 from dls_can.signals.signal_map import SignalMap
 
@@ -52,7 +54,7 @@ class SampleColumns:
 class BatchSampler:
     """Per-tick Samples of one signal map's inputs from a :class:`BatchResult`."""
 
-    def __init__(self, signal_map: SignalMap) -> None:
+    def __init__(self, signal_map: SignalMap, *, uses_temperature: bool = True) -> None:
         self.signal_map = signal_map
         settings = signal_map.decoder
         self.health: dict[int, MessageHealth] = {}
@@ -63,8 +65,14 @@ class BatchSampler:
                                              settings.recovery_frames, settings.error_limit)
         # Messages of the required inputs, each once (is_valid at one instant is idempotent and
         # the fault bits are OR-ed, so asking once per message gives the decoder's answer).
-        self._required = list({signal_map.inputs[name].frame_id: None
-                               for name in signal_map.required_inputs})
+        required, self._held = split_required(signal_map, uses_temperature)
+        self._required = list({signal_map.inputs[name].frame_id: None for name in required})
+        self._held_ids = {signal_map.inputs[name].frame_id for name in self._held}
+        self._hold_s = settings.temperature_hold_s
+        # Per held input: whether its message was valid at a tick yet, and the time of its
+        # newest value (both carried to the next call, as the per-frame decoder keeps them).
+        self._hold_ready = {name: False for name in self._held}
+        self._last_time = {name: float("nan") for name in self._held}
         # FaultReason bit of each batch_health cause code (None counts as a timeout, as in
         # InputDecoder.sample's ``health.cause or "timeout"``).
         self._cause_bits = np.array([int(CAUSE_FAULT[cause or "timeout"]) for cause in CAUSES],
@@ -86,12 +94,15 @@ class BatchSampler:
         return np.where(where >= 0, result.values[name][np.maximum(where, 0)], np.nan)
 
     def _faults(self, result: BatchResult, frame_tick: np.ndarray,
-                tick_times: np.ndarray) -> np.ndarray:
-        """FaultReason bits of the required messages at each tick; feeds every input's health.
+                tick_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """FaultReason bits of the required messages at each tick, and whether each tick is
+        valid; feeds every input's health.
 
         Frames with ``frame_tick >= len(tick_times)`` are never fed; error and remote frames and
         IDs other than the inputs never touch a message's health. Messages no required input
-        comes from are fed but never asked (as ``InputDecoder.sample`` never asks them).
+        comes from are fed but never asked (as ``InputDecoder.sample`` never asks them). A held
+        input's message that is not valid adds TEMPERATURE_HELD (and INPUT_TIMEOUT after the
+        hold time) without invalidating the tick, as in ``InputDecoder.sample``.
         """
         ticks = int(tick_times.size)
         ids = result.ids
@@ -100,14 +111,46 @@ class BatchSampler:
                & (reason != REASONS.index("remote_frame")))
         no_queries = np.empty(0, dtype=np.float64)
         bits = np.zeros(ticks, dtype=np.int64)
+        held = {}
         for fid, health in self.health.items():
             rows = np.flatnonzero((ids == fid) & fed)
-            asked = fid in self._required
+            asked = fid in self._required or fid in self._held_ids
             trace = advance_health(health, result.timestamps[rows], result.reason[rows],
                                    frame_tick[rows], tick_times if asked else no_queries)
-            if asked:
+            if fid in self._required:
                 bits |= np.where(trace.valid, 0, self._cause_bits[trace.cause])
-        return bits
+            if fid in self._held_ids:
+                held[fid] = trace.valid
+        invalid = bits != 0
+        for name in self._held:
+            fresh = held[self.signal_map.inputs[name].frame_id]
+            stale = ~fresh
+            ready = np.logical_or.accumulate(fresh) | self._hold_ready[name]
+            if ticks:
+                self._hold_ready[name] = bool(ready[-1])
+            last = self._newest_time(result, name, frame_tick, ticks)
+            never = stale & ~ready
+            bits |= np.where(never, int(FaultReason.INPUT_TIMEOUT), 0)
+            invalid |= never
+            kept = stale & ~never
+            bits |= np.where(kept, int(FaultReason.TEMPERATURE_HELD), 0)
+            bits |= np.where(kept & (tick_times - last > self._hold_s),
+                             int(FaultReason.INPUT_TIMEOUT), 0)
+        return bits, ~invalid
+
+    def _newest_time(self, result: BatchResult, name: str, frame_tick: np.ndarray,
+                     ticks: int) -> np.ndarray:
+        """Timestamp of the newest frame that gave ``name`` a value, at each tick (NaN before
+        any, this call's or an earlier one's)."""
+        rows = result.index.get(name)
+        before = self._last_time[name]
+        if rows is None or rows.size == 0:
+            return np.full(ticks, before)
+        where = count_at_most(frame_tick[rows], ticks) - 1
+        times = np.where(where >= 0, result.timestamps[rows][np.maximum(where, 0)], before)
+        if ticks:
+            self._last_time[name] = float(times[-1])
+        return times
 
     def columns(self, result: BatchResult, frame_tick: np.ndarray,
                 tick_times: np.ndarray) -> SampleColumns:
@@ -132,7 +175,7 @@ class BatchSampler:
         left, right = self.signal_map.vehicle.driven_wheels
         gear = latest("gear")
         shift = latest("shift_active")
-        bits = self._faults(result, frame_tick, tick_times)
+        bits, valid = self._faults(result, frame_tick, tick_times)
         return SampleColumns(
             t=tick_times.tolist(),
             engine_speed=latest("engine_speed").tolist(),
@@ -143,6 +186,6 @@ class BatchSampler:
             gear=np.where(np.isnan(gear), 0.0, gear).astype(np.int64).tolist(),
             shift_active=(~np.isnan(shift) & (shift != 0.0)).tolist(),
             throttle=latest("throttle").tolist(),
-            valid=(bits == 0).tolist(),
+            valid=valid.tolist(),
             faults=bits.tolist(),
         )
