@@ -1,4 +1,4 @@
-"""Typed estimator parameters (vehicle, driveline, converter, prefilter, observer) from TOML.
+"""Typed estimator parameters (vehicle, driveline, converter, prefilter, observer, adaptation).
 
 The defaults ship as ``dls_can/data/estimator.toml`` (DESIGN.md section 4, paper Table 1). Gear
 and final-drive ratios are written the way data sheets write them, input over output (2.921:1 is
@@ -130,6 +130,31 @@ class ObserverParameters:
 
 
 @dataclass(frozen=True, slots=True)
+class AdaptationParameters:
+    """The second stage (mass, grade, converter factor; docs/adaptation.md), physical units."""
+
+    enabled: bool
+    mass_known: bool
+    rolling_resistance: float
+    mass_grid: tuple[float, float, float]  # (lowest, highest, step) [kg] of the observer grid
+    mass_std: float
+    mass_drift: float
+    converter_factor_std: float
+    converter_factor_drift: float
+    grade_change: float
+    torque_error: float
+    torque_noise: float
+    filter_time_constant: float
+    update_period: float
+    min_acceleration: float
+    min_speed: float
+    shift_settle_time: float
+    brake_detection_torque: float
+    accelerometer_noise_std: float
+    accelerometer_bias_std: float
+
+
+@dataclass(frozen=True, slots=True)
 class EstimatorParameters:
     """Everything the estimator needs, validated."""
 
@@ -138,6 +163,7 @@ class EstimatorParameters:
     converter: ConverterParameters
     prefilter: PrefilterParameters
     observer: ObserverParameters
+    adaptation: AdaptationParameters
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON-ready, the TOML's key names; gear keys as strings)."""
@@ -405,15 +431,69 @@ def _observer(t: _Table) -> ObserverParameters:
     return o
 
 
+def _flag(t: _Table, name: str) -> bool:
+    value = t.get(name)
+    if not isinstance(value, bool):
+        raise ConfigError(
+            f'{t.source}: expected "{t.key(name)}" to be true or false, but got {value!r}'
+        )
+    return value
+
+
+def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationParameters:
+    key = t.key("mass_grid")
+    raw = t.get("mass_grid")
+    if not isinstance(raw, list) or len(raw) != 3:
+        raise ConfigError(
+            f'{t.source}: expected "{key}" to be [lowest, highest, step] in kg, but got {raw!r}'
+        )
+    low, high, step = (
+        _check_number(v, f"{key}[{i}]", t.source, 0.0, None, True, False, "kg")
+        for i, v in enumerate(raw)
+    )
+    if not low < vehicle.mass < high:
+        raise ConfigError(
+            f'{t.source}: expected "{key}" to span "vehicle.mass" {vehicle.mass} kg, but got '
+            f"{low} .. {high} kg"
+        )
+    period = t.number("update_period", low=dt, high=1.0)
+    a = AdaptationParameters(
+        enabled=_flag(t, "enabled"),
+        mass_known=_flag(t, "mass_known"),
+        rolling_resistance=t.number("rolling_resistance", low=0.0, high=0.5),
+        mass_grid=(low, high, min(step, high - low)),
+        mass_std=t.number("mass_std", low=0.0, low_open=True),
+        mass_drift=t.number("mass_drift", low=0.0),
+        converter_factor_std=t.number("converter_factor_std", low=0.0, low_open=True),
+        converter_factor_drift=t.number("converter_factor_drift", low=0.0),
+        grade_change=t.number("grade_change", low=0.0, low_open=True),
+        torque_error=t.number("torque_error", low=0.0, high=1.0),
+        torque_noise=t.number("torque_noise", low=0.0, low_open=True),
+        filter_time_constant=t.number("filter_time_constant", low=period / 2.0),
+        update_period=period,
+        min_acceleration=t.number("min_acceleration", low=0.0, low_open=True),
+        min_speed=t.number("min_speed", low=0.0),
+        shift_settle_time=t.number("shift_settle_time", low=0.0),
+        brake_detection_torque=t.number("brake_detection_torque", low=0.0, low_open=True),
+        accelerometer_noise_std=t.number("accelerometer_noise_std", low=0.0, low_open=True),
+        accelerometer_bias_std=t.number("accelerometer_bias_std", low=0.0, low_open=True),
+    )
+    t.finish()
+    return a
+
+
 def parse_parameters(data: dict[str, Any], source: str = "<parameters>") -> EstimatorParameters:
     """Validate a complete parameter mapping (as read from TOML); ``source`` names it in errors."""
     root = _Table(data, "", source)
+    vehicle = _vehicle(root.table("vehicle"))
+    observer = _observer(root.table("observer"))
     params = EstimatorParameters(
-        vehicle=_vehicle(root.table("vehicle")),
+        vehicle=vehicle,
         driveline=_driveline(root.table("driveline")),
         converter=_converter(root.table("converter")),
         prefilter=_prefilter(root.table("prefilter")),
-        observer=_observer(root.table("observer")),
+        observer=observer,
+        adaptation=_adaptation(root.table("adaptation"), vehicle, observer.dt),
     )
     root.finish()
     return params

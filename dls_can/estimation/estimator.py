@@ -22,6 +22,7 @@ import math
 from dls_can.core.parameters import EstimatorParameters
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import EstimatorStatus, FaultReason, fault_reason, status_of
+from dls_can.estimation.adaptation import Adaptation
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import GearDesign, design_observer, design_shift_observer
 from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
@@ -47,7 +48,9 @@ StepValues = tuple[float, float, float, float, float, float, int, int]
 class Estimator:
     """Driving-load estimator for one vehicle; one instance per input stream."""
 
-    def __init__(self, params: EstimatorParameters, torque_model: TorqueModel) -> None:
+    def __init__(self, params: EstimatorParameters, torque_model: TorqueModel, *,
+                 kappa: float = 1.0) -> None:
+        """``kappa``: the converter factor to start from (a persisted one; docs/adaptation.md)."""
         self.params = params
         self.torque_model = torque_model
         dt = params.observer.dt
@@ -72,6 +75,8 @@ class Estimator:
         self._hold_var = params.observer.load_torque_noise**2 * dt
         self._max_hold = params.observer.max_hold_time
         self._first_gear = min(self.designs)
+        #: The second stage (mass, grade, kappa), None with ``[adaptation] enabled = false``.
+        self.adaptation = Adaptation(params, kappa) if params.adaptation.enabled else None
         self.reset()
 
     def reset(self) -> None:
@@ -84,6 +89,11 @@ class Estimator:
         self._atf = 80.0
         self._last_gear = self._first_gear
         self._lost = False
+        if self.adaptation is not None:
+            self.adaptation.reset()
+            models = self.adaptation.observer_models()
+            if models is not None:
+                self._observer.schedule(*models)
 
     def step(self, sample: Sample) -> Estimate:
         """One tick: prefilter the speeds, estimate T_t, update the observer, rate the result."""
@@ -94,6 +104,16 @@ class Estimator:
         return Estimate(t=sample.t, load_torque=load, shaft_torque=shaft, turbine_torque=torque,
                         output_speed=wcr, wheel_speed=ww, load_torque_std=std,
                         status=status_of(status), faults=fault_reason(faults))
+
+    def _adapt(self, adapt: Adaptation, torque: float, gear: int, fixed: bool, clean: bool,
+               wheel_speed: float) -> None:
+        """The hook of the second stage (docs/adaptation.md): one tick of it, and the observer's
+        matrices re-interpolated when the mass estimate has moved."""
+        output_acc, wheel_acc = self._filters.accelerations
+        adapt.tick(torque, gear, fixed, clean, wheel_speed, wheel_acc, output_acc, math.nan, None)
+        models = adapt.observer_models()
+        if models is not None:
+            self._observer.schedule(*models)
 
     def step_values(self, engine_speed: float, turbine_speed: float, output_speed: float,
                     wheel_speed: float, atf_temperature: float, gear: int, shift_active: bool,
@@ -125,6 +145,10 @@ class Estimator:
                 self._filters.reset()
             we, wt, wcr, ww = self._filters.predict()
         torque, clamped = self.torque_model.turbine_torque(we, wt, self._atf)
+        adapt = self.adaptation
+        model_torque = torque
+        if adapt is not None:
+            torque *= adapt.kappa
 
         obs = self._observer
         decay = self._decay
@@ -148,6 +172,9 @@ class Estimator:
             self._last_gear = gear
         if clamped and ok:
             faults |= _CLAMPED
+        if adapt is not None:
+            fixed = ok and not shift_active and gear in decay
+            self._adapt(adapt, model_torque, gear, fixed, ok and not clamped, ww)
         if not (math.isfinite(obs.load_torque) and math.isfinite(obs.shaft_torque)):
             obs.reset()
             self._good_ticks = 0

@@ -70,6 +70,13 @@ class GearScheduledObserver:
         )
         self.reset()
 
+    def schedule(self, models: dict[int, tuple[float, ...]],
+                 gains: dict[int, tuple[float, ...]]) -> None:
+        """Replace every gear's model and gain floats (the same gears; e.g. for a new mass,
+        :mod:`dls_can.estimation.mass_schedule`). The state is physical, so this is bumpless."""
+        self._models = models
+        self._gains = gains
+
     @property
     def gears(self) -> frozenset[int]:
         """The gears with a design."""

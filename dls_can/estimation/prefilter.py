@@ -110,6 +110,12 @@ class EstimatorPrefilters:
         s = self._state
         return s[0], s[2], s[4], s[6]
 
+    @property
+    def accelerations(self) -> tuple[float, float]:
+        """The filtered output and wheel accelerations [rad/s^2] (the adaptation's inputs)."""
+        s = self._state
+        return s[5], s[7]
+
     def update(self, engine: float, turbine: float, output: float,
                wheel: float) -> tuple[float, float, float, float]:
         """:meth:`SpeedPrefilter.update` of each channel; returns the four filtered speeds."""

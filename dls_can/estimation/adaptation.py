@@ -1,0 +1,209 @@
+"""The second stage on top of the observer: mass, grade and converter factor, and the brakes.
+
+Called by :class:`~dls_can.estimation.estimator.Estimator` once per 10 ms tick after the
+observer (so daemon, replay and bench run it alike). Per tick it low-pass filters the regression
+signals (two first-order stages, ``filter_time_constant``: the drive equation is algebraic, so
+every side sees the same filter and the 5-11 Hz driveline mode is gone before decimation); every
+``update_period`` (100 ms) it runs :class:`~dls_can.estimation.adaptation_filter.AdaptationFilter`
+on the filtered values, gated by the :class:`~dls_can.estimation.excitation.ExcitationMonitor`.
+Mass and grade change over seconds to minutes and the filtered signals carry nothing above ~1 Hz,
+so 10 Hz loses no information and costs a tenth of a per-tick update.
+
+The estimated mass is fed back to the observer through
+:class:`~dls_can.estimation.mass_schedule.MassSchedule` (gains over a mass grid); kappa scales
+the torque model's turbine torque before the observer. See docs/adaptation.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+from dls_can.core.parameters import EstimatorParameters
+from dls_can.estimation.adaptation_filter import GRAVITY, AdaptationFilter
+from dls_can.estimation.excitation import ExcitationMonitor
+from dls_can.estimation.mass_schedule import MassSchedule, Models, wheels_inertia
+
+#: The mass estimate must move by this much [kg] before the observer's matrices are re-interpolated.
+RESCHEDULE_KG = 1.0
+#: Ready when the estimate's std is below this fraction of its value (mass, kappa) or, for the
+#: grade, below this many %-points.
+READY_FRACTION = 0.03
+READY_GRADE_PCT = 0.5
+#: Time constant [s] of the grade reference the brake detection compares with: longer than a
+#: brake application takes to build up, shorter than a drive over changing grades.
+GRADE_REFERENCE_TIME = 2.0
+
+
+class Adaptation:
+    """Mass, grade and kappa of one vehicle; :meth:`tick` once per estimator tick."""
+
+    def __init__(self, params: EstimatorParameters, kappa: float = 1.0) -> None:
+        a, v, d = params.adaptation, params.vehicle, params.driveline
+        self.params = params
+        dt = params.observer.dt
+        self.dt = dt
+        self._every = max(1, round(a.update_period / dt))
+        self._update_dt = self._every * dt
+        self._alpha = 1.0 - math.exp(-dt / a.filter_time_constant)
+        self._r = v.tire_radius
+        self._wheels = wheels_inertia(params)
+        self._aero = v.tire_radius * v.aero_drag_coefficient
+        self._mu_g = GRAVITY * a.rolling_resistance
+        r_d = d.final_drive_speed_ratio
+        #: per gear: (1 / (R_i R_d), I_cr,i / R_d)
+        self._gear = {g: (1.0 / (gp.speed_ratio * r_d), d.carrier_inertia_in_gear(g) / r_d)
+                      for g, gp in d.gears.items()}
+        self._rel2 = a.torque_error**2
+        self._floor2 = a.torque_noise**2
+        self._acc_var = a.accelerometer_noise_std**2
+        self._brake_torque = a.brake_detection_torque
+        self._traction = 2.0 * a.torque_noise
+        self._ref_alpha = 1.0 - math.exp(-dt / GRADE_REFERENCE_TIME)
+        self.mass_known = a.mass_known
+        self._learn_slow = True
+        self.schedule = MassSchedule(params)
+        self.monitor = ExcitationMonitor(a.shift_settle_time, a.min_acceleration, a.min_speed)
+        self._prior = (v.mass, a.mass_std, a.mass_drift, a.converter_factor_std,
+                       a.converter_factor_drift, a.grade_change, a.accelerometer_bias_std)
+        self.filter = self._new_filter(kappa)
+        self.reset()
+
+    def _new_filter(self, kappa: float) -> AdaptationFilter:
+        mass, mass_std, mass_drift, k_std, k_drift, grade_change, bias_std = self._prior
+        return AdaptationFilter(
+            mass=mass, mass_std=mass_std, kappa=kappa, kappa_std=k_std,
+            learn_mass=not self.mass_known, mass_drift=mass_drift, kappa_drift=k_drift,
+            grade_change=grade_change, accelerometer_bias_std=bias_std, tire_radius=self._r)
+
+    def reset(self) -> None:
+        """Back to the prior (mass nominal, grade 0); kappa kept (it changes over months)."""
+        self.filter = self._new_filter(self.filter.kappa)
+        self.monitor.reset()
+        # two stages each of u, d, r w_w', V and a_x - r w_w'
+        self._lp: list[float] = [0.0] * 8 + [math.nan] * 2
+        self._filled = False
+        self._count = 0
+        self._scheduled_mass = math.nan
+        self.braking_detected = False
+        self._grade_ref = 0.0
+        self.excited_time = 0.0
+        self.residual = 0.0
+
+    @property
+    def kappa(self) -> float:
+        """The converter factor applied to the torque model's turbine torque."""
+        return self.filter.kappa
+
+    @property
+    def mass(self) -> float:
+        """Estimated (or, with ``mass_known``, given) vehicle mass [kg]."""
+        return self.filter.mass
+
+    @property
+    def grade_pct(self) -> float:
+        """Estimated road grade [%] = 100 tan(theta)."""
+        s = self.filter.grade_sine
+        return 100.0 * s / math.sqrt(1.0 - s * s)
+
+    @property
+    def mass_ready(self) -> bool:
+        """The mass estimate's std is below 3 % (always, when the mass is given)."""
+        return self.filter.std(0) <= READY_FRACTION * self.filter.mass
+
+    @property
+    def kappa_ready(self) -> bool:
+        """kappa's std is below 3 % (always, when kappa is held)."""
+        return self.filter.std(1) <= READY_FRACTION * abs(self.filter.kappa)
+
+    @property
+    def grade_std_pct(self) -> float:
+        """Std of the grade estimate [%-points]."""
+        return 100.0 * self.filter.std(2)
+
+    @property
+    def grade_ready(self) -> bool:
+        """The grade's std is below 0.5 %-points."""
+        return self.grade_std_pct <= READY_GRADE_PCT
+
+    def road_load(self, wheel_speed: float) -> float:
+        """T_L [N m] from the estimates: M g r_t (sin + mu_r) + r_t C_a V|V| (eq. 12)."""
+        v = self._r * wheel_speed
+        s = self.filter.grade_sine
+        return self.filter.mass * self._r * (GRAVITY * s + self._mu_g) + self._aero * v * abs(v)
+
+    def observer_models(self) -> tuple[Models, Models] | None:
+        """The observer's (models, gains) for the current mass, or None if unchanged."""
+        mass = self.filter.mass
+        if abs(mass - self._scheduled_mass) < RESCHEDULE_KG:
+            return None
+        self._scheduled_mass = mass
+        return self.schedule.at(mass)
+
+    def tick(self, torque: float, gear: int, fixed: bool, clean: bool, wheel_speed: float,
+             wheel_acc: float, output_acc: float, accel: float, braking: bool | None) -> None:
+        """One 10 ms tick. ``torque`` the model's T_t (before kappa) [N m]; ``fixed`` a designed
+        gear and no shift; ``clean`` inputs valid and model in range; speeds [rad/s] and
+        accelerations [rad/s^2] prefiltered; ``accel`` the longitudinal accelerometer [m/s^2]
+        (NaN: none); ``braking`` from the brake signal (None: no signal mapped)."""
+        r = self._r
+        lp = self._lp
+        al = self._alpha
+        acc = r * wheel_acc
+        if fixed and clean:
+            # The drive equation is linear in the signals, so feeding all of its channels the
+            # same samples keeps it exact: ticks where the carrier equation does not hold
+            # (shifts, neutral, invalid inputs) are left out of every channel alike.
+            ratio, carrier = self._gear[gear]
+            v = r * wheel_speed
+            raw = (torque * ratio,
+                   carrier * output_acc + self._wheels * wheel_acc + self._aero * v * abs(v),
+                   acc, v)
+            if not self._filled:
+                lp[0:8] = [x for x in raw for _ in (0, 1)]
+                self._filled = True
+            else:
+                for j, x in zip((0, 2, 4, 6), raw, strict=True):
+                    lp[j] += al * (x - lp[j])
+                    lp[j + 1] += al * (lp[j] - lp[j + 1])
+        specific = accel - acc
+        if not math.isfinite(specific):
+            lp[8] = lp[9] = math.nan
+        elif lp[8] != lp[8]:  # NaN: (re)start the accelerometer channel
+            lp[8] = lp[9] = specific
+        else:
+            lp[8] += al * (specific - lp[8])
+            lp[9] += al * (lp[8] - lp[9])
+        u, d, a_w, speed, imu = lp[1], lp[3], lp[5], lp[7], lp[9]
+        flt = self.filter
+        mu = self._mu_g if speed >= 0.0 else -self._mu_g
+        a = r * (a_w + mu)
+        # The brake residual uses a slow reference of the grade (``_grade_ref``): the grade
+        # estimate itself would absorb a brake's torque within a few updates.
+        self.residual = flt.drive_residual(u, d, a, self._grade_ref)
+        pulling = fixed and flt.kappa * torque * self._gear[gear][0] > self._traction
+        if braking is None:  # no brake signal: a large unexplained load while slowing down
+            if self.braking_detected:
+                self.braking_detected = self.residual > 0.5 * self._brake_torque
+            else:
+                # a driver brakes off the throttle: no traction, slowing down
+                self.braking_detected = (self.residual > self._brake_torque and a_w < 0.0
+                                         and not pulling and self.monitor.drive_usable)
+                if self.braking_detected:
+                    flt.x[2] = self._grade_ref  # undo what the brake did to the grade
+            braking = self.braking_detected
+        if not braking:
+            self._grade_ref += self._ref_alpha * (flt.x[2] - self._grade_ref)
+        self.monitor.tick(self.dt, gear, fixed, clean, braking, speed, a_w, pulling)
+        self._count += 1
+        if self._count < self._every:
+            return
+        self._count = 0
+        flt.predict(self._update_dt, abs(speed) * self._update_dt)
+        if self.monitor.drive_usable:
+            torque_var = self._rel2 * (flt.kappa * u) ** 2 + self._floor2
+            excited = self.monitor.excited
+            flt.update_drive(u, d, a, torque_var, excited)
+            if excited:
+                self.excited_time += self._update_dt
+        if math.isfinite(imu) and clean:
+            flt.update_accelerometer(imu, self._acc_var)

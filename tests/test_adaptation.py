@@ -1,0 +1,251 @@
+"""The second stage: mass / grade / kappa EKF, excitation gating, mass-scheduled observer.
+
+Oracle: the drive equation (eq. 12 with the carrier-side shaft torque) written out again here in
+closed form for a car of known mass on a known road; the filter must find what generated the data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from dls_can.core.parameters import EstimatorParameters, load_parameters
+from dls_can.estimation.adaptation import Adaptation
+from dls_can.estimation.adaptation_filter import GRAVITY, AdaptationFilter
+from dls_can.estimation.excitation import ExcitationMonitor
+from dls_can.estimation.mass_schedule import MassSchedule, grid_masses, with_mass
+from dls_can.estimation.observer import _gain, _model
+from dls_can.estimation.observer_design import design_observer
+
+R_T = 0.287
+MU = 0.015
+C_A = 0.2367
+
+
+def drive_torque(mass: float, accel: float, grade: float, speed: float, wheels: float) -> float:
+    """Closed form: the wheel torque a car needs, eq. 12 + inertia (grade as rise over run)."""
+    s = grade / math.sqrt(1.0 + grade * grade)
+    return (mass * R_T * (accel + GRAVITY * (s + MU)) + wheels * accel / R_T
+            + R_T * C_A * speed * abs(speed))
+
+
+def _filter(learn_mass: bool, mass: float = 1250.0, kappa: float = 1.0) -> AdaptationFilter:
+    return AdaptationFilter(mass=mass, mass_std=250.0, kappa=kappa, kappa_std=0.1,
+                            learn_mass=learn_mass, mass_drift=0.1, kappa_drift=1e-4,
+                            grade_change=0.002, accelerometer_bias_std=0.1, tire_radius=R_T)
+
+
+def _trip(n: int = 3000, dt: float = 0.1, seed: int = 3) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """Accelerations (launches and cruises), grade (slow hills) and speed over a synthetic trip."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    accel = 1.2 * np.sin(2 * np.pi * t / 23.0) * (np.sin(2 * np.pi * t / 61.0) > -0.3)
+    accel += 0.05 * rng.standard_normal(n)
+    grade = 0.04 * np.sin(2 * np.pi * t / 97.0) + 0.01 * np.sin(2 * np.pi * t / 31.0)
+    speed = 15.0 + np.cumsum(accel) * dt
+    return accel, grade, speed
+
+
+@pytest.mark.parametrize("mass", [1100.0, 1450.0, 1650.0])
+def test_mass_and_grade_from_the_drive_equation(mass: float) -> None:
+    accel, grade, speed = _trip()
+    flt = _filter(True)
+    wheels = 4.0
+    rng = np.random.default_rng(1)
+    grade_err = []
+    for k, (acc, gr, v) in enumerate(zip(accel, grade, speed, strict=True)):
+        u = drive_torque(mass, acc, gr, v, wheels) + 5.0 * rng.standard_normal()
+        d = wheels * acc / R_T + R_T * C_A * v * abs(v)
+        flt.predict(0.1, abs(v) * 0.1)
+        flt.update_drive(u, d, R_T * (acc + GRAVITY * MU), 10.0**2, abs(acc) > 0.25)
+        if k > 1000:
+            grade_err.append(flt.grade_sine - gr / math.sqrt(1 + gr * gr))
+    assert flt.mass == pytest.approx(mass, rel=0.01)
+    assert math.sqrt(np.mean(np.square(grade_err))) < 0.002  # 0.2 %-points
+
+
+def test_kappa_with_the_mass_known() -> None:
+    accel, grade, speed = _trip()
+    mass, kappa = 1250.0, 0.9
+    flt = _filter(False)
+    for acc, gr, v in zip(accel, grade, speed, strict=True):
+        wheel_torque = drive_torque(mass, acc, gr, v, 4.0)
+        u = wheel_torque / kappa  # the model says 1/kappa times the torque the car gets
+        d = 4.0 * acc / R_T + R_T * C_A * v * abs(v)
+        flt.predict(0.1, abs(v) * 0.1)
+        flt.update_drive(u, d, R_T * (acc + GRAVITY * MU), 10.0**2, abs(acc) > 0.25)
+    assert flt.kappa == pytest.approx(kappa, abs=0.005)
+    assert flt.mass == 1250.0  # held exactly: zero variance
+
+
+def test_unexcited_updates_move_neither_mass_nor_kappa() -> None:
+    """The Schmidt update: gain rows zeroed, covariance consistent (stays symmetric, PSD)."""
+    flt = _filter(True)
+    for _ in range(500):
+        flt.predict(0.1, 2.0)
+        flt.update_drive(900.0, 20.0, R_T * GRAVITY * MU, 100.0, False)  # a 1500 kg car's torque
+    assert flt.mass == 1250.0
+    P = np.array(flt.P)
+    assert np.allclose(P, P.T) and np.min(np.linalg.eigvalsh(P)) > -1e-9
+    assert flt.grade_sine > 0.0  # the unexplained torque went into the grade
+
+
+def test_accelerometer_gives_the_grade_and_its_bias() -> None:
+    flt = _filter(True, mass=1450.0)
+    flt.P[0][0] = 1.0  # mass (nearly) known: the drive equation pins the grade, the IMU its bias
+    rng = np.random.default_rng(5)
+    for k in range(2000):
+        gr = 0.03 + 0.02 * math.sin(k / 100.0)
+        s = gr / math.sqrt(1 + gr * gr)
+        u = drive_torque(1450.0, 0.0, gr, 20.0, 4.0)
+        flt.predict(0.1, 2.0)
+        flt.update_drive(u, R_T * C_A * 400.0, R_T * GRAVITY * MU, 100.0, False)
+        flt.update_accelerometer(GRAVITY * s + 0.08 + 0.05 * rng.standard_normal(), 0.05**2)
+    assert flt.x[3] == pytest.approx(0.08, abs=0.01)
+
+
+def test_excitation_monitor_gates() -> None:
+    mon = ExcitationMonitor(shift_settle_time=1.0, min_acceleration=0.25, min_speed=2.0)
+    for _ in range(100):
+        mon.tick(0.01, 2, True, True, False, 10.0, 1.0, True)
+    assert not mon.drive_usable  # 0.99 s in gear (the first tick only notes the gear)
+    mon.tick(0.01, 2, True, True, False, 10.0, 1.0, True)
+    assert mon.drive_usable and mon.excited
+    mon.tick(0.01, 2, True, True, False, 10.0, 1.0, False)
+    assert mon.drive_usable and not mon.excited  # no traction
+    for _ in range(99):
+        mon.tick(0.01, 2, True, True, False, 10.0, 1.0, True)
+    assert not mon.excited  # traction for 0.99 s only
+    mon.tick(0.01, 2, True, True, False, 10.0, 0.1, True)
+    assert not mon.excited  # no acceleration
+    mon.tick(0.01, 3, True, True, False, 10.0, 1.0, True)
+    assert not mon.drive_usable  # a gear change starts the settle time again
+    for _ in range(200):
+        mon.tick(0.01, 3, True, True, True, 10.0, 1.0, True)
+    assert not mon.drive_usable  # braking
+    for _ in range(200):
+        mon.tick(0.01, 3, True, True, False, 1.0, 1.0, True)
+    assert not mon.drive_usable  # too slow
+
+
+def test_schedule_equals_the_direct_design_at_grid_masses() -> None:
+    params = load_parameters()
+    schedule = MassSchedule(params)
+    for mass in grid_masses(params)[::2]:
+        direct = design_observer(with_mass(params, mass))
+        models, gains = schedule.at(mass)
+        for gear, d in direct.items():
+            assert models[gear] == pytest.approx(_model(d), rel=1e-12, abs=1e-15)
+            assert gains[gear] == pytest.approx(_gain(d), rel=1e-12, abs=1e-15)
+
+
+def test_schedule_between_grid_masses_is_the_design_there() -> None:
+    """Interpolated in 1/I_v: within 1e-4 of each element (linear in M would be 1.4 % off)."""
+    params = load_parameters()
+    schedule = MassSchedule(params)
+    for mass in (1025.0, 1372.0, 1777.0):
+        direct = design_observer(with_mass(params, mass))
+        models, gains = schedule.at(mass)
+        for gear, d in direct.items():
+            exact = np.array(_model(d))
+            assert np.max(np.abs(np.array(models[gear]) - exact) / (np.abs(exact) + 1e-9)) < 1e-4
+            gain = np.array(_gain(d))
+            assert np.max(np.abs(np.array(gains[gear]) - gain)) < 2e-3 * np.max(np.abs(gain))
+
+
+def test_with_mass_keeps_the_wheels_inertia() -> None:
+    params = load_parameters()
+    heavy = with_mass(params, 1650.0)
+    v, h = params.vehicle, heavy.vehicle
+    assert h.wheel_inertia - h.mass * R_T**2 == pytest.approx(v.wheel_inertia - v.mass * R_T**2)
+    assert h.wheel_inertia == pytest.approx(107.0 + 400.0 * R_T**2)
+
+
+def _stage_inputs(mass: float, acc: float, grade: float, v: float, gear: int,
+                  p: EstimatorParameters) -> tuple[float, float, float, float]:
+    """The tick inputs (T_t, w_w, w_w', w_cr') a car of ``mass`` produces, in closed form."""
+    d = p.driveline
+    r_i, r_d = d.gears[gear].speed_ratio, d.final_drive_speed_ratio
+    wheels = p.vehicle.wheel_inertia - p.vehicle.mass * R_T**2
+    ww_dot = acc / R_T
+    t_s = drive_torque(mass, acc, grade, v, wheels)
+    wcr_dot = ww_dot / r_d
+    # carrier: I_cr,i w_cr' = T_t / R_i - R_d T_s
+    torque = r_i * (d.carrier_inertia_in_gear(gear) * wcr_dot + r_d * t_s)
+    return torque, v / R_T, ww_dot, wcr_dot
+
+
+@pytest.mark.parametrize("mass", [1100.0, 1650.0])
+def test_stage_learns_the_mass_through_its_filters_and_gates(mass: float) -> None:
+    params = load_parameters()
+    stage = Adaptation(params)
+    accel, grade, speed = _trip(n=30000, dt=0.01)  # 300 s
+    for acc, gr, v in zip(accel, grade, speed, strict=True):
+        torque, ww, ww_dot, wcr_dot = _stage_inputs(mass, acc, gr, v, 2, params)
+        stage.tick(torque, 2, True, True, ww, ww_dot, wcr_dot, math.nan, False)
+    # measured: 1100 -> 1120 kg (+1.8 %), 1650 -> 1648 kg; the grade takes what the mass leaves
+    assert stage.mass == pytest.approx(mass, rel=0.025)
+    assert stage.grade_pct == pytest.approx(100 * grade[-1], abs=0.3)
+
+
+def test_stage_detects_braking_without_a_signal() -> None:
+    params = load_parameters()
+    stage = Adaptation(params)
+    flags = []
+    for k in range(1500):
+        braking = 800 <= k < 1000
+        acc = -2.0 if braking else 0.0
+        torque, ww, ww_dot, wcr_dot = _stage_inputs(1250.0, 0.0, 0.0, 20.0, 3, params)
+        if braking:  # coasting (no drive torque) and a brake of 700 N m slows the car
+            torque = 0.0
+            ww_dot = acc / R_T
+            wcr_dot = ww_dot * params.driveline.final_drive_ratio_input_over_output
+        stage.tick(torque, 3, True, True, ww, ww_dot, wcr_dot, math.nan, None)
+        flags.append(stage.braking_detected)
+    flags_arr = np.array(flags)
+    assert not flags_arr[:800].any()
+    assert flags_arr[850:1000].all()
+    assert not flags_arr[1200:].any()
+    assert stage.mass == pytest.approx(1250.0, abs=1.0)  # never learned through the brake
+
+
+def test_disabled_adaptation_is_the_papers_estimator() -> None:
+    from dls_can.estimation.estimator import Estimator
+    from dls_can.torque.static_converter import StaticConverterModel
+
+    params = load_parameters()
+    off = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
+                                                                     enabled=False))
+    est = Estimator(off, StaticConverterModel(off.converter))
+    assert est.adaptation is None
+
+
+def test_enabled_stage_feeds_the_mass_back_into_the_observer() -> None:
+    """With the stage on, the observer runs the schedule's matrices at the estimated mass."""
+    from dls_can.estimation.estimator import Estimator
+    from dls_can.torque.static_converter import StaticConverterModel
+
+    params = load_parameters()
+    on = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
+                                                                    enabled=True))
+    est = Estimator(on, StaticConverterModel(on.converter))
+    assert est.adaptation is not None
+    est.adaptation.filter.x[0] = 1650.0
+    est.step_values(200.0, 150.0, 60.0, 18.0, 80.0, 2, False, True, 0)
+    models, gains = MassSchedule(on).at(1650.0)
+    assert est._observer._models == models and est._observer._gains == gains
+
+
+@pytest.mark.parametrize("between", [1, pytest.param(4, marks=pytest.mark.slow)])
+def test_common_lyapunov_function_over_gears_and_masses(between: int) -> None:
+    """One P for every gear at every grid mass and between them: switching gears and moving the
+    mass estimate, at any rate, cannot make the observer's error grow (measured: rho 0.972)."""
+    from dls_can.estimation.mass_schedule import mass_switching_stability
+
+    analysis = mass_switching_stability(load_parameters(), between=between)
+    assert analysis.common_lyapunov is not None
+    assert analysis.contraction < 0.99
