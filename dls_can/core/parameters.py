@@ -435,7 +435,7 @@ def _flag(t: _Table, name: str) -> bool:
     value = t.get(name)
     if not isinstance(value, bool):
         raise ConfigError(
-            f'{t.source}: expected "{t.key(name)}" to be true or false, but got {value!r}'
+            f'{t.source}: Expected "{t.key(name)}" to be true or false, but got {value!r}'
         )
     return value
 
@@ -445,7 +445,7 @@ def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationP
     raw = t.get("mass_grid")
     if not isinstance(raw, list) or len(raw) != 3:
         raise ConfigError(
-            f'{t.source}: expected "{key}" to be [lowest, highest, step] in kg, but got {raw!r}'
+            f'{t.source}: Expected "{key}" to be [lowest, highest, step] in kg, but got {raw!r}'
         )
     low, high, step = (
         _check_number(v, f"{key}[{i}]", t.source, 0.0, None, True, False, "kg")
@@ -453,7 +453,7 @@ def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationP
     )
     if not low < vehicle.mass < high:
         raise ConfigError(
-            f'{t.source}: expected "{key}" to span "vehicle.mass" {vehicle.mass} kg, but got '
+            f'{t.source}: Expected "{key}" to span "vehicle.mass" {vehicle.mass} kg, but got '
             f"{low} .. {high} kg"
         )
     period = t.number("update_period", low=dt, high=1.0)
