@@ -42,7 +42,8 @@ def _imported_top_levels(path: Path) -> set[str]:
 #: The layers of ``dls_can``: name -> (rank, module prefixes). A module imports only its own
 #: layer and layers of lower rank; layers of equal rank do not import each other.
 LAYERS: dict[str, tuple[float, tuple[str, ...]]] = {
-    "base": (0, ("dls_can.errors", "dls_can.version", "dls_can.core", "dls_can.data")),
+    "base": (0, ("dls_can.errors", "dls_can.version", "dls_can._lazy", "dls_can.core",
+                 "dls_can.data")),
     "signals": (1, ("dls_can.signals",)),
     "logs": (1, ("dls_can.logs",)),
     # the column-wise twins of the per-frame signal layer, reading its compiled tables

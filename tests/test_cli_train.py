@@ -112,7 +112,7 @@ def test_bad_training_setting_is_reported(
 
 def test_build_model_as_a_library_call(dyno_csv: Path, tmp_path: Path) -> None:
     from dls_can.core.parameters import load_parameters
-    from dls_can.training.levenberg_marquardt import TrainingConfig
+    from dls_can.training.mlp_fit import TrainingConfig
     from dls_can.training.model_builder import build_model
 
     lines: list[str] = []

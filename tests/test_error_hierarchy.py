@@ -26,6 +26,9 @@ PACKAGES = ("dls_can", "virtual_bench", "firmware_model")
 
 #: (file, function, builtin) -> why it is a programming error, not one a user can cause.
 ALLOWED: dict[tuple[str, str, str], str] = {
+    ("dls_can/_lazy.py", "lazy_exports.__getattr__", "AttributeError"):
+        "PEP 562: a module __getattr__ raises AttributeError for an unknown name (hasattr, "
+        "getattr defaults and pickle rely on it); it is how Python says 'no such attribute'",
     ("dls_can/runtime/deadline_clock.py", "DeadlineClock.deadline_ns", "RuntimeError"):
         "the driver calls start() before its loop; no input reaches this",
     ("firmware_model/c_semantics.py", "asr", "ValueError"):

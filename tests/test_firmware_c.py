@@ -129,7 +129,7 @@ def trained_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small trained model directory (network, LUT, manifest) on synthetic dyno data."""
     from synthetic_dyno import synthetic_dyno
 
-    from dls_can.training.levenberg_marquardt import TrainingConfig
+    from dls_can.training.mlp_fit import TrainingConfig
     from dls_can.training.model_builder import build_model
 
     base = tmp_path_factory.mktemp("model")

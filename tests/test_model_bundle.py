@@ -28,7 +28,7 @@ from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import TORQUE_MODEL_NAMES, default_model_dir, make_torque_model
 from dls_can.torque.table import build_lut, save_lut
 from dls_can.torque.table_model import LutTorqueModel
-from dls_can.training.levenberg_marquardt import TrainingConfig, train_mlp
+from dls_can.training.mlp_fit import TrainingConfig, train_mlp
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from synthetic_dyno import converter_torque, synthetic_dyno
 from dls_can.errors import ModelError
 from dls_can.torque.protocol import BoolArray, FloatArray
 from dls_can.training.dyno_data import DynoData
-from dls_can.training.levenberg_marquardt import (
+from dls_can.training.mlp_fit import (
     TrainingConfig,
     band_metrics,
     evaluate_model,

@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 
 from dls_can.torque.table import DEFAULT_SHAPE
-from dls_can.training.levenberg_marquardt import FitMetrics, TrainingConfig
+from dls_can.training.mlp_fit import FitMetrics, TrainingConfig
 from dls_can.training.model_builder import build_model
 
 RAD_S_TO_RPM = 30.0 / math.pi

@@ -49,8 +49,8 @@ from dls_can.logs.log_reader import LogColumns
 from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
 from dls_can.replay.batch_path import Rows, run_batch
 from dls_can.replay.truth import LogFrames, log_truth
-from dls_can.runtime.tick import EstimatorTick, TickResult
-from dls_can.runtime.tick_factory import Tick, TickSpec
+from dls_can.runtime.tick import EstimatorTick, Tick, TickResult
+from dls_can.runtime.tick_factory import TickSpec
 from dls_can.signals.signal_map import SignalMap
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.

@@ -48,8 +48,7 @@ from dls_can.errors import BusError
 from dls_can.logs.frame_log import FrameRecorder
 from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack, try_realtime_priority
-from dls_can.runtime.tick import TickResult
-from dls_can.runtime.tick_factory import Tick
+from dls_can.runtime.tick import Tick, TickResult
 
 LOG = logging.getLogger("dls_can.runtime.daemon")
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import can
 
@@ -45,6 +46,40 @@ class TickResult:
             is_extended_id=self.frame_id > 0x7FF,
             data=self.payload,
         )
+
+
+class Tick(Protocol):
+    """The tick contract: what every tick implementation offers its three drivers.
+
+    :class:`EstimatorTick` (``--arith float``) meets it, and so must every plugin registered in
+    the entry-point group ``dls_can.arithmetic`` (built by
+    :func:`~dls_can.runtime.tick_factory.make_tick` as
+    ``factory(signal_map, params, torque_model, **options)``). Required:
+
+    - ``ticks``: the number of ticks run so far;
+    - :meth:`receive`: feed one received frame; the daemon calls it for every frame it drains,
+      replay for every input frame of the log;
+    - :meth:`step`: run one tick at ``now`` on the frames received so far (daemon, replay);
+    - :meth:`__call__`: ``receive`` each of ``frames``, then ``step`` (the bench).
+
+    Looked up with ``getattr``, so optional: ``decoder``, an
+    :class:`~dls_can.signals.input_decoder.InputDecoder` whose ``rejected`` counts the daemon
+    and replay report (none: no counts), and ``dump_vectors(directory)``, writing test vectors
+    for ``dls-can replay --dump-vectors`` (none: that option is refused). A tick never reads a
+    clock or a bus and never raises on a bad frame.
+    """
+
+    ticks: int
+
+    def receive(self, msg: can.Message) -> bool:
+        """Feed one received frame; True if accepted. Never raises on a bad frame."""
+
+    def step(self, now: float, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """Run one tick at time ``now``; ``faults`` are the bits only the driver knows."""
+
+    def __call__(self, frames: Iterable[can.Message], now: float, *,
+                 faults: FaultReason = FaultReason.NONE) -> TickResult:
+        """Receive ``frames`` (those since the last tick), then :meth:`step` at ``now``."""
 
 
 class EstimatorTick:

@@ -3,9 +3,9 @@
 ``--arith float`` is :class:`dls_can.runtime.tick.EstimatorTick`. Any other name is looked up in the
 entry-point group :data:`ARITHMETIC_GROUP` (``firmware_model`` registers ``fixed`` there), so
 ``dls_can`` never imports the firmware model itself; a plugin is called as
-``factory(signal_map, params, torque_model)`` and must offer ``receive``, ``step``,
-``__call__`` and ``ticks`` like ``EstimatorTick``, returning the same
-:class:`~dls_can.runtime.tick.TickResult`.
+``factory(signal_map, params, torque_model, **options)`` and must meet the one written tick
+contract, the :class:`~dls_can.runtime.tick.Tick` protocol (what the daemon, replay and the
+bench call, and what they look for optionally).
 """
 
 from __future__ import annotations
@@ -13,33 +13,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Protocol
-
-import can
+from typing import Any
 
 from dls_can.core.parameters import EstimatorParameters, load_parameters
-from dls_can.core.status import FaultReason
 from dls_can.errors import ConfigError
 from dls_can.estimation.estimator import Estimator
-from dls_can.runtime.tick import EstimatorTick, TickResult
+from dls_can.runtime.tick import EstimatorTick, Tick
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
 
 #: Entry-point group of alternative tick implementations.
 ARITHMETIC_GROUP = "dls_can.arithmetic"
-
-
-class Tick(Protocol):
-    """What daemon and replay need of a tick implementation."""
-
-    ticks: int
-
-    def receive(self, msg: can.Message) -> bool:
-        """Feed one received frame."""
-
-    def step(self, now: float, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
-        """Run one tick at time ``now``."""
 
 
 def arithmetic_names() -> list[str]:

@@ -19,7 +19,7 @@ from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.table import DEFAULT_SHAPE, build_lut
 from dls_can.training.dyno_data import DynoData, read_dyno_csv
-from dls_can.training.levenberg_marquardt import (
+from dls_can.training.mlp_fit import (
     FitMetrics,
     TrainingConfig,
     TrainingResult,
