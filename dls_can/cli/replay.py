@@ -7,6 +7,8 @@ a summary per log: ticks, statuses, rejected frames by reason, how many replayed
 the recorded ones, bench accuracy metrics where the log holds bench truth frames, and the
 problems found (out-of-order timestamps, gaps, corrupt or truncated files, by file and
 position). A damaged log is replayed up to the damage; the command then fails naming it.
+``--dask [ADDRESS]``, ``--summary F.csv`` or ``--out DIR/`` replay a fleet, one task per log,
+into a Parquet dataset (see docs/fleet.md).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from dls_can.cli import replay_fleet
 from dls_can.cli.daemon import add_tick_options, tick_spec
 from dls_can.core.output_files import atomic_open, atomic_path, check_outputs, write_json
 from dls_can.core.status import EstimatorStatus
@@ -38,11 +41,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("logs", nargs="+", metavar="LOG",
                         help="python-can log files (.blf, .asc, .log, .csv, .trc)")
     add_tick_options(parser)
-    parser.add_argument("--out", type=Path, metavar="F.csv|F.parquet",
-                        help="write one row per tick (all logs, with a file column)")
+    parser.add_argument("--out", metavar="F.csv|F.parquet|DIR/",
+                        help="write one row per tick (all logs, with a file column); DIR/ "
+                             "(or with --dask): a Parquet dataset, one part per log")
     parser.add_argument("--json", type=Path, metavar="F", help="write the summary as JSON")
-    parser.add_argument("--jobs", type=int, default=1, metavar="N",
-                        help="replay logs in N parallel processes (default 1)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="replay logs in N parallel processes (default 1), or a "
+                             "LocalCluster of N workers with --dask (default: the CPU count)")
     parser.add_argument("--ticks", default="auto", choices=("auto", "log", "grid"),
                         help="tick times: recorded estimate frames (log), a 10 ms grid, or "
                              "log if it has estimate frames (auto, default)")
@@ -51,6 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--dump-vectors", type=Path, metavar="DIR",
                         help="with --arith fixed: write each log's per-tick integer test "
                              "vectors (inputs.csv, outputs.csv) to DIR/LOGNAME/")
+    replay_fleet.add_fleet_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -97,17 +103,19 @@ def write_parquet(path: Path, results: list[ReplayResult]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay every log, write the outputs, then fail if a log was damaged."""
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"Expected --jobs >= 1, but got {args.jobs}")
-    out: Path | None = args.out
+    spec = dataclasses.replace(tick_spec(args), record_vectors=args.dump_vectors is not None)
+    if replay_fleet.wants_fleet(args, args.out):
+        return replay_fleet.run(args, spec, args.out)
+    out = None if args.out is None else Path(args.out)
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         raise ConfigError(f'Expected --out to end in ".csv" or ".parquet", but got "{out}"')
     inputs = [*args.logs, *(f for f in (args.config, args.params) if f)]
     check_outputs({"--out": out, "--json": args.json}, inputs)
     if args.dump_vectors is not None and not args.dump_vectors.is_dir():
         check_outputs({"--dump-vectors": args.dump_vectors}, inputs)
-    spec = dataclasses.replace(tick_spec(args), record_vectors=args.dump_vectors is not None)
-    results = replay_files(list(args.logs), spec, jobs=args.jobs, tick_source=args.ticks,
+    results = replay_files(list(args.logs), spec, jobs=args.jobs or 1, tick_source=args.ticks,
                            max_gap_s=args.max_gap, vectors_dir=args.dump_vectors)
     if out is not None:
         (write_parquet if out.suffix.lower() == ".parquet" else write_csv)(out, results)

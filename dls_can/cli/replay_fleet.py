@@ -1,0 +1,87 @@
+"""``dls-can replay`` for a fleet: ``--dask [ADDRESS]``, a Parquet dataset, ``--summary``.
+
+Used by :mod:`dls_can.cli.replay` when the command names a Dask cluster, a summary table or a
+dataset folder (``--out DIR/``); the logs then go through :func:`dls_can.replay.fleet.run_fleet`
+one task per log, and the outputs are written as the logs finish. See docs/fleet.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from dls_can.core.output_files import check_outputs, write_json
+from dls_can.errors import ConfigError
+from dls_can.replay import fleet
+from dls_can.replay.fleet_output import write_summary_csv
+from dls_can.runtime.tick_factory import TickSpec
+
+
+def add_fleet_options(parser: argparse.ArgumentParser) -> None:
+    """The fleet options of ``dls-can replay``."""
+    parser.add_argument("--dask", nargs="?", const="", default=None, metavar="ADDRESS",
+                        help="replay on a Dask cluster: the scheduler at ADDRESS (e.g. "
+                             "tcp://10.0.0.5:8786), or without one a LocalCluster of --jobs "
+                             "workers (default: the CPU count); --out is then a Parquet dataset "
+                             "folder (pip install 'dls-can[fleet]')")
+    parser.add_argument("--summary", type=Path, metavar="F.csv",
+                        help="write one row per log: frames, ticks, status shares, T_L "
+                             "statistics, rejected frames by reason, accuracy, outcome")
+
+
+def wants_fleet(args: argparse.Namespace, out_text: str | None) -> bool:
+    """Whether this replay goes the fleet way (Dask, a summary table, or a dataset folder)."""
+    return (args.dask is not None or args.summary is not None
+            or (out_text is not None and dataset_out(out_text)))
+
+
+def dataset_out(text: str) -> bool:
+    """``--out DIR/`` (a trailing slash) or an existing folder: a Parquet dataset."""
+    return text.endswith(("/", os.sep)) or Path(text).is_dir()
+
+
+def run(args: argparse.Namespace, spec: TickSpec, out_text: str | None) -> int:
+    """Replay the fleet, write its outputs, list the failed logs; 1 if any failed."""
+    if args.dump_vectors is not None:
+        raise ConfigError("--dump-vectors writes on the machine that replays: expected it "
+                          "without --dask/--summary/a dataset --out, but got both")
+    out_dir: Path | None = None
+    if out_text is not None:
+        if not (args.dask is not None or dataset_out(out_text)):
+            raise ConfigError(f"Expected --out to be a Parquet dataset folder (DIR/) with "
+                              f"--summary, but got {out_text!r}")
+        if out_text.lower().rstrip("/").endswith(".csv"):
+            raise ConfigError(f"Expected --out to be a Parquet dataset folder with --dask, but "
+                              f"got the CSV file {out_text!r}")
+        out_dir = Path(out_text)
+    logs = fleet.expand_inputs(list(args.logs))
+    inputs = [*(log.path for log in logs), *(f for f in (args.config, args.params) if f)]
+    check_outputs({"--summary": args.summary, "--json": args.json}, inputs)
+    use_dask = args.dask is not None
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1) if use_dask else 1
+    report = fleet.run_fleet(
+        logs, spec, out_dir=out_dir, dask=use_dask, address=args.dask or None, jobs=jobs,
+        tick_source=args.ticks, max_gap_s=args.max_gap,
+        on_part=fleet.print_part if len(logs) > 1 else None)
+    if args.summary is not None:
+        write_summary_csv(args.summary, report.rows)
+    if args.json is not None:
+        write_json(args.json, fleet.jsonable(report))
+    ticks = sum(int(r.get("ticks") or 0) for r in report.rows)
+    frames = sum(int(r.get("frames") or 0) for r in report.rows)
+    print(f"{len(logs)} logs, {frames} frames, {ticks} ticks in {report.elapsed_s:.1f} s on "
+          f"{report.engine}" + (f"; bundle sha256 {report.bundle_digest} verified on "
+                                f"{len(report.workers)} worker process(es)"
+                                if report.bundle_digest else ""))
+    if out_dir is not None:
+        print(f"Parquet dataset: {out_dir}/ ({len(report.parts)} parts)")
+    failed = report.failed
+    for row in failed:
+        print(f"{row['log']}: {row['outcome']}: {row['error']}", file=sys.stderr)
+    if failed:
+        print(f"dls-can replay: error: {len(failed)} of {len(logs)} logs failed or were damaged "
+              "(listed above and in the summary); the others completed", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,314 @@
+"""Fleet replay: many logs, one task per log, on local processes or a Dask cluster.
+
+:func:`expand_inputs` turns files, folders and globs (``logs/**/*.blf``) into the fleet's logs
+in name order. :func:`run_fleet` replays each log as one task (:func:`replay_task`, the same
+:func:`~dls_can.replay.log_replay.replay_file` as ``dls-can replay``), writes each log's Parquet
+part as its task finishes (so the client holds one log at a time, not the fleet) and returns the
+per-log summary rows in name order. Where the tasks run:
+
+* ``address=None, dask=False``: in this process (``jobs=1``) or ``jobs`` spawned processes;
+* ``dask=True``: a Dask ``distributed`` cluster, the scheduler at ``address``, or a
+  ``LocalCluster`` of ``jobs`` single-threaded worker processes on 127.0.0.1 without one. The
+  client's files (model, config, parameters) go to every worker once as a
+  :class:`~dls_can.replay.fleet_bundle.FleetBundle`, verified by sha256 on each.
+
+A log that cannot be replayed (unreadable, a worker lost) is a ``failed`` row with its error;
+a damaged log (corrupt or truncated) is replayed up to the damage, its part written, and its
+row says ``damaged``; neither stops the rest. Tasks are submitted largest file first, so a long
+log does not start last and leave the other workers idle at the end.
+
+**Why a log is not split.** Each log is replayed whole, from the estimator's start state, as a
+daemon started at the start of that log. A part of a log started at a gap or a time boundary
+would not give what a whole-log replay gives: the observer's T_L survives even a FAULT restart
+(it is kept as the prior when valid inputs return), the estimate frame's alive counter and each
+input message's E2E counter and health run on across any gap, and in between the observer only
+converges to where it would have been (the difference decays like the spectral radius to the
+power of the ticks, never to exactly zero). So a split would change the frames, and the fleet
+would no longer equal ``--jobs 1`` or reproduce the recorded frames. Fleets parallelise over
+logs: an hour of 100 Hz traffic is ~2 s of work, and recorders rotate files long before that
+matters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import logging
+import multiprocessing
+import os
+import socket
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as local_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dls_can.errors import ConfigError, DlsCanError
+from dls_can.replay import fleet_output as out
+from dls_can.replay.fleet_bundle import FleetBundle, make_bundle, materialise
+from dls_can.replay.log_replay import replay_file
+from dls_can.runtime.tick_factory import TickSpec
+
+#: File suffixes taken from a folder given as input (python-can's log formats).
+LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc")
+
+
+@dataclass(frozen=True)
+class FleetLog:
+    """One log of the fleet: its position in name order, name (relative to the inputs' common
+    folder), path as given, absolute path (what a worker opens) and size in bytes."""
+
+    index: int
+    name: str
+    path: str
+    location: str
+    size: int
+
+
+@dataclass
+class FleetPart:
+    """What a task returns: the log's summary row and, unless it failed, its per-tick columns
+    and estimate frames."""
+
+    log: FleetLog
+    row: dict[str, Any]
+    columns: dict[str, np.ndarray] | None = None
+    frames: np.ndarray | None = None
+    summary: dict[str, Any] | None = None  # ReplayResult.summary(), for --json
+
+
+@dataclass
+class FleetReport:
+    """A finished fleet: rows in name order, the JSON summaries, and where it ran."""
+
+    rows: list[dict[str, Any]]
+    summaries: list[dict[str, Any]]
+    workers: list[str]
+    bundle_digest: str | None
+    elapsed_s: float
+    engine: str
+    parts: list[Path] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """Rows of logs that failed or were damaged."""
+        return [r for r in self.rows if r["outcome"] != "ok"]
+
+
+def _has_magic(text: str) -> bool:
+    return any(c in text for c in "*?[")
+
+
+def expand_inputs(inputs: list[str]) -> list[FleetLog]:
+    """Files, folders (every log file below, recursively) and globs, deduplicated, sorted by
+    path. A glob or folder matching no log is a ConfigError; a named file that does not exist
+    stays in (it becomes a failed log)."""
+    found: dict[str, None] = {}
+    for item in inputs:
+        if _has_magic(item):
+            matches = [m for m in glob.glob(item, recursive=True) if Path(m).is_file()]
+            if not matches:
+                raise ConfigError(f"Expected the pattern {item!r} to match log files, but it "
+                                  "matches none")
+        elif Path(item).is_dir():
+            matches = [str(p) for p in Path(item).rglob("*")
+                       if p.is_file() and p.suffix.lower() in LOG_SUFFIXES]
+            if not matches:
+                raise ConfigError(f"Expected the folder {item} to hold log files "
+                                  f"({', '.join(LOG_SUFFIXES)}), but it holds none")
+        else:
+            matches = [item]
+        for match in matches:
+            found.setdefault(os.path.normpath(match))
+    paths = sorted(found)
+    parents = [os.path.dirname(os.path.abspath(p)) for p in paths]
+    root = os.path.commonpath(parents) if parents else ""
+    logs = []
+    for index, path in enumerate(paths):
+        name = os.path.relpath(os.path.abspath(path), root) if root else path
+        size = os.path.getsize(path) if os.path.isfile(path) else 0
+        logs.append(FleetLog(index=index, name=Path(name).as_posix(), path=path,
+                             location=os.path.abspath(path), size=size))
+    return logs
+
+
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def replay_task(log: FleetLog, spec: TickSpec | FleetBundle, tick_source: str = "auto",
+                max_gap_s: float = 10.0) -> FleetPart:
+    """Replay one log (on a worker); never raises: a failure is a ``failed`` row."""
+    start = time.perf_counter()
+    worker = _worker_name()
+    try:
+        tick_spec = materialise(spec) if isinstance(spec, FleetBundle) else spec
+        result = replay_file(log.location, tick_spec, tick_source=tick_source,
+                             max_gap_s=max_gap_s)
+        result.path = log.path
+    except Exception as exc:  # the fleet goes on: the error is the log's result
+        message = str(exc) if isinstance(exc, DlsCanError) else f"{type(exc).__name__}: {exc}"
+        row = out.failed_row(log.name, log.path, message)
+        row.update(worker=worker, replay_s=time.perf_counter() - start)
+        return FleetPart(log=log, row=row)
+    row = out.summary_row(log.name, result)
+    row.update(worker=worker, replay_s=time.perf_counter() - start)
+    if row["outcome"] == "failed":
+        return FleetPart(log=log, row=row, summary={"log": log.name, **result.summary()})
+    return FleetPart(log=log, row=row, columns=result.columns, frames=out.frame_matrix(result),
+                     summary={"log": log.name, **result.summary()})
+
+
+#: What run_fleet calls with each finished part (for progress output).
+PartCallback = Callable[[FleetPart], None]
+
+
+def run_fleet(logs: list[FleetLog], spec: TickSpec, *, out_dir: Path | None = None,
+              dask: bool = False, address: str | None = None, jobs: int = 1,
+              tick_source: str = "auto", max_gap_s: float = 10.0,
+              on_part: PartCallback | None = None, client: Any = None) -> FleetReport:
+    """Replay every log (see the module docstring); parts go to ``out_dir`` as they finish.
+
+    ``client``: an open Dask client to use (with ``dask=True``) instead of connecting to
+    ``address`` or starting a LocalCluster.
+    """
+    if out_dir is not None:
+        out.pyarrow_modules()
+        out.prepare_dataset_dir(out_dir)
+    start = time.perf_counter()
+    rows: dict[int, dict[str, Any]] = {}
+    summaries: dict[int, dict[str, Any]] = {}
+    parts: list[Path] = []
+
+    def take(part: FleetPart) -> None:
+        rows[part.log.index] = part.row
+        if part.summary is not None:
+            summaries[part.log.index] = part.summary
+        if out_dir is not None and part.columns is not None and part.frames is not None:
+            table = out.part_table(part.log.name, part.log.path, part.columns, part.frames)
+            parts.append(out.write_part(out_dir, part.log.index, table))
+        if on_part is not None:
+            on_part(part)
+
+    digest = None
+    if dask:
+        bundle = make_bundle(spec)
+        digest = bundle.digest
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(dask_client(address, jobs))
+            engine = _run_dask(logs, bundle, client, tick_source, max_gap_s, take)
+    else:
+        engine = _run_local(logs, spec, jobs, tick_source, max_gap_s, take)
+    ordered = [rows[log.index] for log in logs]
+    return FleetReport(
+        rows=ordered, summaries=[summaries[i] for i in sorted(summaries)],
+        workers=sorted({str(r["worker"]) for r in ordered if r.get("worker")}),
+        bundle_digest=digest, elapsed_s=time.perf_counter() - start, engine=engine,
+        parts=sorted(parts))
+
+
+def _largest_first(logs: list[FleetLog]) -> list[FleetLog]:
+    return sorted(logs, key=lambda log: (-log.size, log.index))
+
+
+def _run_local(logs: list[FleetLog], spec: TickSpec, jobs: int, tick_source: str,
+               max_gap_s: float, take: PartCallback) -> str:
+    if jobs <= 1 or len(logs) <= 1:
+        for log in logs:
+            take(replay_task(log, spec, tick_source, max_gap_s))
+        return "in process"
+    context = multiprocessing.get_context("spawn")  # no forked copies of onnxruntime threads
+    with ProcessPoolExecutor(min(jobs, len(logs)), mp_context=context) as pool:
+        futures = {pool.submit(replay_task, log, spec, tick_source, max_gap_s): log
+                   for log in _largest_first(logs)}
+        for future in local_completed(futures):
+            try:
+                take(future.result())
+            except Exception as exc:  # a worker process died
+                take(_lost(futures[future], exc))
+    return f"{min(jobs, len(logs))} processes"
+
+
+def _lost(log: FleetLog, exc: BaseException) -> FleetPart:
+    return FleetPart(log=log, row=out.failed_row(
+        log.name, log.path, f"the worker replaying it was lost: {type(exc).__name__}: {exc}"))
+
+
+def distributed_module() -> Any:
+    """``dask.distributed``, or a ConfigError saying what to install."""
+    try:
+        import distributed
+    except ImportError:
+        raise ConfigError("Expected dask.distributed for --dask, but it is not installed "
+                          "(pip install 'dls-can[fleet]')") from None
+    return distributed
+
+
+@contextlib.contextmanager
+def dask_client(address: str | None, jobs: int) -> Iterator[Any]:
+    """A Dask client: of the scheduler at ``address``, or of a new LocalCluster of ``jobs``
+    single-threaded worker processes on 127.0.0.1 (closed on exit)."""
+    distributed = distributed_module()
+    with contextlib.ExitStack() as stack:
+        if address is None:
+            cluster = stack.enter_context(distributed.LocalCluster(
+                n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address=None, silence_logs=logging.ERROR))
+            client = stack.enter_context(distributed.Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(distributed.Client(address, timeout="20s"))
+            except OSError as exc:
+                raise ConfigError(f"--dask {address}: expected a Dask scheduler there, but "
+                                  f"cannot connect: {exc}") from exc
+        yield client
+
+
+def _workers(client: Any) -> int:
+    return len(client.scheduler_info(n_workers=-1).get("workers", {}))
+
+
+def _run_dask(logs: list[FleetLog], bundle: FleetBundle, client: Any, tick_source: str,
+              max_gap_s: float, take: PartCallback) -> str:
+    distributed = distributed_module()
+    if _workers(client) == 0:
+        client.wait_for_workers(1, timeout=60)
+    shipped = client.scatter(bundle, broadcast=True, hash=False)
+    futures = {}
+    for log in _largest_first(logs):
+        future = client.submit(replay_task, log, shipped, tick_source, max_gap_s,
+                               key=f"dls-can-replay-{log.index:05d}-{bundle.digest[:8]}",
+                               pure=False, priority=log.size)
+        futures[future] = log
+    for future in distributed.as_completed(list(futures)):
+        log = futures.pop(future)
+        try:
+            part = future.result()
+        except Exception as exc:  # the worker died (KilledWorker) or the task was lost
+            part = _lost(log, exc)
+        future.release()
+        take(part)
+    shipped.release()
+    return f"dask {client.scheduler.address} ({_workers(client)} workers)"
+
+
+def print_part(part: FleetPart) -> None:
+    """One line per finished log on stderr (progress of a long fleet)."""
+    row = part.row
+    state = row["outcome"] if row["outcome"] != "ok" else f"{row.get('ticks', 0)} ticks"
+    print(f"[{part.log.index + 1}] {part.log.name}: {state} on {row.get('worker', '?')}",
+          file=sys.stderr)
+
+
+def jsonable(report: FleetReport) -> dict[str, Any]:
+    """The fleet's JSON summary: per log what ``dls-can replay --json`` gives, plus the run."""
+    return {"logs": report.summaries, "failed": report.failed, "engine": report.engine,
+            "workers": report.workers, "bundle_sha256": report.bundle_digest,
+            "elapsed_s": report.elapsed_s}
+

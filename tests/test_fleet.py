@@ -1,0 +1,274 @@
+"""Fleet replay: inputs, the Parquet dataset against replay_file, the summary table against the
+replayed logs, damaged logs, the model bundle, and the same dataset on a real Dask
+LocalCluster (and, in the slow lane, a scheduler and two workers started as processes)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fleet_logs import bench_recordings, damage, make_fleet
+
+from dls_can import __version__
+from dls_can.cli import main
+from dls_can.core.status import EstimatorStatus
+from dls_can.errors import ConfigError, ModelError
+from dls_can.replay import fleet_bundle
+from dls_can.replay.fleet import expand_inputs, run_fleet
+from dls_can.replay.fleet_bundle import FleetBundle, make_bundle, materialise
+from dls_can.replay.log_replay import TICK_COLUMNS, replay_file
+from dls_can.runtime.tick_factory import TickSpec
+from dls_can.torque.registry import default_model_dir
+
+pa = pytest.importorskip("pyarrow")
+pq = pytest.importorskip("pyarrow.parquet")
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "configs"
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    pytest.importorskip("virtual_bench.bench_runner")
+    return bench_recordings(tmp_path_factory.mktemp("bench"))
+
+
+@pytest.fixture(scope="module")
+def small_fleet(tmp_path_factory: pytest.TempPathFactory, sources: list[Path]) -> Path:
+    """10 good logs in three folders plus a truncated and a garbage one."""
+    folder = tmp_path_factory.mktemp("fleet")
+    make_fleet(folder, sources, 10)
+    damage(folder, sources[0])
+    return folder
+
+
+def _read_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _dataset(folder: Path) -> dict[str, object]:
+    return {p.name: pq.read_table(p) for p in sorted(folder.iterdir())}
+
+
+def test_inputs_are_files_folders_and_globs_sorted_by_name(small_fleet: Path) -> None:
+    by_folder = expand_inputs([str(small_fleet)])
+    names = [log.name for log in by_folder]
+    assert names == sorted(names) and len(names) == 12
+    assert "car9/garbage.blf" in names and "car0/trip-003.log" in names
+    by_glob = expand_inputs([str(small_fleet / "**" / "*.blf"), str(small_fleet / "car0")])
+    assert [log.path for log in by_glob] == [log.path for log in by_folder]  # deduplicated
+    assert [log.index for log in by_glob] == list(range(12))
+    missing = expand_inputs([str(small_fleet / "car0" / "nope.blf")])
+    assert missing[0].size == 0  # a named file that is not there becomes a failed log
+    with pytest.raises(ConfigError, match="matches none"):
+        expand_inputs([str(small_fleet / "*.mf4")])
+
+
+def test_dataset_and_summary_agree_with_replay_file(small_fleet: Path, tmp_path: Path) -> None:
+    logs = expand_inputs([str(small_fleet)])
+    report = run_fleet(logs, TickSpec(), out_dir=tmp_path / "ds")
+    rows = {r["log"]: r for r in report.rows}
+    assert rows["car9/garbage.blf"]["outcome"] == "failed"
+    assert "garbage.blf" in rows["car9/garbage.blf"]["error"]
+    assert rows["car9/truncated.blf"]["outcome"] == "damaged"
+    parts = _dataset(tmp_path / "ds")
+    assert len(parts) == 11  # every log but the failed one, named by its position
+    for log in logs:
+        if rows[log.name]["outcome"] == "failed":
+            assert f"part-{log.index:05d}.parquet" not in parts
+            continue
+        table = parts[f"part-{log.index:05d}.parquet"].to_pydict()
+        direct = replay_file(log.path)
+        for name in TICK_COLUMNS:
+            assert np.array_equal(np.asarray(table[name]), direct.columns[name], equal_nan=True)
+        assert table["frame"] == direct.payloads
+        assert set(table["log"]) == {log.name} and set(table["file"]) == {log.path}
+        names = [EstimatorStatus(s).name for s in direct.columns["status"].tolist()]
+        assert table["status_name"] == names
+        row = rows[log.name]
+        counts = Counter(names)
+        for status in EstimatorStatus:
+            assert row[f"share_{status.name.lower()}"] == pytest.approx(
+                counts[status.name] / len(names))
+        ok = [v for v, s in zip(direct.columns["load_torque"].tolist(), names, strict=True)
+              if s == "OK"]
+        assert row["ok_ticks"] == len(ok)
+        if ok:
+            ordered = sorted(ok)
+            assert row["tl_mean_nm"] == pytest.approx(sum(ok) / len(ok))
+            assert row["tl_p50_nm"] == pytest.approx(
+                (ordered[(len(ok) - 1) // 2] + ordered[len(ok) // 2]) / 2)
+            assert row["tl_min_nm"] == ordered[0] and row["tl_max_nm"] == ordered[-1]
+        assert row["rejected_frames"] == sum(direct.rejected.values())
+        for reason, count in direct.rejected.items():
+            assert row[f"rejected_{reason}"] == count
+        assert row["frames"] == direct.frames and row["ticks"] == direct.ticks
+        if direct.accuracy is not None:
+            rms = direct.accuracy["tl_rms_error_nm"]
+            assert row["tl_rms_error_nm"] == (rms if np.isfinite(rms) else None)
+    assert sum(r.get("tl_rms_error_nm") is not None for r in report.rows) >= 8
+
+
+def test_local_cluster_gives_the_jobs_1_dataset_with_a_shipped_model(
+        small_fleet: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("distributed")
+    model = tmp_path / "model"
+    shutil.copytree(default_model_dir(), model,
+                    ignore=shutil.ignore_patterns("*.toml", "*.csv", "__init__.py", "__pycache__"))
+    common = [str(small_fleet), "--torque-model", "lut", "--model", str(model)]
+    assert main(["replay", *common, "--out", f"{tmp_path / 'one'}/", "--jobs", "1",
+                 "--summary", str(tmp_path / "one.csv")]) == 1  # two damaged logs
+    capsys.readouterr()
+    assert main(["replay", *common, "--dask", "--jobs", "2", "--out", str(tmp_path / "dask"),
+                 "--summary", str(tmp_path / "dask.csv")]) == 1
+    captured = capsys.readouterr()
+    assert "2 of 12 logs failed or were damaged" in captured.err
+    assert "car9/garbage.blf: failed" in captured.err
+    assert "verified on" in captured.out
+    one, dask = _dataset(tmp_path / "one"), _dataset(tmp_path / "dask")
+    assert list(one) == list(dask) and len(one) == 11
+    for name in one:
+        assert one[name].equals(dask[name]), name
+    rows_one, rows_dask = _read_rows(tmp_path / "one.csv"), _read_rows(tmp_path / "dask.csv")
+    skip = {"worker", "replay_s"}
+    assert [{k: v for k, v in r.items() if k not in skip} for r in rows_one] == \
+        [{k: v for k, v in r.items() if k not in skip} for r in rows_dask]
+    assert len({r["worker"] for r in rows_dask}) == 2  # both workers replayed logs
+    assert [r["outcome"] for r in rows_dask].count("ok") == 10
+
+
+def test_fleet_outputs_are_checked_before_anything_runs(small_fleet: Path, tmp_path: Path,
+                                                        capsys) -> None:
+    assert main(["replay", str(small_fleet), "--dask", "--out", str(tmp_path / "x.csv")]) == 1
+    assert "Expected --out to be a Parquet dataset folder" in capsys.readouterr().err
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "old.parquet").write_bytes(b"")
+    assert main(["replay", str(small_fleet), "--out", f"{tmp_path / 'full'}/"]) == 1
+    assert "to be new or empty, but it holds 1 entries" in capsys.readouterr().err
+
+
+def test_missing_dask_is_a_named_error(monkeypatch, small_fleet: Path, capsys) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    assert main(["replay", str(small_fleet), "--dask"]) == 1
+    assert "pip install 'dls-can[fleet]'" in capsys.readouterr().err
+
+
+def test_bundle_ships_model_config_and_params_and_verifies_them(tmp_path: Path) -> None:
+    params = tmp_path / "params.toml"
+    params.write_text("[observer]\nload_torque_noise = 300.0\n", encoding="utf-8")
+    spec = TickSpec(config=str(EXAMPLES / "user_car.toml"), params=str(params),
+                    torque_model="nn", model_dir=str(default_model_dir()))
+    bundle = make_bundle(spec)
+    assert sorted(bundle.files) == ["config/user_car.dbc", "config/user_car.toml",
+                                    "model/manifest.json", "model/turbine_torque.onnx",
+                                    "model/turbine_torque_lut.npz", "params.toml"]
+    worker_spec = materialise(bundle, root=tmp_path)
+    for name, data in bundle.files.items():
+        shipped = {"config": Path(worker_spec.config or "").parent,
+                   "model": Path(worker_spec.model_dir or ""),
+                   "params.toml": Path(worker_spec.params or "")}[name.split("/")[0]]
+        target = shipped if name == "params.toml" else shipped / name.split("/", 1)[1]
+        assert target.read_bytes() == data
+    assert worker_spec.parameters().observer.load_torque_noise == 300.0
+    sources = worker_spec.signal_map().sources  # the DBC shipped beside the shipped config
+    assert sources == (str(Path(worker_spec.config or "").parent / "user_car.dbc"),)
+    worker_spec.build()
+
+    tampered = FleetBundle(spec=spec, files={**bundle.files, "params.toml": b"[observer]\n"},
+                           sha256=bundle.sha256)
+    with pytest.raises(ModelError, match=r"params.toml as received: expected sha256 [0-9a-f]{64}"):
+        materialise(tampered, root=tmp_path)
+    other = FleetBundle(spec=spec, files=bundle.files, sha256=bundle.sha256, version="0.0.1")
+    with pytest.raises(ModelError, match=f"Expected dls-can 0.0.1 .* but got {__version__}"):
+        materialise(other, root=tmp_path)
+
+
+def test_bundle_pins_the_workers_installed_model(tmp_path: Path, monkeypatch) -> None:
+    bundle = make_bundle(TickSpec(torque_model="lut"))
+    assert bundle.files == {} and sorted(bundle.installed) == [
+        "model/manifest.json", "model/turbine_torque.onnx", "model/turbine_torque_lut.npz"]
+    fake = tmp_path / "installed"
+    shutil.copytree(default_model_dir(), fake)
+    (fake / "turbine_torque_lut.npz").write_bytes(b"another table")
+    monkeypatch.setattr("dls_can.torque.registry.default_model_dir", lambda: fake)
+    monkeypatch.setattr(fleet_bundle, "_MATERIALISED", {})
+    with pytest.raises(ModelError, match="installed model/turbine_torque_lut.npz to have sha256"):
+        materialise(bundle, root=tmp_path)
+
+
+# --- the acceptance fleet: >= 40 logs, LocalCluster and separate scheduler/worker processes
+
+
+@pytest.fixture(scope="module")
+def big_fleet(tmp_path_factory: pytest.TempPathFactory, sources: list[Path]) -> Path:
+    folder = tmp_path_factory.mktemp("bigfleet")
+    make_fleet(folder, sources, 42)
+    damage(folder, sources[1])
+    return folder
+
+
+def _dask_cli() -> str:
+    return str(Path(sys.executable).with_name("dask"))
+
+
+@pytest.mark.slow
+def test_42_logs_on_a_scheduler_and_two_worker_processes(big_fleet: Path, tmp_path: Path,
+                                                         capsys) -> None:
+    pytest.importorskip("distributed")
+    assert main(["replay", str(big_fleet), "--out", f"{tmp_path / 'one'}/",
+                 "--summary", str(tmp_path / "one.csv")]) == 1
+    assert main(["replay", str(big_fleet), "--dask", "--jobs", "2",
+                 "--out", str(tmp_path / "local")]) == 1
+    scheduler_file = tmp_path / "scheduler.json"
+    work = tmp_path / "elsewhere"  # the workers run in another folder: paths must be absolute
+    work.mkdir()
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    processes = [subprocess.Popen(
+        [_dask_cli(), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+         "--scheduler-file", str(scheduler_file)], cwd=work, env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert scheduler_file.exists(), "the dask scheduler did not start"
+        for _ in range(2):
+            processes.append(subprocess.Popen(
+                [_dask_cli(), "worker", "--scheduler-file", str(scheduler_file), "--host",
+                 "127.0.0.1", "--nthreads", "1", "--no-dashboard"], cwd=work, env=env,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        import json
+
+        address = json.loads(scheduler_file.read_text())["address"]
+        distributed = pytest.importorskip("distributed")
+        with distributed.Client(address) as client:
+            client.wait_for_workers(2, timeout=60)
+        capsys.readouterr()
+        assert main(["replay", str(big_fleet), "--dask", address, "--out",
+                     str(tmp_path / "remote"), "--summary", str(tmp_path / "remote.csv")]) == 1
+        captured = capsys.readouterr()
+        assert "2 of 44 logs failed or were damaged" in captured.err
+        assert f"dask {address} (2 workers)" in captured.out
+    finally:
+        for process in reversed(processes):
+            process.terminate()
+        for process in processes:
+            process.wait(timeout=30)
+    one = _dataset(tmp_path / "one")
+    assert len(one) == 43
+    for other in ("local", "remote"):
+        theirs = _dataset(tmp_path / other)
+        assert list(theirs) == list(one)
+        assert all(one[name].equals(theirs[name]) for name in one), other
+    rows = _read_rows(tmp_path / "remote.csv")
+    assert [r["outcome"] for r in rows].count("ok") == 42
+    assert {r["log"] for r in rows if r["outcome"] == "failed"} == {"car9/garbage.blf"}
+    assert len({r["worker"] for r in rows}) == 2
