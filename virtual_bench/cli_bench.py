@@ -9,6 +9,7 @@ an estimator on the bus given by the python-can options (``dls-can daemon`` or a
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,12 +17,11 @@ from typing import Any
 
 from dls_can.cli.bus_options import add_bus_options, open_bus
 from dls_can.core.output_files import check_outputs, write_json
-from dls_can.core.parameters import EstimatorParameters, load_parameters
+from dls_can.core.parameters import load_parameters
 from dls_can.errors import ConfigError
-from dls_can.runtime.tick_factory import make_tick
 from dls_can.signals.signal_map import SignalMap
-from dls_can.torque.registry import make_torque_model
-from virtual_bench.bench_runner import BenchResult, run_in_process, run_realtime
+from virtual_bench.bench_runner import BenchResult, run_realtime
+from virtual_bench.parallel_runs import RunJob, run_job, run_jobs
 from virtual_bench.report import plot_run, write_index
 from virtual_bench.scenario import Scenario, builtin_names
 
@@ -59,6 +59,9 @@ def register(subparsers: Any) -> None:
                              "bit-true integer tick; not with the truth torque model)")
     parser.add_argument("--realtime", action="store_true",
                         help="wall-clock time against an estimator on the bus (-i/-c ...)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="run the scenario/model pairs in N processes (default: the CPU "
+                             "count; same results as --jobs 1); not with --realtime")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress bar (there is none unless stderr is a terminal)")
     add_bus_options(parser)
@@ -118,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"Expected --report to be a folder, but {args.report} is a file")
     show_progress = not args.quiet and sys.stderr.isatty()
     signal_map = SignalMap.from_toml(args.config) if args.config else SignalMap.default()
-    params = load_parameters(args.params)
+    load_parameters(args.params)  # a bad parameter file fails before any run starts
     models = args.torque_model or ["static"]
     results: list[BenchResult] = []
     if args.realtime:
@@ -139,19 +142,11 @@ def run(args: argparse.Namespace) -> int:
         finally:
             bus.shutdown()
     else:
-        for scenario in scenarios:
-            for model in models:
-                label = f"{scenario.name}-{model}"
-                progress = _Progress(label, scenario.duration, show_progress)
-                try:
-                    results.append(run_in_process(
-                        scenario, torque_model=model, signal_map=signal_map, params=params,
-                        model_dir=args.model, seed=args.seed, progress=progress,
-                        record=_record_paths(args.record, label, many),
-                        tick=_plugin_tick(args, signal_map, params, model)))
-                    results[-1].arith = args.arith
-                finally:
-                    progress.close()
+        jobs = [RunJob(scenario, torque_model=model, seed=args.seed, arith=args.arith,
+                       model_dir=args.model, config=args.config, params=args.params,
+                       record=tuple(_record_paths(args.record, f"{scenario.name}-{model}", many)))
+                for scenario in scenarios for model in models]
+        results = _run_jobs(jobs, args.jobs, show_progress)
     rows = [r.summary() for r in results]
     if args.json:  # files first: a closed stdout must not lose them
         write_json(args.json, rows)
@@ -168,16 +163,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plugin_tick(args: argparse.Namespace, signal_map: SignalMap, params: EstimatorParameters,
-                 model: str) -> Any:
-    """The --arith tick for one run (None: the bench's own float tick)."""
-    if args.arith == "float":
-        return None
-    if model == "truth":
-        raise ConfigError(f"--arith {args.arith}: Expected a torque model static, nn or lut, but "
-                          "got truth (the true turbine torque is not a function of the speeds)")
-    torque = make_torque_model(model, model_dir=args.model, params=params)
-    return make_tick(args.arith, signal_map, params, torque)
+def _run_jobs(jobs: list[RunJob], processes: int | None, show_progress: bool) -> list[BenchResult]:
+    """The runs one after the other (a progress bar each) or in processes (one bar of runs)."""
+    if processes is not None and processes < 1:
+        raise ConfigError(f"Expected --jobs >= 1, but got {processes}")
+    processes = min(processes or os.cpu_count() or 1, len(jobs))
+    if processes <= 1:
+        results = []
+        for job in jobs:
+            progress = _Progress(job.label, job.scenario.duration, show_progress)
+            try:
+                results.append(run_job(job, progress))
+            finally:
+                progress.close()
+        return results
+    bar: Any = None
+    if show_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc=f"{processes} processes", unit="run", leave=False,
+                   file=sys.stderr)
+    try:
+        return run_jobs(jobs, processes, done=None if bar is None else lambda job: bar.update())
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:

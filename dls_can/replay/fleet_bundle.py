@@ -21,10 +21,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dls_can import __version__
 from dls_can.errors import ConfigError, ModelError
 from dls_can.runtime.tick_factory import TickSpec
 from dls_can.torque.bundle import LUT_FILE, MANIFEST_FILE, ONNX_FILE
+from dls_can.version import __version__
 
 #: The model files of a model directory (see :mod:`dls_can.torque.bundle`).
 MODEL_FILES = (MANIFEST_FILE, ONNX_FILE, LUT_FILE)

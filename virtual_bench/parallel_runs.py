@@ -1,0 +1,89 @@
+"""Scenario/model runs of ``dls-can bench`` in parallel processes, results in input order.
+
+Every in-process run is independent (its own simulator, seed, estimator and private virtual
+bus) and deterministic, so running them in ``N`` spawned processes gives the same results as
+one after the other; only ``wall_time_s`` differs. A :class:`RunJob` holds what a run needs as
+plain values (file paths, not loaded objects): each process loads the signal map, parameters
+and model itself, as ``dls-can replay --jobs`` does.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dls_can.core.parameters import load_parameters
+from dls_can.errors import ConfigError
+from dls_can.runtime.tick_factory import make_tick
+from dls_can.signals.signal_map import SignalMap
+from dls_can.torque.registry import make_torque_model
+from virtual_bench.bench_runner import BenchResult, run_in_process
+from virtual_bench.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One scenario/model run of the in-process bench."""
+
+    scenario: Scenario
+    torque_model: str = "static"
+    seed: int | None = None
+    record: tuple[Path, ...] = ()
+    arith: str = "float"
+    model_dir: Path | None = None
+    config: Path | None = None
+    params: Path | None = None
+
+    @property
+    def label(self) -> str:
+        """``scenario-model``, as the progress bars and record files name the run."""
+        return f"{self.scenario.name}-{self.torque_model}"
+
+
+def check_job(job: RunJob) -> None:
+    """Refuse a job that cannot run, before any process starts (--arith with truth)."""
+    if job.arith != "float" and job.torque_model == "truth":
+        raise ConfigError(f"--arith {job.arith}: Expected a torque model static, nn or lut, but "
+                          "got truth (the true turbine torque is not a function of the speeds)")
+
+
+def run_job(job: RunJob, progress: Callable[[float, float], None] | None = None) -> BenchResult:
+    """Run one job in this process."""
+    check_job(job)
+    signal_map = SignalMap.from_toml(job.config) if job.config else SignalMap.default()
+    params = load_parameters(job.params)
+    tick: Any = None
+    if job.arith != "float":
+        torque = make_torque_model(job.torque_model, model_dir=job.model_dir, params=params)
+        tick = make_tick(job.arith, signal_map, params, torque)
+    result = run_in_process(job.scenario, torque_model=job.torque_model, signal_map=signal_map,
+                            params=params, model_dir=job.model_dir, seed=job.seed,
+                            progress=progress, record=list(job.record), tick=tick)
+    result.arith = job.arith
+    return result
+
+
+def run_jobs(jobs: list[RunJob], processes: int,
+             done: Callable[[RunJob], None] | None = None) -> list[BenchResult]:
+    """Every job in ``processes`` spawned processes (at most one per job); input order.
+
+    ``done`` is called with each job as it finishes (for a progress bar). An error in a run
+    (a bad model, a failing plugin) is raised here, as the sequential loop would.
+    """
+    for job in jobs:
+        check_job(job)
+    context = multiprocessing.get_context("spawn")  # no forked copies of onnxruntime threads
+    results: dict[int, BenchResult] = {}
+    with ProcessPoolExecutor(max(1, min(processes, len(jobs))), mp_context=context) as pool:
+        longest_first = sorted(range(len(jobs)), key=lambda k: -jobs[k].scenario.duration)
+        futures = {pool.submit(run_job, jobs[k]): k for k in longest_first}
+        for future in as_completed(futures):
+            k = futures[future]
+            results[k] = future.result()
+            if done is not None:
+                done(jobs[k])
+    return [results[k] for k in range(len(jobs))]
