@@ -184,7 +184,7 @@ def test_bundle_ships_model_config_and_params_and_verifies_them(tmp_path: Path) 
 
     tampered = FleetBundle(spec=spec, files={**bundle.files, "params.toml": b"[observer]\n"},
                            sha256=bundle.sha256)
-    with pytest.raises(ModelError, match=r"params.toml as received: expected sha256 [0-9a-f]{64}"):
+    with pytest.raises(ModelError, match=r"params.toml as received: Expected sha256 [0-9a-f]{64}"):
         materialise(tampered, root=tmp_path)
     other = FleetBundle(spec=spec, files=bundle.files, sha256=bundle.sha256, version="0.0.1")
     with pytest.raises(ModelError, match=f"Expected dls-can 0.0.1 .* but got {__version__}"):

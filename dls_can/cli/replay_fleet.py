@@ -45,8 +45,8 @@ def dataset_out(text: str) -> bool:
 def run(args: argparse.Namespace, spec: TickSpec, out_text: str | None) -> int:
     """Replay the fleet, write its outputs, list the failed logs; 1 if any failed."""
     if args.dump_vectors is not None:
-        raise ConfigError("--dump-vectors writes on the machine that replays: expected it "
-                          "without --dask/--summary/a dataset --out, but got both")
+        raise ConfigError("--dump-vectors writes on the machine that replays: Expected it "
+                          "without --dask/--summary/a dataset --out, but got it with one")
     out_dir: Path | None = None
     if out_text is not None:
         if not (args.dask is not None or dataset_out(out_text)):

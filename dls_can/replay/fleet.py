@@ -265,8 +265,8 @@ def dask_client(address: str | None, jobs: int) -> Iterator[Any]:
             try:
                 client = stack.enter_context(distributed.Client(address, timeout="20s"))
             except OSError as exc:
-                raise ConfigError(f"--dask {address}: expected a Dask scheduler there, but "
-                                  f"cannot connect: {exc}") from exc
+                raise ConfigError(f"--dask {address}: Expected a Dask scheduler there, but "
+                                  f"got no connection: {exc}") from exc
         yield client
 
 

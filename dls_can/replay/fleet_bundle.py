@@ -58,7 +58,8 @@ def _read(path: Path, what: str) -> bytes:
     try:
         return path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"{what} {path}: cannot read: {exc.strerror or exc}") from exc
+        raise ConfigError(f"{what} {path}: Expected a readable file, but got "
+                          f"{exc.strerror or exc}") from exc
 
 
 def _config_files(config: Path) -> dict[str, bytes]:
@@ -75,7 +76,7 @@ def _config_files(config: Path) -> dict[str, bytes]:
         if local.is_file():
             relative = Path(str(name))
             if relative.is_absolute() or ".." in relative.parts:
-                raise ConfigError(f"{config}: expected `dbc` {name!r} to be a file beside the "
+                raise ConfigError(f"{config}: Expected `dbc` {name!r} to be a file beside the "
                                   "config (relative, no ..) to ship it to fleet workers, but it "
                                   "is not")
             files[f"config/{relative.as_posix()}"] = _read(local, "DBC")
@@ -124,7 +125,7 @@ def materialise(bundle: FleetBundle, root: Path | None = None) -> TickSpec:
     for name, data in sorted(bundle.files.items()):
         seen = sha256_hex(data)
         if seen != bundle.sha256.get(name):
-            raise ModelError(f"{name} as received: expected sha256 {bundle.sha256.get(name)} "
+            raise ModelError(f"{name} as received: Expected sha256 {bundle.sha256.get(name)} "
                              f"(the client's), but got {seen}")
     digest = bundle.digest
     if digest in _MATERIALISED:
@@ -144,7 +145,7 @@ def materialise(bundle: FleetBundle, root: Path | None = None) -> TickSpec:
         target.write_bytes(data)
         seen = sha256_hex(target.read_bytes())
         if seen != bundle.sha256.get(name):
-            raise ModelError(f"{target}: expected sha256 {bundle.sha256.get(name)} (the "
+            raise ModelError(f"{target}: Expected sha256 {bundle.sha256.get(name)} (the "
                              f"client's), but got {seen}")
     spec = bundle.spec
     spec = dataclasses.replace(
