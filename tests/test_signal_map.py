@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from dls_can.errors import ConfigError
+from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.signal_map import INPUT_NAMES, OUTPUT_NAMES, SignalMap
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
@@ -170,17 +171,28 @@ def test_invalid_toml_is_named(tmp_path: Path) -> None:
         SignalMap.from_toml(path)
 
 
-def test_missing_cycle_time_is_named(tmp_path: Path) -> None:
+def test_missing_cycle_time_is_named_where_it_is_needed(tmp_path: Path) -> None:
     path = _user_car_with(tmp_path, "[messages.TCM_Temps]\ne2e = false",
                           "[messages.TCM_Temps]\ne2e = false\ncycle_time_ms = 0")
-    with pytest.raises(ConfigError, match='"TCM_Temps".*cycle time'):
-        SignalMap.from_toml(path)
+    signal_map = SignalMap.from_toml(path)  # decode and replay measure it from the log
+    assert [m.name for m in signal_map.missing_cycle_times()] == ["TCM_Temps"]
+    with pytest.raises(ConfigError, match=r'daemon: Expected a cycle time.*"TCM_Temps" \(0x'):
+        signal_map.require_cycle_times("daemon")
+    with pytest.raises(ConfigError, match='cycle time.*"TCM_Temps"'):
+        InputDecoder(signal_map)
 
 
-def test_several_dbcs_merge_and_duplicates_are_named(tmp_path: Path) -> None:
+def test_several_dbcs_merge_and_only_used_ids_clash(tmp_path: Path) -> None:
     path = _write(tmp_path, 'dbc = ["powertrain.dbc", "bench.dbc"]\n', with_user_dbc=False)
     signal_map = SignalMap.from_toml(path)
     assert signal_map.database.get_message_by_frame_id(0x700).name == "BENCH_TruthTorques"
-    path.write_text('dbc = ["powertrain.dbc", "powertrain.dbc"]\n')
-    with pytest.raises(ConfigError, match=r"0x1A0 \(TCU_Speeds\) is defined in two DBCs"):
+    # An unused message on a used ID (the issue's car.dbc + powertrain.dbc) is no clash.
+    (tmp_path / "car.dbc").write_text(
+        'VERSION ""\nBS_:\nBU_: ECU\nBO_ 416 Car_Speeds: 8 ECU\n'
+        ' SG_ Car_Throttle : 0|8@1+ (0.5,0) [0|100] "%" Vector__XXX\n')
+    path.write_text('dbc = ["powertrain.dbc", "car.dbc"]\n')
+    assert SignalMap.from_toml(path).input_messages[0x1A0].name == "TCU_Speeds"
+    path.write_text('dbc = ["powertrain.dbc", "car.dbc"]\n'
+                    '[inputs.throttle]\nmessage = "Car_Speeds"\nsignal = "Car_Throttle"\n')
+    with pytest.raises(ConfigError, match=r"0x1A0 is used as TCU_Speeds .* and as Car_Speeds"):
         SignalMap.from_toml(path)

@@ -124,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     spec = tick_spec(args)
     signal_map = spec.signal_map()
+    signal_map.require_cycle_times("daemon (on a live bus the timeouts need them)")
     params = spec.parameters()
     tick = spec.build(signal_map)
     if args.check_config:

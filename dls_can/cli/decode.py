@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from dls_can.core.output_files import atomic_open, check_outputs, write_json
 from dls_can.errors import LogFormatError
 from dls_can.logs.log_reader import read_log_columns
 from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
+from dls_can.signals.cycle_times import with_measured_cycle_times
 from dls_can.signals.signal_map import SignalMap
 
 
@@ -76,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     inputs = [*args.logs, *([args.config] if args.config else [])]
     check_outputs({"--out": args.out, "--stats-json": args.stats_json}, inputs)
     signal_map = load_signal_map(args.config)
+    for note in signal_map.notes:
+        print(f"note: {note}", file=sys.stderr)
     decoder = BatchDecoder(signal_map, include_outputs=True)
     out = Path(args.out)
     totals: Counter[str] = Counter()
@@ -90,9 +94,15 @@ def run(args: argparse.Namespace) -> int:
         writer.writerow(header)
         for log in args.logs:
             columns = read_log_columns(log)
-            result = decoder.decode(columns.timestamps, columns.ids, columns.payloads,
-                                    columns.dlcs, error_frames=columns.error_frames,
-                                    remote_frames=columns.remote_frames)
+            log_map, measured = with_measured_cycle_times(
+                signal_map, columns.timestamps, columns.ids, where=str(log), required=False)
+            for note in measured:
+                print(f"note: {note}", file=sys.stderr)
+            log_decoder = (decoder if log_map is signal_map
+                           else BatchDecoder(log_map, include_outputs=True))
+            result = log_decoder.decode(columns.timestamps, columns.ids, columns.payloads,
+                                        columns.dlcs, error_frames=columns.error_frames,
+                                        remote_frames=columns.remote_frames)
             count = write_rows(writer, result, signal_map)
             rejected = result.rejected_counts()
             frames += len(columns)

@@ -36,6 +36,7 @@ def signal_map_report(signal_map: SignalMap) -> dict[str, Any]:
         "vehicle": asdict(signal_map.vehicle),
         "decoder": asdict(signal_map.decoder),
         "signals": signal_map.describe(),
+        "notes": list(signal_map.notes),
     }
 
 
@@ -51,11 +52,11 @@ def format_table(signal_map: SignalMap) -> str:
             row["message"],
             f"0x{row['frame_id']:03X}",
             row["signal"],
-            row["unit"] or "-",
+            (row["unit"] or "-") + ("*" if row["unit_assumed"] else ""),
             row["si_unit"] or "-",
             f"{row['scale']:g}",
             f"{row['offset']:g}",
-            "-" if row["cycle_time_ms"] is None else f"{row['cycle_time_ms']:g}",
+            "log" if row["cycle_time_ms"] is None else f"{row['cycle_time_ms']:g}",
             row["crc_signal"] or "-",
             row["counter_signal"] or "-",
             "-" if row["data_id"] is None else f"0x{row['data_id']:04X}",
@@ -68,7 +69,8 @@ def format_table(signal_map: SignalMap) -> str:
     lines.insert(0, f"# DBC: {', '.join(signal_map.sources)}; tire radius "
                     f"{vehicle.tire_radius_m} m, driven axle {vehicle.driven_axle}; timeout "
                     f"{decoder.timeout_cycles:g} cycles, recovery {decoder.recovery_frames} "
-                    f"frames, counter skips <= {decoder.max_counter_skips} ('?' = optional)")
+                    f"frames, counter skips <= {decoder.max_counter_skips} ('?' = optional, "
+                    f"'*' = unit assumed, cycle 'log' = measured from the log by decode/replay)")
     return "\n".join(lines)
 
 
@@ -79,4 +81,6 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(signal_map_report(signal_map), indent=2))
     else:
         print(format_table(signal_map))
+        for note in signal_map.notes:
+            print(f"# note: {note}")
     return 0

@@ -51,6 +51,7 @@ from dls_can.replay.batch_path import Rows, run_batch
 from dls_can.replay.truth import LogFrames, log_truth
 from dls_can.runtime.tick import EstimatorTick, Tick, TickResult
 from dls_can.runtime.tick_factory import TickSpec
+from dls_can.signals.cycle_times import with_measured_cycle_times
 from dls_can.signals.signal_map import SignalMap
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
@@ -340,11 +341,13 @@ def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: 
     with ``dump_vectors``, i.e. ``--arith fixed``), in a folder named after the log.
     """
     spec = spec or TickSpec()
-    signal_map = spec.signal_map()
-    tick = spec.build(signal_map)
     columns = read_columns(path)
+    signal_map, measured = with_measured_cycle_times(
+        spec.signal_map(), columns.timestamps, columns.ids, where=str(path), required=True)
+    tick = spec.build(signal_map)
     result = replay_columns(columns, tick, signal_map, period=spec.parameters().observer.dt,
                             tick_source=tick_source, max_gap_s=max_gap_s)
+    result.problems[:0] = measured
     if vectors_dir is not None:
         dump = getattr(tick, "dump_vectors", None)
         if dump is None:

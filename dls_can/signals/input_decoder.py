@@ -102,13 +102,14 @@ class _MessageDecoder:
 
     def __init__(self, spec: MessageSpec, signal_map: SignalMap) -> None:
         settings = signal_map.decoder
-        assert spec.cycle_time_s is not None
+        if spec.cycle_time_s is None:
+            signal_map.require_cycle_times("the input decoder")
         self.spec = spec
         self.fields = compile_fields(spec)
         self.any_big = any(f.big_endian for f in self.fields)
         self.e2e: E2eSettings | None = spec.e2e
         self.counter = CounterCheck(settings.max_counter_skips)
-        self.timeout_s = settings.timeout_cycles * spec.cycle_time_s
+        self.timeout_s = settings.timeout_cycles * (spec.cycle_time_s or 0.0)
         self.health = MessageHealth(spec.name, spec.frame_id, self.timeout_s,
                                     settings.recovery_frames, settings.error_limit)
         self.last_e2e_t: float | None = None

@@ -22,7 +22,8 @@ from typing import Any
 from cantools.database.can import Database, Message
 
 from dls_can.errors import ConfigError, DbcError
-from dls_can.signals.dbc_files import POWERTRAIN_DBC, load_dbc, load_shipped_dbc, shipped_dbc_names
+from dls_can.signals.dbc_catalogue import DbcCatalogue
+from dls_can.signals.dbc_files import POWERTRAIN_DBC
 from dls_can.signals.e2e import E2eSettings, e2e_settings_from_dbc
 from dls_can.signals.layout import SignalLayout, layout_of
 from dls_can.signals.units import SignalKind, UnitConversion, conversion_for
@@ -73,6 +74,17 @@ DEFAULT_BINDINGS: dict[str, tuple[str, str]] = {
 }
 #: Inputs not needed by the estimator; they may be left unmapped.
 OPTIONAL_INPUTS = ("throttle",)
+
+#: Why an input cannot be left out, added to the error when it is missing.
+_WHY_NEEDED = {
+    "output_speed": (
+        ". The observer needs the transmission output-shaft speed (rpm or rad/s) beside the "
+        "wheel speeds: the drive-shaft twist between its two ends is what gives the shaft "
+        "torque, and a vehicle speed (km/h) is the wheel end only. Map an output-shaft or "
+        "transmission-output speed signal, or compute it from the wheel speeds upstream"),
+    "turbine_speed": (". The turbine torque model needs the turbine (input-shaft) speed with the "
+                      "engine speed: their ratio is the converter's speed ratio"),
+}
 
 _NEUTRAL = {"n", "neutral", "p", "park", "0"}
 _REVERSE = {"r", "reverse", "rev", "-1"}
@@ -146,6 +158,7 @@ class MessageSpec:
     cycle_time_s: float | None
     e2e: E2eSettings | None
     bindings: tuple[SignalBinding, ...]
+    cycle_source: str = "dbc"  # "dbc", "config", "log" (measured) or "none"
 
 
 @dataclass(frozen=True)
@@ -160,6 +173,8 @@ class SignalMap:
     decoder: DecoderSettings
     database: Database = field(repr=False)
     sources: tuple[str, ...] = ()
+    #: What the loader skipped, assumed or supplied, and why (shown by signals and decode).
+    notes: tuple[str, ...] = ()
 
     @property
     def input_frame_ids(self) -> frozenset[int]:
@@ -193,6 +208,20 @@ class SignalMap:
         except ConfigError as exc:
             raise ConfigError(f"{file}: {exc}") from exc
 
+    def missing_cycle_times(self) -> list[MessageSpec]:
+        """Input messages without a cycle time (neither the DBC nor the config gives one)."""
+        return [spec for spec in self.input_messages.values() if spec.cycle_time_s is None]
+
+    def require_cycle_times(self, why: str) -> None:
+        """ConfigError naming every input message without a cycle time (``why`` needs them)."""
+        missing = self.missing_cycle_times()
+        if missing:
+            names = ", ".join(f'"{m.name}" (0x{m.frame_id:X})' for m in missing)
+            first = missing[0].name
+            raise ConfigError(
+                f"{why}: Expected a cycle time for every input message (GenMsgCycleTime in the "
+                f"DBC or [messages.{first}] cycle_time_ms), but got none for {names}")
+
     def describe(self) -> list[dict[str, Any]]:
         """One row per logical name: message, frame ID, signal, units, scaling, timing, E2E."""
         rows = []
@@ -217,6 +246,8 @@ class SignalMap:
                     "to_si_offset": binding.conversion.offset,
                     "cycle_time_ms": None if spec.cycle_time_s is None
                     else round(spec.cycle_time_s * 1000.0, 3),
+                    "cycle_source": spec.cycle_source,
+                    "unit_assumed": binding.conversion.assumed,
                     "crc_signal": e2e.crc_signal if e2e else None,
                     "counter_signal": e2e.counter_signal if e2e else None,
                     "data_id": e2e.data_id if e2e else None,
@@ -253,43 +284,7 @@ def _table(config: Mapping[str, Any], key: str) -> dict[str, Any]:
     return value
 
 
-def _load_databases(config: Mapping[str, Any], base_dir: Path | None) -> tuple[Database, list[str]]:
-    entries = config.get("dbc", POWERTRAIN_DBC)
-    names = [entries] if isinstance(entries, str) else entries
-    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-        raise ConfigError(
-            f"Expected `dbc` to be a file name or a list of them, but got {entries!r}"
-        )
-    merged: Database | None = None
-    sources = []
-    for name in names:
-        path = Path(name) if base_dir is None else base_dir / name
-        if path.is_file():
-            db = load_dbc(path)
-            sources.append(str(path))
-        elif name in shipped_dbc_names():
-            db = load_shipped_dbc(name)
-            sources.append(f"dls_can.dbc/{name}")
-        else:
-            raise ConfigError(
-                f"Expected `dbc` file {name!r} (looked for {path} and shipped "
-                f"{shipped_dbc_names()}), but it does not exist"
-            )
-        if merged is None:
-            merged = db
-        else:
-            for message in db.messages:
-                if message.frame_id in {m.frame_id for m in merged.messages}:
-                    raise ConfigError(
-                        f"frame ID 0x{message.frame_id:X} ({message.name}) is defined in two DBCs"
-                    )
-                merged.messages.append(message)
-            merged.refresh()
-    assert merged is not None
-    return merged, sources
-
-
-def _find_message(db: Database, name: str, what: str) -> Message:
+def _find_message(db: DbcCatalogue, name: str, what: str) -> Message:
     try:
         return db.get_message_by_name(name)
     except KeyError:
@@ -329,7 +324,7 @@ def _gear_values(binding_cfg: Mapping[str, Any], signal_choices: Mapping[Any, An
     return values
 
 
-def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: Database,
+def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: DbcCatalogue,
              vehicle: VehicleSettings, required: bool, what: str) -> SignalBinding:
     _check_keys(cfg, _BINDING_KEYS, f"in {what}: ")
     if "message" not in cfg or "signal" not in cfg:
@@ -400,15 +395,11 @@ def _decoder(config: Mapping[str, Any], vehicle: VehicleSettings) -> DecoderSett
 
 
 def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
-                  overrides: Mapping[str, Any], needs_cycle: bool) -> MessageSpec:
+                  overrides: Mapping[str, Any]) -> MessageSpec:
     where = f"[messages.{message.name}]"
     _check_keys(overrides, _MESSAGE_KEYS, f"in {where}: ")
     cycle_ms = overrides.get("cycle_time_ms", message.cycle_time)
-    if needs_cycle and not cycle_ms:
-        raise ConfigError(
-            f'message "{message.name}" (0x{message.frame_id:X}): Expected a cycle time '
-            f"(GenMsgCycleTime in the DBC or {where} cycle_time_ms), but got none"
-        )
+    source = "config" if "cycle_time_ms" in overrides else ("dbc" if cycle_ms else "none")
     if overrides.get("e2e", True) is False:
         e2e = None
     else:
@@ -422,19 +413,23 @@ def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
         except DbcError as exc:
             raise ConfigError(str(exc)) from exc
     return MessageSpec(message.name, message.frame_id, message.length,
-                       float(cycle_ms) / 1000.0 if cycle_ms else None, e2e, bindings)
+                       float(cycle_ms) / 1000.0 if cycle_ms else None, e2e, bindings, source)
 
 
 def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
                      source: str) -> SignalMap:
     """Build a SignalMap from a parsed config (``{}`` gives the default map)."""
     _check_keys(config, _TOP_KEYS, "")
-    db, sources = _load_databases(config, base_dir)
+    db = DbcCatalogue.from_config(config.get("dbc", POWERTRAIN_DBC), base_dir)
+    notes: list[str] = []
     vehicle = _vehicle(config)
     decoder = _decoder(config, vehicle)
     message_cfg = _table(config, "messages")
     for name in message_cfg:
         _find_message(db, name, f"[messages.{name}]")
+    out_message, out_signal = DEFAULT_BINDINGS["load_torque"]
+    if not _table(config, "outputs") and not db.has(out_message, out_signal):
+        notes.append(db.add_shipped_outputs())
     bound: dict[str, dict[str, SignalBinding]] = {}
     for section, kinds in (("inputs", INPUT_KINDS), ("outputs", OUTPUT_KINDS)):
         table = _table(config, section)
@@ -454,8 +449,9 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
                         continue
                     if section == "inputs" and logical not in decoder.required:
                         continue
+                    why = _WHY_NEEDED.get(logical, "")
                     raise ConfigError(f"[{section}.{logical}]: Expected a mapping (message, "
-                                      f"signal), since the DBC has no {message}.{signal}")
+                                      f"signal), since the DBC has no {message}.{signal}{why}")
                 cfg = {"message": message, "signal": signal}
             if not isinstance(cfg, dict):
                 raise ConfigError(f"[{section}.{logical}]: Expected a table, got {cfg!r}")
@@ -464,21 +460,28 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
                                        f"[{section}.{logical}]")
         bound[section] = result
     inputs, outputs = bound["inputs"], bound["outputs"]
+    used = [db.get_message_by_name(b.message) for b in (*inputs.values(), *outputs.values())]
+    sent = db.get_message_by_name(next(iter(outputs.values())).message) if outputs else None
+    merged, skipped = db.resolve(used, sent)
+    notes.extend(skipped)
+    notes.extend(f"[inputs.{b.logical}] {b.message}.{b.signal}: {b.conversion.assumed}"
+                 for b in inputs.values() if b.conversion.assumed)
     input_messages = {}
     for frame_id in sorted({b.frame_id for b in inputs.values()}):
-        in_message = db.get_message_by_frame_id(frame_id)
+        in_message = merged.get_message_by_frame_id(frame_id)
         members = tuple(b for b in inputs.values() if b.frame_id == frame_id)
         input_messages[frame_id] = _message_spec(in_message, members,
-                                                 message_cfg.get(in_message.name, {}), True)
+                                                 message_cfg.get(in_message.name, {}))
     output_ids = {b.frame_id for b in outputs.values()}
     if len(output_ids) != 1:
         names = {b.logical: b.message for b in outputs.values()}
         raise ConfigError(f"Expected every output in one message (one estimate frame), "
                           f"but got {names}")
-    out_message = db.get_message_by_frame_id(output_ids.pop())
-    if out_message.frame_id in input_messages:
-        raise ConfigError(f'message "{out_message.name}" is both an input and the output')
-    output_spec = _message_spec(out_message, tuple(outputs.values()),
-                                message_cfg.get(out_message.name, {}), False)
-    return SignalMap(inputs, outputs, input_messages, output_spec, vehicle, decoder, db,
-                     tuple(sources) or (source,))
+    out_spec_message = merged.get_message_by_frame_id(output_ids.pop())
+    if out_spec_message.frame_id in input_messages:
+        raise ConfigError(f'message "{out_spec_message.name}" is both an input and the output')
+    output_spec = _message_spec(out_spec_message, tuple(outputs.values()),
+                                message_cfg.get(out_spec_message.name, {}))
+    sources = tuple(entry.source for entry in db.loaded)
+    return SignalMap(inputs, outputs, input_messages, output_spec, vehicle, decoder, merged,
+                     sources or (source,), tuple(notes))

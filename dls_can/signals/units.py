@@ -39,6 +39,7 @@ class UnitConversion:
     unit: str
     scale: float
     offset: float
+    assumed: str | None = None  # why the unit was assumed (no unit, or an ambiguous spelling)
 
     def to_si(self, value: float) -> float:
         """Convert a CAN-side physical value to SI."""
@@ -50,15 +51,26 @@ class UnitConversion:
 
 
 _RPM = 2.0 * math.pi / 60.0
-_SHAFT = {"rpm": _RPM, "1/min": _RPM, "rad/s": 1.0, "rps": 2.0 * math.pi, "1/s": 2.0 * math.pi,
+_SHAFT = {"rpm": _RPM, "1/min": _RPM, "u/min": _RPM, "min-1": _RPM, "min^-1": _RPM,
+          "rev/min": _RPM, "r/min": _RPM, "unit_minutinver": _RPM, "rad/s": 1.0, "rps": 2.0 * math.pi, "1/s": 2.0 * math.pi,
           "hz": 2.0 * math.pi, "deg/s": math.pi / 180.0}
-_VEHICLE_SPEED_MPS = {"km/h": 1.0 / 3.6, "kph": 1.0 / 3.6, "m/s": 1.0, "mph": 0.44704}
+_VEHICLE_SPEED_MPS = {"km/h": 1.0 / 3.6, "kph": 1.0 / 3.6, "kmh": 1.0 / 3.6, "km/hr": 1.0 / 3.6,
+                      "unit_kilometerperhour": 1.0 / 3.6, "m/s": 1.0, "mph": 0.44704}
 _TEMPERATURE = {"degc": (1.0, 0.0), "°c": (1.0, 0.0), "c": (1.0, 0.0), "deg c": (1.0, 0.0),
+                "deg_c": (1.0, 0.0), "° c": (1.0, 0.0), "celsius": (1.0, 0.0), "grad c": (1.0, 0.0),
+                "degree c": (1.0, 0.0), "degrees c": (1.0, 0.0), "unit_degrecelsi": (1.0, 0.0),
                 "k": (1.0, -273.15), "degf": (5.0 / 9.0, -32.0 * 5.0 / 9.0),
                 "°f": (5.0 / 9.0, -32.0 * 5.0 / 9.0), "f": (5.0 / 9.0, -32.0 * 5.0 / 9.0)}
-_PERCENT = {"%": 1.0, "pct": 1.0, "percent": 1.0, "ratio": 100.0, "1": 100.0}
-_TORQUE = {"n m": 1.0, "nm": 1.0, "n.m": 1.0, "n*m": 1.0, "knm": 1000.0,
+_PERCENT = {"%": 1.0, "pct": 1.0, "percent": 1.0, "prozent": 1.0, "unit_percent": 1.0, "ratio": 100.0, "1": 100.0}
+_TORQUE = {"n m": 1.0, "nm": 1.0, "unit_newtometer": 1.0, "n.m": 1.0, "n*m": 1.0, "knm": 1000.0,
            "lb ft": 1.3558179483314004, "lbf ft": 1.3558179483314004, "ft lb": 1.3558179483314004}
+
+
+#: The unit assumed where a signal has none: what cars' DBCs mean by a bare number of that kind.
+ASSUMED_UNITS = {SignalKind.SHAFT_SPEED: "rpm", SignalKind.TEMPERATURE: "degC",
+                 SignalKind.PERCENT: "%"}
+#: Spellings that mean one unit of this kind only by convention (said so when used).
+_AMBIGUOUS = {SignalKind.TEMPERATURE: {"deg": "degC", "°": "degC", "grad": "degC"}}
 
 
 def accepted_units(kind: SignalKind) -> list[str]:
@@ -68,12 +80,17 @@ def accepted_units(kind: SignalKind) -> list[str]:
     if kind is SignalKind.WHEEL_SPEED:
         return list(_SHAFT) + list(_VEHICLE_SPEED_MPS)
     if kind is SignalKind.TEMPERATURE:
-        return ["degC", "K", "degF"]
+        return ["degC", "°C", "C", "deg C", "K", "degF"]
     if kind is SignalKind.PERCENT:
         return list(_PERCENT)
     if kind is SignalKind.TORQUE:
         return ["N m", "Nm", "kNm", "lb ft"]
     return ["(any)"]
+
+
+def normalise_unit(unit: str) -> str:
+    """Lower case, single spaces, none around "/" ("km / h" -> "km/h", "RPM" -> "rpm")."""
+    return " ".join(unit.strip().lower().split()).replace(" / ", "/")
 
 
 def conversion_for(
@@ -83,9 +100,18 @@ def conversion_for(
 
     ``what`` describes the signal for the message, e.g. ``logical signal "wheel_speed_fl"``.
     """
-    key = " ".join(unit.strip().lower().split())
+    key = normalise_unit(unit)
     if kind is SignalKind.ENUM:
         return UnitConversion(unit, 1.0, 0.0)
+    if not key and kind in ASSUMED_UNITS:
+        assumed = ASSUMED_UNITS[kind]
+        found = conversion_for(assumed, kind, tire_radius_m=tire_radius_m, what=what)
+        return UnitConversion(assumed, found.scale, found.offset,
+                              f"the DBC gives no unit; {assumed} assumed")
+    meant = _AMBIGUOUS.get(kind, {}).get(key)
+    if meant is not None:
+        found = conversion_for(meant, kind, tire_radius_m=tire_radius_m, what=what)
+        return UnitConversion(unit, found.scale, found.offset, f"{unit!r} read as {meant}")
     if kind in (SignalKind.SHAFT_SPEED, SignalKind.WHEEL_SPEED) and key in _SHAFT:
         return UnitConversion(unit, _SHAFT[key], 0.0)
     if kind is SignalKind.WHEEL_SPEED and key in _VEHICLE_SPEED_MPS:
@@ -97,7 +123,13 @@ def conversion_for(
         return UnitConversion(unit, _PERCENT[key], 0.0)
     if kind is SignalKind.TORQUE and key in _TORQUE:
         return UnitConversion(unit, _TORQUE[key], 0.0)
+    hint = ""
+    if kind is SignalKind.SHAFT_SPEED and key in _VEHICLE_SPEED_MPS:
+        hint = (" A vehicle speed is the wheel end of the drive shaft only: the observer needs "
+                "the transmission output-shaft speed too, since the shaft twist between the two "
+                "ends gives the shaft torque (map a wheel speed to wheel_speed_* instead).")
     raise ConfigError(
         f"{what}: Expected a unit of {kind.name.lower().replace('_', ' ')}, one of "
-        f"{accepted_units(kind)}, but got {unit!r} (set `unit` in the config to override the DBC)"
+        f"{accepted_units(kind)}, but got {unit!r} (set `unit` in the config to override the "
+        f"DBC){hint}"
     )

@@ -58,6 +58,7 @@ class BatchSampler:
         self.signal_map = signal_map
         settings = signal_map.decoder
         self.health: dict[int, MessageHealth] = {}
+        signal_map.require_cycle_times("the batch sampler")
         for fid, spec in signal_map.input_messages.items():
             assert spec.cycle_time_s is not None
             self.health[fid] = MessageHealth(spec.name, fid,
