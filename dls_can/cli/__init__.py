@@ -29,7 +29,8 @@ from dls_can.errors import DlsCanError, MissingDependencyError
 from dls_can.version import __version__
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("signals", "decode", "train", "model", "daemon", "replay")
+COMMAND_MODULES: tuple[str, ...] = ("signals", "map_dbc", "decode", "train", "model", "daemon",
+                                     "replay")
 
 #: Entry-point group of subcommands provided by the other packages.
 PLUGIN_GROUP = "dls_can.commands"
