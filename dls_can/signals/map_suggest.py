@@ -160,7 +160,7 @@ def _unit_for(kind: SignalKind, signal: Signal, tire_radius_m: float) -> UnitCon
 def _shape_score(logical: str, kind: SignalKind, signal: Signal, conv: UnitConversion) -> float:
     """How much the field looks like the input: width, offset, range, value table."""
     length = signal.length
-    choices = signal.choices or {}
+    choices = {int(raw): str(name) for raw, name in (signal.choices or {}).items()}
     if logical == "shift_active":
         return 0.15 if length <= 2 else -0.4
     if logical == "gear":
@@ -308,5 +308,5 @@ def to_toml(suggestion: Suggestion, dbc_name: str) -> str:
 def check_loadable(path: str | Path) -> None:
     """DbcError with the reason if ``path`` cannot be proposed for (for the CLI)."""
     if not Path(path).is_file():
-        raise DbcError(f"{path}: expected a DBC or ARXML file, but it does not exist")
+        raise DbcError(f"{path}: Expected a DBC or ARXML file, but it does not exist")
 

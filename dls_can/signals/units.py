@@ -52,16 +52,19 @@ class UnitConversion:
 
 _RPM = 2.0 * math.pi / 60.0
 _SHAFT = {"rpm": _RPM, "1/min": _RPM, "u/min": _RPM, "min-1": _RPM, "min^-1": _RPM,
-          "rev/min": _RPM, "r/min": _RPM, "unit_minutinver": _RPM, "rad/s": 1.0, "rps": 2.0 * math.pi, "1/s": 2.0 * math.pi,
-          "hz": 2.0 * math.pi, "deg/s": math.pi / 180.0}
+          "rev/min": _RPM, "r/min": _RPM, "unit_minutinver": _RPM, "rad/s": 1.0,
+          "rps": 2.0 * math.pi, "1/s": 2.0 * math.pi, "hz": 2.0 * math.pi,
+          "deg/s": math.pi / 180.0}
 _VEHICLE_SPEED_MPS = {"km/h": 1.0 / 3.6, "kph": 1.0 / 3.6, "kmh": 1.0 / 3.6, "km/hr": 1.0 / 3.6,
                       "unit_kilometerperhour": 1.0 / 3.6, "m/s": 1.0, "mph": 0.44704}
 _TEMPERATURE = {"degc": (1.0, 0.0), "°c": (1.0, 0.0), "c": (1.0, 0.0), "deg c": (1.0, 0.0),
                 "deg_c": (1.0, 0.0), "° c": (1.0, 0.0), "celsius": (1.0, 0.0), "grad c": (1.0, 0.0),
                 "degree c": (1.0, 0.0), "degrees c": (1.0, 0.0), "unit_degrecelsi": (1.0, 0.0),
+                "cel": (1.0, 0.0),
                 "k": (1.0, -273.15), "degf": (5.0 / 9.0, -32.0 * 5.0 / 9.0),
                 "°f": (5.0 / 9.0, -32.0 * 5.0 / 9.0), "f": (5.0 / 9.0, -32.0 * 5.0 / 9.0)}
-_PERCENT = {"%": 1.0, "pct": 1.0, "percent": 1.0, "prozent": 1.0, "unit_percent": 1.0, "ratio": 100.0, "1": 100.0}
+_PERCENT = {"%": 1.0, "pct": 1.0, "percent": 1.0, "prozent": 1.0, "unit_percent": 1.0,
+            "ratio": 100.0, "1": 100.0}
 _TORQUE = {"n m": 1.0, "nm": 1.0, "unit_newtometer": 1.0, "n.m": 1.0, "n*m": 1.0, "knm": 1000.0,
            "lb ft": 1.3558179483314004, "lbf ft": 1.3558179483314004, "ft lb": 1.3558179483314004}
 
