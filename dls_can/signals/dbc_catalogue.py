@@ -54,7 +54,8 @@ def load_lenient(path: str | Path) -> LoadedDatabase:
     try:
         text = file.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
-        raise DbcError(f"Cannot read database file {file}: {exc.strerror or exc}") from exc
+        raise DbcError(f"{file}: Expected a readable database file, but got: "
+                       f"{exc.strerror or exc}") from exc
     try:
         db = cantools.database.load_string(text, database_format=fmt, strict=False)
     except Exception as exc:  # cantools raises several unrelated types; wrap them all
