@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import can
+import cantools
+import pytest
 
+import dbc
 from dls_can.core.parameters import load_parameters
+from dls_can.core.sample import Sample
 from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.estimation.estimator import Estimator
-from dls_can.runtime.tick import EstimatorTick
+from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.static_converter import StaticConverterModel
@@ -76,8 +81,10 @@ def test_inputs_stopping_times_out_to_degraded() -> None:
     assert statuses[-1].faults & FaultReason.INPUT_TIMEOUT
 
 
-def test_step_columns_is_step_sample_tick_by_tick() -> None:
+@pytest.mark.parametrize("adapt", [False, True])
+def test_step_columns_is_step_sample_tick_by_tick(adapt: bool) -> None:
     from dls_can.replay.batch_path import step_columns
+    from dls_can.runtime.tick_factory import with_adaptation
     from dls_can.signals.batch.sampler import SampleColumns
     from tests.test_estimator import _varied_samples
 
@@ -85,9 +92,20 @@ def test_step_columns_is_step_sample_tick_by_tick() -> None:
     driver = [int(FaultReason.DEADLINE_MISSED) if k % 97 == 0 else
               int(FaultReason.BUS_OFF) if 400 <= k < 420 else 0 for k in range(len(samples))]
     sm = SignalMap.default()
-    params = load_parameters()
+    params = with_adaptation(load_parameters(), adapt)
     one = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
     many = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
+    adapted = []
+    if adapt:  # the adaptation's values after each per-frame tick, as replay's columns
+        assert one.estimator.adaptation is not None
+        step_sample = one.step_sample
+
+        def record(sample: Sample, *, faults: FaultReason) -> TickResult:
+            result = step_sample(sample, faults=faults)
+            adapted.append(list(one.estimator.adaptation.values()))
+            return result
+
+        one.step_sample = record  # type: ignore[method-assign]
     many.encoder.message_encoder.counter = one.encoder.message_encoder.counter = 7
     columns = SampleColumns(*([getattr(s, f) for s in samples] for f in (
         "t", "engine_speed", "turbine_speed", "output_speed", "wheel_speed", "atf_temperature",
@@ -105,7 +123,8 @@ def test_step_columns_is_step_sample_tick_by_tick() -> None:
     assert payloads == [r.payload for r in expected]
     assert rows == [[r.estimate.load_torque, r.estimate.shaft_torque, r.estimate.turbine_torque,
                      r.estimate.output_speed, r.estimate.wheel_speed, r.estimate.load_torque_std,
-                     int(r.estimate.status), int(r.estimate.faults)] for r in expected]
+                     int(r.estimate.status), int(r.estimate.faults), *extra]
+                    for r, extra in zip(expected, adapted or [[]] * len(expected), strict=True)]
     assert {int(r.estimate.status) for r in expected} == {s.value for s in EstimatorStatus}
     assert many.ticks == one.ticks == len(samples)
     assert many.encoder.message_encoder.counter == one.encoder.message_encoder.counter
@@ -115,3 +134,34 @@ def _fields(columns: object) -> list[list]:
     names = ("t", "engine_speed", "turbine_speed", "output_speed", "wheel_speed",
              "atf_temperature", "gear", "shift_active", "throttle", "valid", "faults")
     return [getattr(columns, n) for n in names]
+
+
+def test_adaptation_frame_every_100_ms_decodes_with_cantools() -> None:
+    """DLS_Adaptation (0x2C1) every 10th tick when the stage runs; cantools as the oracle."""
+    from dls_can.runtime.tick_factory import with_adaptation
+
+    sm = SignalMap.default()
+    params = with_adaptation(load_parameters(), True)
+    tick = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
+    encoders: dict[str, MessageEncoder] = {}
+    results = [tick(_steady_frames(sm, 0.01 * k, encoders), 0.01 * k + 0.005) for k in range(50)]
+    extra = [r.extra for r in results]
+    assert [bool(e) for e in extra] == [k % 10 == 0 for k in range(50)]
+    fid, payload = extra[40][0]
+    assert fid == 0x2C1
+    db = cantools.database.load_file(str(Path(dbc.__file__).parent / "powertrain.dbc"))
+    decoded = db.decode_message(fid, payload, decode_choices=False)
+    a = tick.estimator.adaptation
+    assert a is not None
+    assert decoded["DLS_MassEstimate"] == pytest.approx(a.mass, abs=0.25)
+    assert decoded["DLS_RoadGrade"] == pytest.approx(a.grade_pct, abs=0.005)
+    assert decoded["DLS_ConverterFactor"] == pytest.approx(1.0, abs=0.0005)
+    assert decoded["DLS_AdaptationMode"] == 1 and decoded["DLS_Braking"] == 0
+    assert decoded["DLS_Adaptation_Counter"] == 4  # the fifth frame
+    messages = results[40].messages()
+    assert [m.arbitration_id for m in messages] == [results[40].frame_id, 0x2C1]
+
+
+def test_no_adaptation_frame_without_the_stage() -> None:
+    tick, results = _run(30)
+    assert tick.adaptation_frame is None and all(r.extra == () for r in results)

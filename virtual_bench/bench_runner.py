@@ -35,9 +35,11 @@ from dls_can.logs.frame_log import FrameRecorder
 from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
 from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack
 from dls_can.runtime.tick import EstimatorTick, TickResult
+from dls_can.signals.adaptation_frame import AdaptationValues
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
+from virtual_bench.adaptation_metrics import adaptation_metrics
 from virtual_bench.bridge import DecodedEstimate, DynoBridge
 from virtual_bench.scenario import Scenario
 from virtual_bench.simulator import Simulator
@@ -62,8 +64,11 @@ _TRUTH_COLUMNS = {
     "atf_temperature": "atf_temperature",
     "engine_speed": "engine_speed",
     "turbine_speed": "turbine_speed",
+    "mass_true": "mass",
 }
 _ESTIMATE_COLUMNS = ("tl_est", "ts_est", "tt_est", "status", "faults")
+#: Per-tick columns from the newest DLS_Adaptation frame (NaN before the first, or without).
+_ADAPTATION_COLUMNS = ("mass_est", "grade_est", "kappa_est", "braking_est")
 
 Progress = Callable[[float, float], None]
 
@@ -125,6 +130,7 @@ class BenchResult:
             "frames_sent": self.frames_sent,
             "estimates_received": self.estimates_received,
             "wall_time_s": round(self.wall_time_s, 3),
+            **adaptation_metrics(self.columns).summary(),
         }
 
 
@@ -153,10 +159,11 @@ class _Columns:
 
     def __init__(self) -> None:
         self.rows: dict[str, list[float]] = {
-            name: [] for name in ("t", *_TRUTH_COLUMNS, *_ESTIMATE_COLUMNS)
+            name: [] for name in ("t", *_TRUTH_COLUMNS, *_ESTIMATE_COLUMNS, *_ADAPTATION_COLUMNS)
         }
 
-    def add(self, sim: Simulator, estimate: DecodedEstimate | None) -> None:
+    def add(self, sim: Simulator, estimate: DecodedEstimate | None,
+            adaptation: AdaptationValues | None = None) -> None:
         truth = sim.truth
         rows = self.rows
         rows["t"].append(truth.t)
@@ -171,6 +178,11 @@ class _Columns:
             rows["tt_est"].append(estimate.turbine_torque)
             rows["status"].append(float(estimate.status))
             rows["faults"].append(float(estimate.faults))
+        a = adaptation
+        rows["mass_est"].append(math.nan if a is None else a.mass)
+        rows["grade_est"].append(math.nan if a is None else a.grade_pct)
+        rows["kappa_est"].append(math.nan if a is None else a.kappa)
+        rows["braking_est"].append(math.nan if a is None else float(a.braking))
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {name: np.asarray(values, dtype=np.float64) for name, values in self.rows.items()}
@@ -192,6 +204,7 @@ class _BenchSide:
         self.frames_sent = 0
         self.estimates = 0
         self.latest: DecodedEstimate | None = None
+        self.adaptation: AdaptationValues | None = None
 
     def publish(self, step_index: int) -> None:
         """Send (and record) the frames due at simulator step ``step_index``."""
@@ -216,7 +229,10 @@ class _BenchSide:
             if decoded is not None:
                 self.latest = decoded
                 self.estimates += 1
-        self.columns.add(self.sim, self.latest)
+            adapted = self.bridge.decode_adaptation(msg)
+            if adapted is not None:
+                self.adaptation = adapted
+        self.columns.add(self.sim, self.latest, self.adaptation)
 
     def close(self) -> None:
         """Flush and close the recording."""
@@ -269,7 +285,8 @@ def run_in_process(
                 truth_feed.update_from_frames(received, bench.bridge.bench_database)
             # The estimator listens to its input IDs only, as the daemon's kernel filters do.
             result = tick([m for m in received if m.arbitration_id in input_ids], now)
-            dut_bus.send(result.to_message(now))
+            for msg in result.messages(now):
+                dut_bus.send(msg)
             bench.collect()
             if progress is not None and n % 1000 == TICK_PHASE:
                 progress(now, scenario.duration)

@@ -18,6 +18,7 @@ import can
 from cantools.database import Database
 
 from dls_can.errors import ConfigError
+from dls_can.signals.adaptation_frame import AdaptationFrame, AdaptationValues
 from dls_can.signals.dbc_files import load_shipped_dbc
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import MessageSpec, SignalBinding, SignalMap
@@ -91,6 +92,9 @@ class DynoBridge:
         self._gear_raw = _gear_raw_values(signal_map.inputs.get("gear"))
         out = signal_map.output_message
         self.estimate_frame_id = out.frame_id
+        #: DLS_Adaptation's codec when the map's DBC has it (docs/adaptation.md).
+        self.adaptation = (AdaptationFrame(signal_map.database)
+                           if AdaptationFrame.available(signal_map.database) else None)
         self._outputs = {b.logical: b for b in signal_map.outputs.values()}
 
     def _steps(self, period_s: float) -> int:
@@ -139,6 +143,12 @@ class DynoBridge:
         if math.isnan(value):
             return None
         return binding.conversion.from_si(value * to_si)
+
+    def decode_adaptation(self, msg: can.Message) -> AdaptationValues | None:
+        """The adaptation values in a DLS_Adaptation frame, or None for any other frame."""
+        if self.adaptation is None or msg.arbitration_id != self.adaptation.frame_id:
+            return None
+        return self.adaptation.decode(bytes(msg.data))
 
     def decode_estimate(self, msg: can.Message) -> DecodedEstimate | None:
         """The estimate in an estimate frame, or None for any other frame."""

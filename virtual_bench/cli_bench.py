@@ -48,6 +48,10 @@ def register(subparsers: Any) -> None:
                         help="signal-map TOML (default: powertrain.dbc), as for daemon and replay")
     parser.add_argument("--params", type=Path, metavar="F",
                         help="estimator-parameter TOML (default: the shipped parameters)")
+    parser.add_argument("--adapt", action=argparse.BooleanOptionalAction, default=None,
+                        help="run the adaptation stage (mass, grade, kappa; docs/adaptation.md) "
+                             "or not (--no-adapt: the paper's observer alone); default: the "
+                             "parameters' [adaptation] enabled")
     parser.add_argument("--seed", type=int, help="override the scenarios' sensor-noise seed")
     parser.add_argument("--json", type=Path, metavar="F", help="write the metrics as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="write PNG plots + index.html")
@@ -144,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         jobs = [RunJob(scenario, torque_model=model, seed=args.seed, arith=args.arith,
                        model_dir=args.model, config=args.config, params=args.params,
+                       adapt=args.adapt,
                        record=tuple(_record_paths(args.record, f"{scenario.name}-{model}", many)))
                 for scenario in scenarios for model in models]
         results = _run_jobs(jobs, args.jobs, show_progress)

@@ -18,7 +18,7 @@ from typing import Any
 
 from dls_can.core.parameters import load_parameters
 from dls_can.errors import ConfigError
-from dls_can.runtime.tick_factory import make_tick
+from dls_can.runtime.tick_factory import make_tick, with_adaptation
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.registry import make_torque_model
 from virtual_bench.bench_runner import BenchResult, run_in_process
@@ -37,6 +37,7 @@ class RunJob:
     model_dir: Path | None = None
     config: Path | None = None
     params: Path | None = None
+    adapt: bool | None = None  # --adapt / --no-adapt (None: the parameters' own setting)
 
     @property
     def label(self) -> str:
@@ -56,6 +57,8 @@ def run_job(job: RunJob, progress: Callable[[float, float], None] | None = None)
     check_job(job)
     signal_map = SignalMap.from_toml(job.config) if job.config else SignalMap.default()
     params = load_parameters(job.params)
+    if job.adapt is not None:
+        params = with_adaptation(params, job.adapt)
     tick: Any = None
     if job.arith != "float":
         torque = make_torque_model(job.torque_model, model_dir=job.model_dir, params=params)

@@ -75,12 +75,16 @@ def add_tick_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", metavar="DIR", help="model directory for nn/lut")
     parser.add_argument("--arith", default="float",
                         help=f"tick arithmetic: {' | '.join(arithmetic_names())} (default float)")
+    parser.add_argument("--adapt", action=argparse.BooleanOptionalAction, default=None,
+                        help="run the adaptation stage (mass, grade, kappa; docs/adaptation.md) "
+                             "or not (--no-adapt: the paper's observer alone); default: the "
+                             "parameters' [adaptation] enabled")
 
 
 def tick_spec(args: argparse.Namespace) -> TickSpec:
     """The :class:`TickSpec` the options describe."""
     return TickSpec(config=args.config, params=args.params, torque_model=args.torque_model,
-                    model_dir=args.model, arith=args.arith)
+                    model_dir=args.model, arith=args.arith, adapt=args.adapt)
 
 
 def _check_options(args: argparse.Namespace, period_s: float) -> None:

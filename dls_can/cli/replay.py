@@ -27,10 +27,18 @@ from dls_can.cli.daemon import add_tick_options, tick_spec
 from dls_can.core.output_files import atomic_open, atomic_path, check_outputs, write_json
 from dls_can.core.status import EstimatorStatus
 from dls_can.errors import ConfigError, LogFormatError
+from dls_can.replay.batch_path import ADAPTATION_COLUMNS
 from dls_can.replay.log_replay import TICK_COLUMNS, ReplayResult, replay_files
 
 _UNITS = {"t": "s", "load_torque": "N m", "shaft_torque": "N m", "turbine_torque": "N m",
-          "load_torque_std": "N m", "output_speed": "rad/s", "wheel_speed": "rad/s"}
+          "load_torque_std": "N m", "output_speed": "rad/s", "wheel_speed": "rad/s",
+          "mass": "kg", "grade": "%"}
+
+
+def _columns(results: list[ReplayResult]) -> tuple[str, ...]:
+    """The tick columns, and the adaptation's when it ran (docs/adaptation.md)."""
+    adapted = bool(results) and all("mass" in r.columns for r in results)
+    return TICK_COLUMNS + (ADAPTATION_COLUMNS if adapted else ())
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -60,8 +68,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _header() -> list[str]:
-    return ["file", *(f"{c}[{_UNITS[c]}]" if c in _UNITS else c for c in TICK_COLUMNS),
+def _header(names: tuple[str, ...]) -> list[str]:
+    return ["file", *(f"{c}[{_UNITS[c]}]" if c in _UNITS else c for c in names),
             "status_name", "frame"]
 
 
@@ -69,18 +77,20 @@ def write_csv(path: Path, results: list[ReplayResult]) -> None:
     """One CSV row per tick of every result."""
     with atomic_open(path, "w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
-        writer.writerow(_header())
+        columns = _columns(results)
+        writer.writerow(_header(columns))
         names = {int(s): s.name for s in EstimatorStatus}
+        status = columns.index("status")
         for result in results:
             cols = result.columns
-            lists = [cols[c].tolist() for c in TICK_COLUMNS]
+            lists = [cols[c].tolist() for c in columns]
             for k, payload in enumerate(result.payloads):
                 row: list[Any] = [result.path]
-                for c, values in zip(TICK_COLUMNS, lists, strict=True):
+                for c, values in zip(columns, lists, strict=True):
                     v = values[k]
                     row.append(f"{v:.6f}" if c == "t" else repr(v) if isinstance(v, float)
                                else int(v))
-                row.append(names[lists[-2][k]])
+                row.append(names[lists[status][k]])
                 row.append(payload.hex())
                 writer.writerow(row)
 
@@ -94,7 +104,7 @@ def write_parquet(path: Path, results: list[ReplayResult]) -> None:
         raise ConfigError(f"--out {path}: writing Parquet needs pyarrow, which is not installed "
                           "(pip install pyarrow), or use a .csv file") from None
     table: dict[str, Any] = {"file": [r.path for r in results for _ in r.payloads]}
-    for c in TICK_COLUMNS:
+    for c in _columns(results):
         table[c] = np.concatenate([r.columns[c] for r in results]) if results else []
     table["frame"] = [p for r in results for p in r.payloads]
     with atomic_path(path) as temporary:

@@ -85,6 +85,7 @@ class Adaptation:
         self._count = 0
         self._scheduled_mass = math.nan
         self.braking_detected = False
+        self.braking_signal = False
         self._grade_ref = 0.0
         self.excited_time = 0.0
         self.residual = 0.0
@@ -124,6 +125,15 @@ class Adaptation:
     def grade_ready(self) -> bool:
         """The grade's std is below 0.5 %-points."""
         return self.grade_std_pct <= READY_GRADE_PCT
+
+    @property
+    def braking_code(self) -> int:
+        """0 not braking, 1 braking by the brake signal, 2 braking detected (no signal)."""
+        return 2 if self.braking_detected else 1 if self.braking_signal else 0
+
+    def values(self) -> tuple[float, float, float, int]:
+        """(mass [kg], grade [%], kappa, braking code): what replay's columns carry."""
+        return self.filter.mass, self.grade_pct, self.filter.kappa, self.braking_code
 
     def road_load(self, wheel_speed: float) -> float:
         """T_L [N m] from the estimates: M g r_t (sin + mu_r) + r_t C_a V|V| (eq. 12)."""
@@ -181,6 +191,7 @@ class Adaptation:
         # estimate itself would absorb a brake's torque within a few updates.
         self.residual = flt.drive_residual(u, d, a, self._grade_ref)
         pulling = fixed and flt.kappa * torque * self._gear[gear][0] > self._traction
+        self.braking_signal = bool(braking)
         if braking is None:  # no brake signal: a large unexplained load while slowing down
             if self.braking_detected:
                 self.braking_detected = self.residual > 0.5 * self._brake_torque

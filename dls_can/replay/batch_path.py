@@ -29,6 +29,9 @@ from dls_can.signals.batch.sampler import BatchSampler, SampleColumns
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.protocol import uses_temperature
 
+#: Replay's columns of the adaptation stage (docs/adaptation.md), when it runs.
+ADAPTATION_COLUMNS = ("mass", "grade", "converter_factor", "braking")
+
 #: What a replay path returns: per-tick columns, the (N, length) payloads, rejected frames.
 Rows = tuple[dict[str, np.ndarray], np.ndarray, Counter[str]]
 
@@ -43,19 +46,27 @@ def step_columns(tick: EstimatorTick, columns: SampleColumns,
     sample's; the frames are then encoded together (:class:`BatchOutputEncoder` around the tick's
     own encoder: the same payloads, counter continuing). Returns an (N, 8) float64 table of the
     ticks' values (columns as :data:`~dls_can.estimation.estimator.StepValues`: T_L, T_s, T_t,
-    w_cr, w_w, T_L std, status, fault bits) and the payloads as an (N, message length) uint8 array.
+    w_cr, w_w, T_L std, status, fault bits; with the adaptation on, 4 more:
+    :data:`ADAPTATION_COLUMNS`) and the payloads as an (N, message length) uint8 array.
     """
     step = tick.estimator.step_values
-    values = [
-        step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
-        for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in zip(
-            columns.engine_speed, columns.turbine_speed, columns.output_speed,
-            columns.wheel_speed, columns.atf_temperature, columns.gear,
-            columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
-    ]
+    rows = zip(columns.engine_speed, columns.turbine_speed, columns.output_speed,
+               columns.wheel_speed, columns.atf_temperature, columns.gear,
+               columns.shift_active, columns.valid, columns.faults, driver_faults, strict=True)
+    adapt = tick.estimator.adaptation
+    values: list[tuple[float, ...]]
+    if adapt is None:
+        values = [step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
+                  for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in rows]
+    else:  # the adaptation's values after each tick too (mass, grade %, kappa, braking)
+        values = []
+        for we, wt, wcr, ww, atf, gear, shift, valid, faults, driver in rows:
+            values.append(step(we, wt, wcr, ww, atf, gear, shift, valid, faults | driver)
+                          + adapt.values())
     # one flat pass over the tuples: faster than np.array(values) on a list of tuples
+    width = 8 if adapt is None else 8 + len(ADAPTATION_COLUMNS)
     table = np.fromiter(chain.from_iterable(values), dtype=np.float64,
-                        count=8 * len(values)).reshape(-1, 8)
+                        count=width * len(values)).reshape(-1, width)
     flags = table[:, 6:].astype(np.int64)
     payloads = BatchOutputEncoder(tick.encoder).encode_array(
         table[:, 0], table[:, 1], table[:, 2], flags[:, 0], flags[:, 1])
@@ -88,4 +99,6 @@ def run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np
             "gear": np.array(samples.gear, dtype=np.int64),
             "shift_active": np.array(samples.shift_active, dtype=bool),
             "status": table[:, 6], "faults": table[:, 7]}
+    for i, name in enumerate(ADAPTATION_COLUMNS if table.shape[1] > 8 else ()):
+        cols[name] = table[:, 8 + i]
     return cols, frames, rejected

@@ -47,7 +47,7 @@ from dls_can.errors import ConfigError
 from dls_can.logs.blf_columns import read_columns
 from dls_can.logs.log_reader import LogColumns
 from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
-from dls_can.replay.batch_path import Rows, run_batch
+from dls_can.replay.batch_path import ADAPTATION_COLUMNS, Rows, run_batch
 from dls_can.replay.truth import LogFrames, log_truth
 from dls_can.runtime.tick import EstimatorTick, Tick, TickResult
 from dls_can.runtime.tick_factory import TickSpec
@@ -241,7 +241,10 @@ def _matching(replayed: np.ndarray, recorded: np.ndarray, recorded_dlcs: np.ndar
 
 def _typed(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Per-tick columns in :data:`TICK_COLUMNS` order with their types (ints, bools)."""
-    out = {name: np.asarray(cols[name], dtype=np.float64) for name in TICK_COLUMNS}
+    names = TICK_COLUMNS + (ADAPTATION_COLUMNS if "mass" in cols else ())
+    out = {name: np.asarray(cols[name], dtype=np.float64) for name in names}
+    if "braking" in out:
+        out["braking"] = out["braking"].astype(np.int64)
     for name in ("gear", "status", "faults"):
         out[name] = out[name].astype(np.int64)
     out["shift_active"] = out["shift_active"].astype(bool)
@@ -270,6 +273,8 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
     bounds = np.searchsorted(frame_tick[rows_fed], np.arange(tick_times.size + 1),
                              side="left").tolist()
     receive = tick.receive
+    estimator = getattr(tick, "estimator", None)
+    adapt = getattr(estimator, "adaptation", None)
     rows: list[tuple[float, ...]] = []
     frames: list[bytes] = []
     for k, now in enumerate(tick_times.tolist()):
@@ -280,15 +285,16 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
                                 is_remote_frame=remote, dlc=lengths[j],
                                 data=None if remote else blob[8 * j: 8 * j + lengths[j]]))
         result = tick.step(now, faults=FaultReason(driver[k]))
-        rows.append(_row(result))
+        rows.append(_row(result) if adapt is None else _row(result) + adapt.values())
         frames.append(result.payload)
     decoder = getattr(tick, "decoder", None)
     rejected: Counter[str] = Counter(dict(decoder.rejected)) if decoder is not None else Counter()
-    table = np.array(rows, dtype=np.float64).reshape(-1, len(TICK_COLUMNS))
+    names = TICK_COLUMNS + (ADAPTATION_COLUMNS if adapt is not None else ())
+    table = np.array(rows, dtype=np.float64).reshape(-1, len(names))
     length = max((len(p) for p in frames), default=8)
     sent = np.frombuffer(b"".join(p.ljust(length, b"\0") for p in frames),
                          dtype=np.uint8).reshape(-1, length)
-    return {name: table[:, i] for i, name in enumerate(TICK_COLUMNS)}, sent, rejected
+    return {name: table[:, i] for i, name in enumerate(names)}, sent, rejected
 
 
 def _sent_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:

@@ -259,10 +259,22 @@ class Daemon:
                 else:  # e.g. the transmit queue is full or no ACK yet: count, go on
                     LOG.debug("send failed: %s", exc)
         sent_ns = time.monotonic_ns()
+        extra = getattr(result, "extra", ())  # e.g. DLS_Adaptation every 100 ms
+        extra_msgs = result.messages(now)[1:] if extra else []
+        for frame in extra_msgs:
+            frame.is_rx = False
+            if self.bus is not None:
+                try:
+                    self.bus.send(frame)
+                    m.frames_sent += 1
+                except BUS_FAILURES as exc:
+                    m.send_errors += 1
+                    LOG.debug("send failed: %s", exc)
         status = EstimatorStatus.FAULT if self.bus is None else estimate.status
         if self.recorder is not None:
-            msg.timestamp = now + self._log_offset
-            self.recorder.write(msg)
+            for frame in (msg, *extra_msgs):
+                frame.timestamp = now + self._log_offset
+                self.recorder.write(frame)
         m.rejected = self.tick_rejected()
         m.record_tick(deadline_to_sent=(sent_ns - deadline_ns) / 1e9,
                       compute=(sent_ns - started_ns) / 1e9, late=late, skipped=skipped,

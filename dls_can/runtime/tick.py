@@ -23,6 +23,13 @@ import can
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import FaultReason
 from dls_can.estimation.estimator import Estimator
+from dls_can.signals.adaptation_frame import (
+    MODE_KAPPA,
+    MODE_MASS,
+    PERIOD_TICKS,
+    AdaptationFrame,
+    AdaptationValues,
+)
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.output_encoder import OutputEncoder
 from dls_can.signals.signal_map import SignalMap
@@ -37,6 +44,8 @@ class TickResult:
     estimate: Estimate
     frame_id: int
     payload: bytes
+    #: Frames besides the estimate this tick: (frame ID, payload), e.g. DLS_Adaptation.
+    extra: tuple[tuple[int, bytes], ...] = ()
 
     def to_message(self, timestamp: float | None = None) -> can.Message:
         """The estimate frame as a python-can message (timestamp default: the tick's time)."""
@@ -46,6 +55,13 @@ class TickResult:
             is_extended_id=self.frame_id > 0x7FF,
             data=self.payload,
         )
+
+    def messages(self, timestamp: float | None = None) -> list[can.Message]:
+        """The estimate frame and the :attr:`extra` frames, as python-can messages."""
+        t = self.estimate.t if timestamp is None else timestamp
+        return [self.to_message(timestamp), *(
+            can.Message(timestamp=t, arbitration_id=fid, is_extended_id=fid > 0x7FF, data=data)
+            for fid, data in self.extra)]
 
 
 class Tick(Protocol):
@@ -92,6 +108,12 @@ class EstimatorTick:
         self.encoder = OutputEncoder(signal_map)
         self.estimator = estimator
         self.ticks = 0
+        #: The DLS_Adaptation frame (docs/adaptation.md), when the estimator adapts and the
+        #: signal map's DBC has the message.
+        self.adaptation_frame = (
+            AdaptationFrame(signal_map.database)
+            if estimator.adaptation is not None and AdaptationFrame.available(signal_map.database)
+            else None)
 
     def receive(self, msg: can.Message) -> bool:
         """Feed one received frame to the decoder; True if accepted. Never raises on bad frames."""
@@ -118,8 +140,23 @@ class EstimatorTick:
             sample.faults |= faults
         estimate = self.estimator.step(sample)
         frame_id, payload = self.encoder.encode(estimate)
+        extra: tuple[tuple[int, bytes], ...] = ()
+        if self.adaptation_frame is not None and self.ticks % PERIOD_TICKS == 0:
+            extra = ((self.adaptation_frame.frame_id, self.adaptation_frame.encode(
+                self.adaptation_values())),)
         self.ticks += 1
-        return TickResult(sample, estimate, frame_id, payload)
+        return TickResult(sample, estimate, frame_id, payload, extra)
+
+    def adaptation_values(self) -> AdaptationValues:
+        """What DLS_Adaptation carries now (the estimator must adapt)."""
+        a = self.estimator.adaptation
+        assert a is not None
+        f = a.filter
+        return AdaptationValues(
+            mode=MODE_KAPPA if a.mass_known else MODE_MASS, braking=a.braking_code,
+            mass=f.mass, mass_ready=a.mass_ready, grade_pct=a.grade_pct,
+            grade_ready=a.grade_ready, kappa=f.kappa, kappa_ready=a.kappa_ready,
+            mass_std=f.std(0))
 
     def __call__(
         self,

@@ -10,6 +10,7 @@ bench call, and what they look for optionally).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -25,6 +26,12 @@ from dls_can.torque.registry import make_torque_model
 
 #: Entry-point group of alternative tick implementations.
 ARITHMETIC_GROUP = "dls_can.arithmetic"
+
+
+def with_adaptation(params: EstimatorParameters, enabled: bool) -> EstimatorParameters:
+    """``params`` with the adaptation stage on or off (``--adapt`` / ``--no-adapt``)."""
+    return dataclasses.replace(
+        params, adaptation=dataclasses.replace(params.adaptation, enabled=enabled))
 
 
 def arithmetic_names() -> list[str]:
@@ -74,6 +81,7 @@ class TickSpec:
     model_dir: str | None = None
     arith: str = "float"
     record_vectors: bool = False  # plugin ticks that can: keep per-tick vectors (dump_vectors)
+    adapt: bool | None = None  # --adapt / --no-adapt: [adaptation] enabled overridden
 
     def signal_map(self) -> SignalMap:
         """The signal map this spec names."""
@@ -81,7 +89,8 @@ class TickSpec:
 
     def parameters(self) -> EstimatorParameters:
         """The estimator parameters this spec names."""
-        return load_parameters(Path(self.params) if self.params else None)
+        params = load_parameters(Path(self.params) if self.params else None)
+        return params if self.adapt is None else with_adaptation(params, self.adapt)
 
     def build(self, signal_map: SignalMap | None = None) -> Tick:
         """A fresh tick (estimator at its start-up state)."""
