@@ -2,10 +2,9 @@
 
 Measures, in one run and on the same inputs (medians over ``--repeat`` runs):
 
-* ``plain``: :class:`GearScheduledObserver.step` plus the two observer-speed prefilters
-  (output and wheel speed), unrolled plain floats as shipped;
-* ``plain+4``: the same with all four prefilters (engine and turbine speed too), as
-  :class:`Estimator` runs them;
+* ``plain``: :class:`GearScheduledObserver.step` plus the four speed prefilters
+  (:class:`EstimatorPrefilters`: engine, turbine, output and wheel speed), unrolled plain floats
+  as shipped and as :class:`Estimator` runs them;
 * ``numpy``: the straightforward numpy version of the same arithmetic (matrix-vector products
   on float64 arrays: Ad x + Bd u, L (y - C x), and each prefilter's 2x2 step);
 * ``estimator``: the whole :meth:`Estimator.step` with the static converter model, for context,
@@ -30,7 +29,7 @@ from dls_can.core.sample import Sample
 from dls_can.estimation.estimator import Estimator
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import design_observer, design_shift_observer
-from dls_can.estimation.prefilter import SpeedFilterDesign, SpeedPrefilter
+from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
 from dls_can.torque.static_converter import StaticConverterModel
 
 GOAL_US = 5.0
@@ -55,36 +54,38 @@ def main() -> None:
     observer = GearScheduledObserver(designs, design_shift_observer(params))
     observer.initialise(50.0, 15.0, 200.0)
     pf = params.prefilter
-    f_out = SpeedPrefilter(SpeedFilterDesign(pf.output_speed, dt))
-    f_wheel = SpeedPrefilter(SpeedFilterDesign(pf.wheel_speed, dt))
-    f_eng = SpeedPrefilter(SpeedFilterDesign(pf.engine_speed, dt))
-    f_turb = SpeedPrefilter(SpeedFilterDesign(pf.turbine_speed, dt))
-    for f, v in ((f_out, 50.0), (f_wheel, 15.0), (f_eng, 250.0), (f_turb, 100.0)):
-        f.update(v)
+    bank = EstimatorPrefilters(*(SpeedFilterDesign(getattr(pf, name), dt) for name in (
+        "engine_speed", "turbine_speed", "output_speed", "wheel_speed")))
+    bank.update(250.0, 100.0, 50.0, 15.0)
 
     def plain() -> None:
-        observer.step(f_out.update(50.0), f_wheel.update(15.0), 120.0, gear)
-
-    def plain4() -> None:
-        f_eng.update(250.0)
-        f_turb.update(100.0)
-        observer.step(f_out.update(50.0), f_wheel.update(15.0), 120.0, gear)
+        _, _, output, wheel = bank.update(250.0, 100.0, 50.0, 15.0)
+        observer.step(output, wheel, 120.0, gear)
 
     d = designs[gear]
     Ad, Bd, L, C = d.Ad, d.Bd[:, 0].copy(), d.L, d.C
     x = np.array([50.0, 15.0, 200.0, 200.0])
     design_out = SpeedFilterDesign(pf.output_speed, dt)
     design_wheel = SpeedFilterDesign(pf.wheel_speed, dt)
+    design_eng = SpeedFilterDesign(pf.engine_speed, dt)
+    design_turb = SpeedFilterDesign(pf.turbine_speed, dt)
     F2 = np.array([[1.0, dt], [0.0, 1.0]])
     H2 = np.array([1.0, 0.0])
     K_out = np.array([design_out.gain_speed, design_out.gain_acceleration])
     K_wheel = np.array([design_wheel.gain_speed, design_wheel.gain_acceleration])
+    K_eng = np.array([design_eng.gain_speed, design_eng.gain_acceleration])
+    K_turb = np.array([design_turb.gain_speed, design_turb.gain_acceleration])
     s_out = np.array([50.0, 0.0])
     s_wheel = np.array([15.0, 0.0])
     y = np.zeros(2)
-    state = {"x": x, "out": s_out, "wheel": s_wheel}
+    state = {"x": x, "out": s_out, "wheel": s_wheel, "eng": np.array([250.0, 0.0]),
+             "turb": np.array([100.0, 0.0])}
 
     def numpy_step() -> None:
+        p_eng = F2 @ state["eng"]
+        state["eng"] = p_eng + K_eng * (250.0 - H2 @ p_eng)
+        p_turb = F2 @ state["turb"]
+        state["turb"] = p_turb + K_turb * (100.0 - H2 @ p_turb)
         p_out = F2 @ state["out"]
         state["out"] = p_out + K_out * (50.0 - H2 @ p_out)
         p_wheel = F2 @ state["wheel"]
@@ -109,12 +110,11 @@ def main() -> None:
         step_values(*values)
 
     n, r = args.number, args.repeat
-    for warm in (plain, plain4, numpy_step, estimator_step, estimator_step_values):
+    for warm in (plain, numpy_step, estimator_step, estimator_step_values):
         timeit.timeit(warm, number=n)
     rows = [
-        ("plain (observer + 2 prefilters)", per_call_us(plain, n, r)),
-        ("plain+4 (observer + 4 prefilters)", per_call_us(plain4, n, r)),
-        ("numpy (observer + 2 prefilters)", per_call_us(numpy_step, n, r)),
+        ("plain (observer + 4 prefilters)", per_call_us(plain, n, r)),
+        ("numpy (observer + 4 prefilters)", per_call_us(numpy_step, n, r)),
         ("estimator.step (static model)", per_call_us(estimator_step, n, r)),
         ("estimator.step_values (replay's)", per_call_us(estimator_step_values, n, r)),
     ]
@@ -122,7 +122,7 @@ def main() -> None:
     for name, us in rows:
         print(f"{name:36s} {us:9.2f}")
     base = rows[0][1]
-    print(f"ratio numpy / plain: {rows[2][1] / base:.1f}x")
+    print(f"ratio numpy / plain: {rows[1][1] / base:.1f}x")
     verdict = "meets" if base <= GOAL_US else "misses"
     print(
         f"goal <= {GOAL_US:.0f} us per step (observer + prefilter): plain {base:.2f} us, {verdict}"

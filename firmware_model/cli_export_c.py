@@ -47,8 +47,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     """Build the design and write the C files; print their paths."""
-    signal_map = SignalMap.from_toml(args.config) if args.config else SignalMap.default()
     params = load_parameters(args.params)
+    radius = params.vehicle.tire_radius  # the one source of the tire radius
+    signal_map = (SignalMap.from_toml(args.config, tire_radius_m=radius) if args.config
+                  else SignalMap.default(tire_radius_m=radius))
     model = LutTorqueModel(args.model or default_model_dir())
     tick = FixedPointTick(signal_map, params, model)
     digest = hashlib.sha256(model.bundle.lut_path.read_bytes()).hexdigest()[:16]

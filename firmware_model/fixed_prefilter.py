@@ -1,4 +1,4 @@
-"""Integer twin of :class:`dls_can.estimation.prefilter.SpeedPrefilter` (paper Fig. 2).
+"""Integer twin of one :class:`dls_can.estimation.prefilter.EstimatorPrefilters` channel.
 
 State: speed (speed format) and acceleration (acceleration format), int32. Per tick::
 

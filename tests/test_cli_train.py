@@ -125,7 +125,7 @@ def test_build_model_as_a_library_call(dyno_csv: Path, tmp_path: Path) -> None:
         progress=lines.append,
     )
     assert len(lines) == 1 and lines[0].startswith("restart 1/1")
-    assert built.static_heldout is not None and built.static_note == ""
+    assert built.static_heldout.samples > 0
     assert built.bundle.manifest["lut"]["shape"] == [7, 7, 4]
     assert built.bundle.manifest["training"]["heldout"] == built.result.heldout.as_dict()
     assert load_bundle(tmp_path / "lib").manifest == built.bundle.manifest

@@ -9,10 +9,63 @@ from hypothesis import strategies as st
 
 from dls_can.core.parameters import SpeedFilterParameters, load_parameters
 from dls_can.errors import ConfigError
-from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign, SpeedPrefilter
+from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
 
 DT = 0.01
 TUNING = load_parameters().prefilter
+CHANNELS = ("engine_speed", "turbine_speed", "output_speed", "wheel_speed")
+
+
+class _OneChannel:
+    """Paper Fig. 2 for one speed, written out again from its equations (the oracle)."""
+
+    def __init__(self, design: SpeedFilterDesign) -> None:
+        self.dt, self.k1, self.k2 = design.dt, design.gain_speed, design.gain_acceleration
+        self.speed = self.acceleration = 0.0
+        self.initialised = False
+
+    def reset(self) -> None:
+        self.speed = self.acceleration = 0.0
+        self.initialised = False
+
+    def update(self, measured: float) -> float:
+        if not self.initialised:
+            self.speed, self.acceleration, self.initialised = measured, 0.0, True
+            return measured
+        predicted = self.speed + self.dt * self.acceleration
+        self.speed = predicted + self.k1 * (measured - predicted)
+        self.acceleration += self.k2 * (measured - predicted)
+        return self.speed
+
+    def predict(self) -> float:
+        if self.initialised:
+            self.speed += self.dt * self.acceleration
+        return self.speed
+
+
+class _Channel:
+    """One channel of the estimator's bank, driven alone (the other three see the same input)."""
+
+    def __init__(self, design: SpeedFilterDesign, index: int = 3) -> None:
+        self.bank = EstimatorPrefilters(design, design, design, design)
+        self.index = index
+
+    def update(self, measured: float) -> float:
+        return self.bank.update(measured, measured, measured, measured)[self.index]
+
+    def predict(self) -> float:
+        return self.bank.predict()[self.index]
+
+    def reset(self) -> None:
+        self.bank.reset()
+
+    @property
+    def speed(self) -> float:
+        return self.bank.speeds[self.index]
+
+    @property
+    def initialised(self) -> bool:
+        return self.bank.initialised
 
 
 def _riccati_gain(tuning: SpeedFilterParameters, steps: int = 5000) -> tuple[float, float]:
@@ -42,19 +95,19 @@ def test_gain_is_the_steady_state_kalman_gain(name: str) -> None:
 
 
 def test_first_sample_initialises_and_constant_is_exact() -> None:
-    f = SpeedPrefilter(SpeedFilterDesign(TUNING.output_speed, DT))
+    f = _Channel(SpeedFilterDesign(TUNING.output_speed, DT))
     assert f.update(123.0) == 123.0
     for _ in range(50):
         assert f.update(123.0) == pytest.approx(123.0, abs=1e-12)
 
 
 def test_constant_acceleration_is_tracked_without_lag() -> None:
-    f = SpeedPrefilter(SpeedFilterDesign(TUNING.wheel_speed, DT))
+    f = _Channel(SpeedFilterDesign(TUNING.wheel_speed, DT))
     accel = 3.5  # rad/s^2, 1 m/s^2 at the wheel
     for k in range(500):
         out = f.update(10.0 + accel * k * DT)
     assert out == pytest.approx(10.0 + accel * 499 * DT, abs=1e-9)
-    assert f.acceleration == pytest.approx(accel, rel=1e-9)
+    assert f.bank.accelerations[1] == pytest.approx(accel, rel=1e-9)  # wheel channel
 
 
 @pytest.mark.parametrize("name", ["output_speed", "wheel_speed"])
@@ -70,7 +123,7 @@ def test_white_noise_is_reduced_as_designed(name: str) -> None:
         x = M @ x
     rng = np.random.default_rng(11)
     sigma = tuning.measurement_noise_std
-    f = SpeedPrefilter(design)
+    f = _Channel(design)
     f.update(50.0)
     out = np.array([f.update(50.0 + sigma * rng.normal()) for _ in range(40000)])
     measured = out[1000:].std()
@@ -79,7 +132,7 @@ def test_white_noise_is_reduced_as_designed(name: str) -> None:
 
 
 def test_predict_extrapolates_when_input_is_stale() -> None:
-    f = SpeedPrefilter(SpeedFilterDesign(TUNING.wheel_speed, DT))
+    f = _Channel(SpeedFilterDesign(TUNING.wheel_speed, DT))
     for k in range(300):
         f.update(5.0 + 2.0 * k * DT)
     before = f.speed
@@ -93,11 +146,10 @@ def test_predict_extrapolates_when_input_is_stale() -> None:
     st.tuples(st.just("update"), st.lists(st.floats(-1e4, 1e4), min_size=4, max_size=4)),
     st.tuples(st.just("predict"), st.just([])),
     st.tuples(st.just("reset"), st.just([]))), max_size=60))
-def test_the_estimators_four_prefilters_are_four_speed_prefilters(ops: list) -> None:
-    designs = [SpeedFilterDesign(getattr(TUNING, name), DT)
-               for name in ("engine_speed", "turbine_speed", "output_speed", "wheel_speed")]
+def test_each_of_the_four_prefilters_is_fig_2_bit_for_bit(ops: list) -> None:
+    designs = [SpeedFilterDesign(getattr(TUNING, name), DT) for name in CHANNELS]
     bank = EstimatorPrefilters(*designs)
-    singles = [SpeedPrefilter(d) for d in designs]
+    singles = [_OneChannel(d) for d in designs]
     for op, values in ops:
         if op == "update":
             got = bank.update(*values)

@@ -124,8 +124,10 @@ def run(args: argparse.Namespace) -> int:
     if args.report is not None and args.report.exists() and not args.report.is_dir():
         raise ConfigError(f"Expected --report to be a folder, but {args.report} is a file")
     show_progress = not args.quiet and sys.stderr.isatty()
-    signal_map = SignalMap.from_toml(args.config) if args.config else SignalMap.default()
-    load_parameters(args.params)  # a bad parameter file fails before any run starts
+    params = load_parameters(args.params)  # a bad parameter file fails before any run starts
+    radius = params.vehicle.tire_radius  # the one source of the tire radius
+    signal_map = (SignalMap.from_toml(args.config, tire_radius_m=radius) if args.config
+                  else SignalMap.default(tire_radius_m=radius))
     models = args.torque_model or ["static"]
     results: list[BenchResult] = []
     if args.realtime:

@@ -55,8 +55,10 @@ def check_job(job: RunJob) -> None:
 def run_job(job: RunJob, progress: Callable[[float, float], None] | None = None) -> BenchResult:
     """Run one job in this process."""
     check_job(job)
-    signal_map = SignalMap.from_toml(job.config) if job.config else SignalMap.default()
     params = load_parameters(job.params)
+    radius = params.vehicle.tire_radius  # the one source of the tire radius
+    signal_map = (SignalMap.from_toml(job.config, tire_radius_m=radius) if job.config
+                  else SignalMap.default(tire_radius_m=radius))
     if job.adapt is not None:
         params = with_adaptation(params, job.adapt)
     tick: Any = None

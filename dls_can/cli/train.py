@@ -134,10 +134,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"network {sizes} tanh, best of {config.restarts} restarts: #{result.best_restart + 1}")
     print(_metrics_line("training", result.training))
     print(_metrics_line("held-out", result.heldout))
-    if built.static_heldout is not None:
-        print(_metrics_line("static eq. 20 held-out", built.static_heldout))
-    else:
-        print(f"{'static eq. 20 held-out':<24} {built.static_note}")
+    print(_metrics_line("static eq. 20 held-out", built.static_heldout))
     print("held-out relative error by ATF band:")
     for band in built.bands:
         nn_pct, static_pct = band["nn_relative_error_pct"], band["static_relative_error_pct"]

@@ -19,7 +19,6 @@ if TYPE_CHECKING:
     from dls_can.estimation.observer_design import design_observer as design_observer
     from dls_can.estimation.observer_design import switching_stability as switching_stability
     from dls_can.estimation.prefilter import EstimatorPrefilters as EstimatorPrefilters
-    from dls_can.estimation.prefilter import SpeedPrefilter as SpeedPrefilter
 
 #: Public name -> the module that defines it (imported on first use).
 _EXPORTS: dict[str, str] = {
@@ -27,7 +26,6 @@ _EXPORTS: dict[str, str] = {
     "GearScheduledObserver": "dls_can.estimation.observer",
     "design_observer": "dls_can.estimation.observer_design",
     "switching_stability": "dls_can.estimation.observer_design",
-    "SpeedPrefilter": "dls_can.estimation.prefilter",
     "EstimatorPrefilters": "dls_can.estimation.prefilter",
 }
 

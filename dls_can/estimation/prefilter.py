@@ -39,51 +39,16 @@ class SpeedFilterDesign:
         self.acceleration_std = math.sqrt(float(post[1, 1]))
 
 
-class SpeedPrefilter:
-    """One speed channel: ``update(measured)`` per tick, ``predict()`` when the input is stale."""
-
-    __slots__ = ("_dt", "_k1", "_k2", "speed", "acceleration", "initialised")
-
-    def __init__(self, design: SpeedFilterDesign) -> None:
-        self._dt = design.dt
-        self._k1 = design.gain_speed
-        self._k2 = design.gain_acceleration
-        self.speed = 0.0
-        self.acceleration = 0.0
-        self.initialised = False
-
-    def reset(self) -> None:
-        """Forget the state; the next measurement initialises the filter."""
-        self.speed = 0.0
-        self.acceleration = 0.0
-        self.initialised = False
-
-    def update(self, measured: float) -> float:
-        """Predict one period and correct with ``measured`` [rad/s]; returns the filtered speed."""
-        if not self.initialised:
-            self.speed = measured
-            self.acceleration = 0.0
-            self.initialised = True
-            return measured
-        predicted = self.speed + self._dt * self.acceleration
-        innovation = measured - predicted
-        self.speed = predicted + self._k1 * innovation
-        self.acceleration += self._k2 * innovation
-        return self.speed
-
-    def predict(self) -> float:
-        """Advance one period without a measurement (input stale); returns the predicted speed."""
-        if self.initialised:
-            self.speed += self._dt * self.acceleration
-        return self.speed
-
-
 class EstimatorPrefilters:
     """The estimator's four speed prefilters (engine, turbine, output, wheel) stepped together.
 
-    Each channel is exactly a :class:`SpeedPrefilter` (a test holds them equal bit for bit);
-    the four are written out in one method because the tick calls them every 10 ms and four
-    method calls cost more than the arithmetic (~0.3 us of a ~2.3 us tick). The channels
+    Each channel is the filter of Fig. 2 with its own :class:`SpeedFilterDesign`: per period
+    ``predicted = speed + dt * acceleration``, ``speed = predicted + k1 * (measured - predicted)``,
+    ``acceleration += k2 * (measured - predicted)``; the first measurement initialises it, and
+    :meth:`predict` advances it without one. The four are written out in one method because the
+    tick calls them every 10 ms and four method calls cost more than the arithmetic (~0.3 us of
+    a ~2.3 us tick); a test holds each channel equal, bit for bit, to a one-channel filter
+    written out from those equations. The channels
     initialise together: the estimator always updates, predicts or resets all four at once.
     """
 
@@ -118,7 +83,8 @@ class EstimatorPrefilters:
 
     def update(self, engine: float, turbine: float, output: float,
                wheel: float) -> tuple[float, float, float, float]:
-        """:meth:`SpeedPrefilter.update` of each channel; returns the four filtered speeds."""
+        """Predict one period and correct each channel with its measurement [rad/s]; returns the
+        four filtered speeds (the first call initialises them to the measurements)."""
         if not self.initialised:
             self._state = (engine, 0.0, turbine, 0.0, output, 0.0, wheel, 0.0)
             self.initialised = True
@@ -146,7 +112,8 @@ class EstimatorPrefilters:
         return se, st, so, sw
 
     def predict(self) -> tuple[float, float, float, float]:
-        """:meth:`SpeedPrefilter.predict` of each channel; returns the four predicted speeds."""
+        """Advance each channel one period without a measurement (inputs stale); returns the four
+        predicted speeds."""
         if self.initialised:
             dt = self._dt
             se, ae, st, at, so, ao, sw, aw = self._state

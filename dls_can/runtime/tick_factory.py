@@ -85,7 +85,10 @@ class TickSpec:
 
     def signal_map(self) -> SignalMap:
         """The signal map this spec names."""
-        return SignalMap.from_toml(self.config) if self.config else SignalMap.default()
+        radius = self.parameters().vehicle.tire_radius  # the one source of the tire radius
+        if self.config:
+            return SignalMap.from_toml(self.config, tire_radius_m=radius)
+        return SignalMap.default(tire_radius_m=radius)
 
     def parameters(self) -> EstimatorParameters:
         """The estimator parameters this spec names."""

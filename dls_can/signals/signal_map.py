@@ -12,6 +12,7 @@ suggesting close matches.
 from __future__ import annotations
 
 import difflib
+import functools
 import re
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -93,9 +94,14 @@ _GEAR_NUMBER = re.compile(r"^(?:d|gear|g)?[ _]?(\d+)$", re.IGNORECASE)
 
 @dataclass(frozen=True, slots=True)
 class VehicleSettings:
-    """Vehicle facts the signal layer needs: tire radius (km/h wheel speeds) and driven axle."""
+    """Vehicle facts the signal layer needs: tire radius (km/h wheel speeds) and driven axle.
 
-    tire_radius_m: float = 0.287
+    The tire radius is the estimator parameters' ``vehicle.tire_radius`` (one source): the map
+    is built with it, and a map file may repeat it under ``[vehicle] tire_radius_m`` only if
+    the two agree (see :func:`build_signal_map`).
+    """
+
+    tire_radius_m: float
     driven_axle: str = "front"
 
     @property
@@ -187,13 +193,21 @@ class SignalMap:
         return self.decoder.required
 
     @classmethod
-    def default(cls) -> SignalMap:
-        """The default map onto the shipped ``powertrain.dbc``."""
-        return build_signal_map({}, base_dir=None, source="default")
+    def default(cls, *, tire_radius_m: float | None = None) -> SignalMap:
+        """The default map onto the shipped ``powertrain.dbc``.
+
+        ``tire_radius_m``: the estimator parameters' ``vehicle.tire_radius`` (default: the
+        shipped parameters').
+        """
+        return build_signal_map({}, base_dir=None, source="default", tire_radius_m=tire_radius_m)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> SignalMap:
-        """Read a signal-map config (TOML); ConfigError names the file and the bad key."""
+    def from_toml(cls, path: str | Path, *, tire_radius_m: float | None = None) -> SignalMap:
+        """Read a signal-map config (TOML); ConfigError names the file and the bad key.
+
+        ``tire_radius_m``: the estimator parameters' ``vehicle.tire_radius``; a file that
+        states ``[vehicle] tire_radius_m`` too must agree with it (ConfigError otherwise).
+        """
         file = Path(path)
         try:
             config = tomllib.loads(file.read_text(encoding="utf-8"))
@@ -204,7 +218,8 @@ class SignalMap:
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{file}: invalid TOML: {exc}") from exc
         try:
-            return build_signal_map(config, base_dir=file.parent, source=str(file))
+            return build_signal_map(config, base_dir=file.parent, source=str(file),
+                                    tire_radius_m=tire_radius_m)
         except ConfigError as exc:
             raise ConfigError(f"{file}: {exc}") from exc
 
@@ -353,12 +368,29 @@ def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: DbcCata
                          required, gears)
 
 
-def _vehicle(config: Mapping[str, Any]) -> VehicleSettings:
+@functools.cache
+def _shipped_tire_radius() -> float:
+    """The shipped estimator parameters' ``vehicle.tire_radius`` [m]."""
+    from dls_can.core.parameters import load_parameters
+
+    return float(load_parameters().vehicle.tire_radius)
+
+
+def _vehicle(config: Mapping[str, Any], tire_radius_m: float | None) -> VehicleSettings:
     table = _table(config, "vehicle")
     _check_keys(table, _VEHICLE_KEYS, "in [vehicle]: ")
-    radius = table.get("tire_radius_m", 0.287)
-    if not isinstance(radius, int | float) or not 0.1 <= radius <= 1.5:
+    radius = table.get("tire_radius_m")
+    if radius is not None and (not isinstance(radius, int | float) or not 0.1 <= radius <= 1.5):
         raise ConfigError(f"Expected [vehicle] tire_radius_m in 0.1..1.5 m, but got {radius!r}")
+    if tire_radius_m is not None:
+        if radius is not None and abs(radius - tire_radius_m) > 1e-9:
+            raise ConfigError(
+                f"Expected [vehicle] tire_radius_m to equal the estimator parameters' "
+                f"vehicle.tire_radius ({tire_radius_m:g} m), but got {radius:g} m: the tire "
+                f"radius is one parameter; give it once, in the estimator parameters (--params)")
+        radius = tire_radius_m
+    elif radius is None:
+        radius = _shipped_tire_radius()
     axle = table.get("driven_axle", "front")
     if axle not in ("front", "rear"):
         raise ConfigError(f'Expected [vehicle] driven_axle "front" or "rear", but got {axle!r}')
@@ -416,13 +448,19 @@ def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
                        float(cycle_ms) / 1000.0 if cycle_ms else None, e2e, bindings, source)
 
 
-def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None,
-                     source: str) -> SignalMap:
-    """Build a SignalMap from a parsed config (``{}`` gives the default map)."""
+def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None, source: str,
+                     tire_radius_m: float | None = None) -> SignalMap:
+    """Build a SignalMap from a parsed config (``{}`` gives the default map).
+
+    The tire radius (km/h, m/s or mph wheel speeds to rad/s) is ``tire_radius_m``, the estimator
+    parameters' ``vehicle.tire_radius``, when given; ``[vehicle] tire_radius_m`` in the config
+    must then agree with it. Without it (commands that take no estimator parameters, such as
+    ``dls-can decode``) the config's value is used, else the shipped parameters'.
+    """
     _check_keys(config, _TOP_KEYS, "")
     db = DbcCatalogue.from_config(config.get("dbc", POWERTRAIN_DBC), base_dir)
     notes: list[str] = []
-    vehicle = _vehicle(config)
+    vehicle = _vehicle(config, tire_radius_m)
     decoder = _decoder(config, vehicle)
     message_cfg = _table(config, "messages")
     for name in message_cfg:

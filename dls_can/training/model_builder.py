@@ -17,6 +17,7 @@ import numpy as np
 from dls_can.torque.bundle import ModelBundle, write_bundle
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
+from dls_can.torque.registry import make_torque_model
 from dls_can.torque.table import DEFAULT_SHAPE, build_lut
 from dls_can.training.dyno_data import DynoData, read_dyno_csv
 from dls_can.training.mlp_fit import (
@@ -37,29 +38,22 @@ class BuiltModel:
     bundle: ModelBundle
     data: DynoData
     result: TrainingResult
-    #: The eq. 20 model's error on the held-out samples; None if it could not be built.
-    static_heldout: FitMetrics | None
-    #: Why ``static_heldout`` is None (empty otherwise).
-    static_note: str
+    #: The eq. 20 model's error on the same held-out samples.
+    static_heldout: FitMetrics
     #: Held-out error per ATF band: atf_low, atf_high, samples, nn and static relative error.
     bands: list[dict[str, float | int | None]]
 
 
-def static_model(params: Any = None) -> tuple[TorqueModel | None, str]:
-    """The eq. 20 static model, or None and the reason it cannot be built.
+def static_model(params: Any = None) -> TorqueModel:
+    """The eq. 20 static model the network is compared with.
 
     ``params`` are :class:`dls_can.core.parameters.EstimatorParameters` (default: the shipped ones).
     """
-    from dls_can.torque.registry import make_torque_model
-
-    try:
-        return make_torque_model("static", params=params), ""
-    except ModuleNotFoundError as exc:
-        return None, f"unavailable ({exc})"
+    return make_torque_model("static", params=params)
 
 
 def heldout_bands(
-    heldout: DynoData, result: TrainingResult, static: TorqueModel | None, bands: int = 3
+    heldout: DynoData, result: TrainingResult, static: TorqueModel, bands: int = 3
 ) -> list[dict[str, float | int | None]]:
     """Held-out relative error of network and static model in equal ATF-temperature bands.
 
@@ -69,13 +63,10 @@ def heldout_bands(
     edges = list(np.linspace(temperature.min(), temperature.max(), bands + 1))
     measured = heldout.turbine_torque
     nn = band_metrics(result.mlp.predict(heldout.inputs()), measured, temperature, edges)
-    if static is not None:
-        predicted, _ = static.turbine_torque_batch(
-            heldout.engine_speed, heldout.turbine_speed, temperature
-        )
-        st: list[FitMetrics | None] = band_metrics(predicted, measured, temperature, edges)
-    else:
-        st = [None] * bands
+    predicted, _ = static.turbine_torque_batch(
+        heldout.engine_speed, heldout.turbine_speed, temperature
+    )
+    st = band_metrics(predicted, measured, temperature, edges)
     return [
         {
             "atf_low": float(low),
@@ -111,7 +102,7 @@ def build_model(
 ) -> BuiltModel:
     """Train on ``data_path`` and write the model directory ``out``; returns it verified.
 
-    ``params`` feed the static comparison (see :func:`static_heldout_metrics`); ``progress``
+    ``params`` feed the static comparison (see :func:`static_model`); ``progress``
     gets a line per restart (stderr by default, None for silence).
     """
     config = config or TrainingConfig()
@@ -120,8 +111,8 @@ def build_model(
                                       data.atf_temperature)
     result = train_mlp(data, config, progress)
     heldout = data.subset(result.heldout_index)
-    static_torque_model, note = static_model(params)
-    static = evaluate_model(static_torque_model, heldout) if static_torque_model else None
+    static_torque_model = static_model(params)
+    static = evaluate_model(static_torque_model, heldout)
     bands = heldout_bands(heldout, result, static_torque_model)
     lut = build_lut(result.mlp, domain, lut_shape)
     training: dict[str, Any] = {
@@ -140,7 +131,7 @@ def build_model(
         "command": reproduce_command(data_path, out, config, lut.shape),
     }
     comparison = {
-        "static_eq20_heldout": static.as_dict() if static is not None else note,
+        "static_eq20_heldout": static.as_dict(),
         "heldout_by_atf_band": bands,
     }
     bundle = write_bundle(
@@ -151,4 +142,4 @@ def build_model(
         data={"file": data_path.name, "sha256": data.sha256, "samples": len(data)},
         extra={"comparison": comparison},
     )
-    return BuiltModel(bundle, data, result, static, note, bands)
+    return BuiltModel(bundle, data, result, static, bands)
