@@ -48,6 +48,7 @@ class Frame(Protocol):
     data: bytearray
     is_error_frame: bool
     is_remote_frame: bool
+    is_extended_id: bool
 
 
 #: Raw value passed for a gear or shift flag never received (maps to "unsupported"/"active").
@@ -98,7 +99,7 @@ class FixedPointTick:
         left, right = signal_map.vehicle.driven_wheels
         ins = signal_map.inputs
         self._fields: list[tuple[int, SignalLayout, int]] = [
-            (ins[name].frame_id, ins[name].layout, default)
+            (ins[name].key, ins[name].layout, default)
             for name, default in (("engine_speed", 0), ("turbine_speed", 0), ("output_speed", 0),
                                   (left, 0), (right, 0), ("atf_temperature", 0), ("gear", NO_RAW),
                                   ("shift_active", NO_RAW))
@@ -113,13 +114,14 @@ class FixedPointTick:
         """Feed one received frame to the decoder; True if accepted. Never raises on bad frames."""
         return self.decoder.feed(msg.timestamp, msg.arbitration_id, bytes(msg.data),
                                  is_error_frame=msg.is_error_frame,
-                                 is_remote_frame=msg.is_remote_frame)
+                                 is_remote_frame=msg.is_remote_frame,
+                                 is_extended_id=msg.is_extended_id)
 
     def _raws(self) -> list[int]:
         payloads = self.decoder.last_payloads
         raws = []
-        for frame_id, layout, default in self._fields:
-            data = payloads.get(frame_id)
+        for key, layout, default in self._fields:
+            data = payloads.get(key)
             if data is None:
                 raws.append(default)
                 continue
@@ -162,7 +164,8 @@ class FixedPointTick:
             packed[self._faults_slot] = out.faults
         payload = self.encoder.encode_raw(packed)
         self.ticks += 1
-        return TickResult(sample, self._estimate(sample.t, out), self.frame_id, payload)
+        return TickResult(sample, self._estimate(sample.t, out), self.frame_id, payload,
+                          self.signal_map.output_message.is_extended)
 
     def _si(self, name: str, raw: int) -> float:
         binding = self._outputs[name]

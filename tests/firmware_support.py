@@ -83,7 +83,8 @@ def drive_frames(seconds: float = 30.0, seed: int = 3,
             "TCU_Throttle": 30.0})
         if 10.0 <= t < 10.05:  # corrupted CRCs
             payload = bytes([payload[0] ^ 0x5A]) + payload[1:]
-        frames.append(can.Message(timestamp=t, arbitration_id=0x1A0, data=payload))
+        frames.append(can.Message(timestamp=t, arbitration_id=0x1A0, data=payload,
+                                  is_extended_id=False))
         w = wheel * RPM
         wheel_payload = wheels.encode({
             "ABS_WheelSpeedFL": w + rng.normal(0, 0.3), "ABS_WheelSpeedFR": w + rng.normal(0, 0.3),
@@ -91,10 +92,11 @@ def drive_frames(seconds: float = 30.0, seed: int = 3,
         outage = 12.0 <= t < 12.3 or 25.0 <= t < 26.6
         if not outage:
             frames.append(can.Message(timestamp=t + 0.001, arbitration_id=0x1B0,
-                                      data=wheel_payload))
+                                      data=wheel_payload, is_extended_id=False))
         if k % 10 == 0 and not 27.0 <= t < 29.5:  # the ATF message lost: its value held
             frames.append(can.Message(timestamp=t + 0.002, arbitration_id=0x3A0, data=temps.encode(
-                {"TCU_AtfTemperature": 40.0 + 1.5 * t, "TCU_LinePressure": 6.5})))
+                {"TCU_AtfTemperature": 40.0 + 1.5 * t, "TCU_LinePressure": 6.5}),
+                is_extended_id=False))
         yield t + 0.005, frames
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -77,12 +78,14 @@ def test_gear_mapping(gear_raw: int, gear: int) -> None:
     assert decoder.values["gear"] == gear
 
 
-def _malformed(reason: str, frames: PowertrainFrames) -> list[tuple[int, bytes, dict[str, bool]]]:
+def _malformed(reason: str, frames: PowertrainFrames) -> list[tuple[int, bytes, dict[str, Any]]]:
     good = frames.speeds.encode(SPEEDS)
     if reason == "error_frame":
         return [(0x1A0, good, {"is_error_frame": True})]
     if reason == "remote_frame":
         return [(0x1A0, b"", {"is_remote_frame": True})]
+    if reason == "bad_timestamp":
+        return [(0x1A0, good, {"timestamp": math.nan})]
     if reason == "unknown_id":
         return [(0x123, good, {})]
     if reason == "dlc":
@@ -105,10 +108,29 @@ def _malformed(reason: str, frames: PowertrainFrames) -> list[tuple[int, bytes, 
 def test_each_malformed_frame_is_counted_under_its_reason(reason: str) -> None:
     decoder = InputDecoder(SignalMap.default())
     cases = _malformed(reason, PowertrainFrames())
-    verdicts = [decoder.feed(0.01 * k, fid, data, **flags)
+    verdicts = [decoder.feed(flags.pop("timestamp", 0.01 * k), fid, data, **flags)
                 for k, (fid, data, flags) in enumerate(cases)]
     assert verdicts[-1] is False
     assert decoder.rejected == {reason: 1}
+
+
+@pytest.mark.parametrize("stamp", [math.nan, math.inf, -math.inf])
+def test_non_finite_timestamps_are_rejected_without_touching_health(stamp: float) -> None:
+    decoder = InputDecoder(SignalMap.default())
+    frames = PowertrainFrames()
+    assert decoder.feed(stamp, 0x1A0, frames.speeds.encode(SPEEDS)) is False
+    assert decoder.rejected == {"bad_timestamp": 1}
+    assert decoder.message_states()["TCU_Speeds"].accepted == 0
+
+
+def test_a_29_bit_frame_is_not_the_11_bit_message_of_the_same_number() -> None:
+    decoder = InputDecoder(SignalMap.default())
+    frames = PowertrainFrames()
+    good = frames.speeds.encode(SPEEDS)
+    assert decoder.feed(0.0, 0x1A0, good, is_extended_id=True) is False
+    assert decoder.rejected == {"unknown_id": 1}
+    assert math.isnan(decoder.values["engine_speed"])
+    assert decoder.feed(0.01, 0x1A0, good, is_extended_id=False) is True
 
 
 def test_out_of_range_and_sna_raw_on_signed_big_endian_signal() -> None:

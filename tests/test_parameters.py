@@ -157,7 +157,7 @@ def test_ambiguous_ratio_key_is_refused(tmp_path: Path) -> None:
 def test_unreadable_and_malformed_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="Expected a readable parameter file, but got"):
         load_parameters(tmp_path / "absent.toml")
-    with pytest.raises(ConfigError, match="not valid TOML"):
+    with pytest.raises(ConfigError, match="Expected valid TOML in the parameter file"):
         load_parameters(_write(tmp_path, "[vehicle\nmass = 1\n"))
 
 

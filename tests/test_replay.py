@@ -84,6 +84,7 @@ def test_grid_replay_equals_driving_the_tick_by_hand(tmp_path: Path) -> None:
         while j < len(columns) and columns.timestamps[j] <= now:
             window.append(can.Message(timestamp=float(columns.timestamps[j]),
                                       arbitration_id=int(columns.ids[j]),
+                                      is_extended_id=bool(columns.extended_frames[j]),
                                       data=bytes(columns.payloads[j, : columns.dlcs[j]])))
             j += 1
         expected.append(tick(window, now).payload)

@@ -167,7 +167,7 @@ def test_missing_dbc_file_is_named(tmp_path: Path) -> None:
 
 def test_invalid_toml_is_named(tmp_path: Path) -> None:
     path = _write(tmp_path, "[vehicle\n", with_user_dbc=False)
-    with pytest.raises(ConfigError, match=r"map.toml: invalid TOML"):
+    with pytest.raises(ConfigError, match=r"map.toml: Expected valid TOML"):
         SignalMap.from_toml(path)
 
 

@@ -58,7 +58,7 @@ def _drives(signal_map: SignalMap) -> tuple[list, list]:
 
 def _temps(encoder: MessageEncoder, t: float, atf: float | None) -> can.Message:
     data = encoder.encode({"TCU_AtfTemperature": atf, "TCU_LinePressure": 6.5})
-    return can.Message(timestamp=t, arbitration_id=0x3A0, data=data)
+    return can.Message(timestamp=t, arbitration_id=0x3A0, data=data, is_extended_id=False)
 
 
 def _run(model: str, drive: list, signal_map: SignalMap) -> list:

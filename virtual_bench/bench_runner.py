@@ -36,7 +36,7 @@ from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_me
 from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack
 from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.signals.adaptation_frame import AdaptationValues
-from dls_can.signals.signal_map import SignalMap
+from dls_can.signals.signal_map import SignalMap, frame_key
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
 from virtual_bench.adaptation_metrics import adaptation_metrics
@@ -284,7 +284,8 @@ def run_in_process(
             if truth_feed is not None:
                 truth_feed.update_from_frames(received, bench.bridge.bench_database)
             # The estimator listens to its input IDs only, as the daemon's kernel filters do.
-            result = tick([m for m in received if m.arbitration_id in input_ids], now)
+            result = tick([m for m in received
+                           if frame_key(m.arbitration_id, m.is_extended_id) in input_ids], now)
             for msg in result.messages(now):
                 dut_bus.send(msg)
             bench.collect()

@@ -95,6 +95,7 @@ class DynoBridge:
         #: DLS_Adaptation's codec when the map's DBC has it (docs/adaptation.md).
         self.adaptation = (AdaptationFrame(signal_map.database)
                            if AdaptationFrame.available(signal_map.database) else None)
+        self.estimate_extended = out.is_extended
         self._outputs = {b.logical: b for b in signal_map.outputs.values()}
 
     def _steps(self, period_s: float) -> int:
@@ -115,11 +116,12 @@ class DynoBridge:
         for publisher, spec in self._sensor_publishers:
             if step_index % publisher.period_steps == 0:
                 payload = publisher.encoder.encode(self._sensor_values(spec, measurement))
-                frames.append(_message(t, spec.frame_id, payload))
+                frames.append(_message(t, spec.frame_id, payload, spec.is_extended))
         for publisher in self._truth_publishers:
             if step_index % publisher.period_steps == 0:
                 enc = publisher.encoder
-                frames.append(_message(t, enc.frame_id, enc.encode(_truth_values(enc.name, truth))))
+                frames.append(_message(t, enc.frame_id, enc.encode(_truth_values(enc.name, truth)),
+                                       enc.is_extended))
         return frames
 
     def _sensor_values(self, spec: MessageSpec, m: Measurement) -> dict[str, float | None]:
@@ -152,7 +154,8 @@ class DynoBridge:
 
     def decode_estimate(self, msg: can.Message) -> DecodedEstimate | None:
         """The estimate in an estimate frame, or None for any other frame."""
-        if msg.arbitration_id != self.estimate_frame_id:
+        if (msg.arbitration_id != self.estimate_frame_id
+                or msg.is_extended_id != self.estimate_extended):
             return None
         raw = int.from_bytes(bytes(msg.data).ljust(8, b"\0")[:8], "little")
         values: dict[str, float] = {}
@@ -210,7 +213,7 @@ def _gear_raw_values(binding: SignalBinding | None) -> dict[int, int]:
     return raw_for
 
 
-def _message(t: float, frame_id: int, payload: bytes) -> can.Message:
+def _message(t: float, frame_id: int, payload: bytes, is_extended: bool) -> can.Message:
     return can.Message(
-        timestamp=t, arbitration_id=frame_id, is_extended_id=frame_id > 0x7FF, data=payload
+        timestamp=t, arbitration_id=frame_id, is_extended_id=is_extended, data=payload
     )

@@ -10,12 +10,12 @@ are converted to SI here.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from dls_can.core.toml_files import load_toml
 from dls_can.errors import ConfigError
 from virtual_bench.driver import DriverGains
 from virtual_bench.plant.parameters import PlantParameters
@@ -104,14 +104,7 @@ class Scenario:
     @classmethod
     def from_file(cls, path: Path) -> Scenario:
         """Parse one scenario file."""
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(
-                f"{path}: Expected valid TOML, but got a syntax error: {exc}"
-            ) from exc
-        except OSError as exc:
-            raise ConfigError(f"{path}: Expected a readable scenario file, but got: {exc}") from exc
+        data = load_toml(path, "scenario file")
         return _Parser(path, data).scenario()
 
 

@@ -36,7 +36,7 @@ class TruthTorqueModel:
         if self._frame_id is None:
             self._frame_id = bench_database.get_message_by_name(TRUTH_MESSAGE).frame_id
         for msg in frames:
-            if msg.arbitration_id == self._frame_id:
+            if msg.arbitration_id == self._frame_id and not msg.is_extended_id:
                 decoded = bench_database.decode_message(self._frame_id, bytes(msg.data))
                 assert isinstance(decoded, dict)
                 value = decoded[TRUTH_SIGNAL]

@@ -26,6 +26,7 @@ from dls_can.logs.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
 from dls_can.runtime.daemon import Daemon, DaemonSettings
 from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.runtime.tick_factory import TickSpec, arithmetic_names
+from dls_can.signals.signal_map import format_frame_id
 from dls_can.torque.registry import TORQUE_MODEL_NAMES
 
 
@@ -135,8 +136,9 @@ def run(args: argparse.Namespace) -> int:
         out = signal_map.output_message
         print(json.dumps({
             "signal_map": list(signal_map.sources),
-            "inputs": {f"0x{fid:X}": m.name for fid, m in signal_map.input_messages.items()},
-            "output": f"0x{out.frame_id:X} {out.name}",
+            "inputs": {format_frame_id(m.frame_id, m.is_extended): m.name
+                       for m in signal_map.input_messages.values()},
+            "output": f"{format_frame_id(out.frame_id, out.is_extended)} {out.name}",
             "period_s": params.observer.dt,
             "torque_model": spec.torque_model,
             "arith": spec.arith,

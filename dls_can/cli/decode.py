@@ -3,10 +3,12 @@
 One row per accepted frame (the input messages and the estimate frame): timestamp [s], frame
 ID, message, and the logical signals that frame carries, in SI units (empty where the frame does
 not carry a signal, ``nan`` where an optional or output signal was "not available" or out of
-range). ``--stats-json`` writes ``frames``,
-``accepted`` and ``rejected`` (counts by reason) in total and per file. A damaged log is decoded
-up to the damage, the CSV and stats are still written, and the command fails naming the file
-and position.
+range); frame IDs as ``0x1A0`` (11-bit) or ``0x000001A0`` (29-bit). ``--stats-json`` writes
+``frames``, ``accepted`` and ``rejected`` (counts by reason) in total and per file. Frames are
+decoded in time order, as replay takes them (a log out of order gets a warning); a frame with a
+NaN or infinite timestamp is rejected (``bad_timestamp``). A damaged log is decoded up to the
+damage, the CSV and stats are still written, and the command fails naming the file and
+position.
 """
 
 from __future__ import annotations
@@ -23,10 +25,10 @@ import numpy as np
 from dls_can.cli.signals import load_signal_map
 from dls_can.core.output_files import atomic_open, check_outputs, write_json
 from dls_can.errors import LogFormatError
-from dls_can.logs.log_reader import read_log_columns
+from dls_can.logs.log_reader import read_log_columns, time_order
 from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.signals.cycle_times import with_measured_cycle_times
-from dls_can.signals.signal_map import SignalMap
+from dls_can.signals.signal_map import SignalMap, format_frame_id
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -64,12 +66,13 @@ def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
             continue
         cells[position[rows], column] = [repr(float(v)) if v == v else "nan"
                                          for v in result.values[name].tolist()]
-    message_names = {fid: spec.name for fid, spec in signal_map.input_messages.items()}
-    message_names[signal_map.output_message.frame_id] = signal_map.output_message.name
+    specs = [*signal_map.input_messages.values(), signal_map.output_message]
+    labels = {spec.key: (format_frame_id(spec.frame_id, spec.is_extended), spec.name)
+              for spec in specs}
     times = result.timestamps[accepted].tolist()
-    ids = result.ids[accepted].tolist()
-    for k, (t, fid) in enumerate(zip(times, ids, strict=True)):
-        writer.writerow([f"{t:.6f}", f"0x{fid:03X}", message_names[fid], *cells[k]])
+    keys = result.keys[accepted].tolist()
+    for k, (t, key) in enumerate(zip(times, keys, strict=True)):
+        writer.writerow([f"{t:.6f}", *labels[key], *cells[k]])
     return int(accepted.size)
 
 
@@ -94,15 +97,21 @@ def run(args: argparse.Namespace) -> int:
         writer.writerow(header)
         for log in args.logs:
             columns = read_log_columns(log)
+            order, problem = time_order(columns.path, columns.timestamps)
+            if order is not None:  # as replay: frames in time order, the decoders' premise
+                columns = columns.take(order)
+            if problem is not None:
+                print(f"warning: {problem}", file=sys.stderr)
             log_map, measured = with_measured_cycle_times(
-                signal_map, columns.timestamps, columns.ids, where=str(log), required=False)
+                signal_map, columns.timestamps, columns.keys, where=str(log), required=False)
             for note in measured:
                 print(f"note: {note}", file=sys.stderr)
             log_decoder = (decoder if log_map is signal_map
                            else BatchDecoder(log_map, include_outputs=True))
             result = log_decoder.decode(columns.timestamps, columns.ids, columns.payloads,
                                         columns.dlcs, error_frames=columns.error_frames,
-                                        remote_frames=columns.remote_frames)
+                                        remote_frames=columns.remote_frames,
+                                        extended_frames=columns.extended_frames)
             count = write_rows(writer, result, signal_map)
             rejected = result.rejected_counts()
             frames += len(columns)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -115,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
     """Replay every log, write the outputs, then fail if a log was damaged."""
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"Expected --jobs >= 1, but got {args.jobs}")
+    if not (math.isfinite(args.max_gap) and args.max_gap > 0):
+        raise ConfigError(f"Expected --max-gap > 0 s, but got {args.max_gap:g}")
     spec = dataclasses.replace(tick_spec(args), record_vectors=args.dump_vectors is not None)
     if replay_fleet.wants_fleet(args, args.out):
         return replay_fleet.run(args, spec, args.out)

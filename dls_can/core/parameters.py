@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from dls_can.core.toml_files import load_toml
 from dls_can.errors import ConfigError
 
 DEFAULT_RESOURCE = "estimator.toml"
@@ -521,13 +522,5 @@ def load_parameters(path: Path | None = None) -> EstimatorParameters:
     source = f"dls_can/data/{DEFAULT_RESOURCE}"
     if path is not None:
         source = str(path)
-        try:
-            user = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(
-                f"{path}: Expected a readable parameter file, but got: {exc.strerror}"
-            ) from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-        data = _merge(data, user)
+        data = _merge(data, load_toml(path, "parameter file"))
     return parse_parameters(data, source)

@@ -43,6 +43,7 @@ CAN_MESSAGE_DTYPE = np.dtype([
     ("dlc", "u1"), ("can_id", "<u4"), ("data", "u1", (8,)),
 ])
 _REMOTE_FLAG = 0x80
+_EXTENDED_FLAG = 0x80000000  # bit 31 of the stored ID, as python-can's reader reads it
 
 
 class _NotUniform(Exception):
@@ -140,7 +141,7 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
         raise _NotUniform  # a partial object at the end: let python-can's reader say so
     if error is None and declared_size and len(raw) < declared_size:
         error = (f"truncated BLF log: expected {declared_size} bytes (header), but got {len(raw)}")
-    timestamps, ids, payloads, dlcs, remote = (
+    timestamps, ids, payloads, dlcs, remote, extended = (
         np.concatenate([part[k] for part in parts]) if parts else empty
         for k, empty in enumerate(_parse(np.zeros(0, dtype=CAN_MESSAGE_DTYPE), start)))
     failure = None
@@ -149,14 +150,15 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
         failure = LogFormatError(f"{file}: {error} (after {timestamps.size} frames{last})")
     return LogColumns(
         path=file, timestamps=timestamps, ids=ids, payloads=payloads, dlcs=dlcs,
-        error_frames=np.zeros(timestamps.size, dtype=bool), remote_frames=remote, error=failure)
+        error_frames=np.zeros(timestamps.size, dtype=bool), remote_frames=remote,
+        extended_frames=extended, error=failure)
 
 
 #: Containers inflated and parsed together (python-can writes ~130 kB ones: ~8 MB a group).
 _GROUP = 64
 
-#: One group's columns: timestamps, ids, payloads, dlcs, remote flags.
-_Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+#: One group's columns: timestamps, ids, payloads, dlcs, remote flags, extended flags.
+_Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def _parse(objects: np.ndarray, start: float) -> _Columns:
@@ -184,4 +186,5 @@ def _parse(objects: np.ndarray, start: float) -> _Columns:
     if short.size:
         payloads[short] *= np.arange(8)[None, :] < lengths[short, None]
     ids = (objects["can_id"] & np.uint32(0x1FFFFFFF)).astype(np.int64)
-    return timestamps, ids, payloads, np.where(remote, dlc, lengths), remote
+    extended = (objects["can_id"] & np.uint32(_EXTENDED_FLAG)) != 0
+    return timestamps, ids, payloads, np.where(remote, dlc, lengths), remote, extended

@@ -190,10 +190,41 @@ class LogColumns:
     dlcs: np.ndarray
     error_frames: np.ndarray
     remote_frames: np.ndarray
+    extended_frames: np.ndarray  # a 29-bit ID
     error: LogFormatError | None = None
 
     def __len__(self) -> int:
         return int(self.timestamps.shape[0])
+
+    @property
+    def keys(self) -> np.ndarray:
+        """Per frame its identity as one int: the ID, with bit 31 set for a 29-bit ID (the
+        ``frame_key`` of the signal layer, SocketCAN's ``CAN_EFF_FLAG``)."""
+        return np.where(self.extended_frames, self.ids | 0x80000000, self.ids)
+
+    def take(self, rows: np.ndarray) -> LogColumns:
+        """These columns at ``rows`` (e.g. a :func:`time_order`), same path and error."""
+        return LogColumns(self.path, self.timestamps[rows], self.ids[rows], self.payloads[rows],
+                          self.dlcs[rows], self.error_frames[rows], self.remote_frames[rows],
+                          self.extended_frames[rows], self.error)
+
+
+def time_order(path: Path, t: np.ndarray) -> tuple[np.ndarray | None, str | None]:
+    """Frame indices in time order, NaN and infinite timestamps last (None: already so), and
+    the problem found (out-of-order timestamps, by position), for decode and replay alike."""
+    finite = np.isfinite(t)
+    rows = np.flatnonzero(finite)
+    back = np.flatnonzero(np.diff(t[rows]) < 0)
+    trailing = finite.all() or not finite[rows.size:].any()  # non-finite ones already last
+    if back.size == 0 and trailing:
+        return None, None
+    order = np.argsort(np.where(finite, t, np.inf), kind="stable")
+    if back.size == 0:
+        return order, None
+    first, previous = int(rows[back[0] + 1]), int(rows[back[0]])
+    return order, (f"{path}: {back.size} frame(s) out of timestamp order, first frame "
+                   f"{first + 1} at t={t[first]:.6f} s after t={t[previous]:.6f} s; "
+                   f"taken in time order")
 
 
 def read_log_columns(path: str | Path) -> LogColumns:
@@ -204,6 +235,7 @@ def read_log_columns(path: str | Path) -> LogColumns:
     dlcs: list[int] = []
     errors: list[bool] = []
     remotes: list[bool] = []
+    extended: list[bool] = []
     failure: LogFormatError | None = None
     try:
         for message in read_log(path):
@@ -214,9 +246,10 @@ def read_log_columns(path: str | Path) -> LogColumns:
             dlcs.append(len(message.data) if not message.is_remote_frame else message.dlc)
             errors.append(message.is_error_frame)
             remotes.append(message.is_remote_frame)
+            extended.append(message.is_extended_id)
     except LogFormatError as exc:
         failure = exc
     payloads = np.frombuffer(b"".join(chunks), dtype=np.uint8).reshape(len(chunks), 8).copy()
     return LogColumns(Path(path), np.array(times, dtype=np.float64), np.array(ids, dtype=np.int64),
                       payloads, np.array(dlcs, dtype=np.int64), np.array(errors, dtype=bool),
-                      np.array(remotes, dtype=bool), failure)
+                      np.array(remotes, dtype=bool), np.array(extended, dtype=bool), failure)

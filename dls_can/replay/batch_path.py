@@ -76,15 +76,15 @@ def step_columns(tick: EstimatorTick, columns: SampleColumns,
 
 def run_batch(tick: EstimatorTick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
               payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray, remotes: np.ndarray,
-              frame_tick: np.ndarray, fed: np.ndarray, tick_times: np.ndarray,
-              driver: list[int]) -> Rows:
+              extended: np.ndarray, frame_tick: np.ndarray, fed: np.ndarray,
+              tick_times: np.ndarray, driver: list[int]) -> Rows:
     """Batch decode, column samples, then the tick's estimate-and-encode over all ticks.
 
     Frame ``i`` is fed before tick ``frame_tick[i]`` where ``fed[i]``; ``driver`` holds each
     tick's driver-only fault bits.
     """
     batch = BatchDecoder(signal_map).decode(t, ids, payloads, dlcs, error_frames=errors,
-                                            remote_frames=remotes)
+                                            remote_frames=remotes, extended_frames=extended)
     ticks = int(tick_times.size)
     never = np.where(fed, frame_tick, ticks)  # estimate frames and late frames are not fed
     sampler = BatchSampler(signal_map,

@@ -45,7 +45,7 @@ import numpy as np
 from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.errors import ConfigError
 from dls_can.logs.blf_columns import read_columns
-from dls_can.logs.log_reader import LogColumns
+from dls_can.logs.log_reader import LogColumns, time_order
 from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
 from dls_can.replay.batch_path import ADAPTATION_COLUMNS, Rows, run_batch
 from dls_can.replay.truth import LogFrames, log_truth
@@ -121,19 +121,22 @@ class ReplayResult:
 
 
 def _order(columns: LogColumns, problems: list[str]) -> np.ndarray | None:
-    """Frame indices in time order (None: already in order); out-of-order timestamps reported
-    by position."""
-    t = columns.timestamps
-    if t.size < 2:
-        return None
-    back = np.flatnonzero(np.diff(t) < 0)
-    if back.size == 0:
-        return None
-    first = int(back[0]) + 1
-    problems.append(
-        f"{columns.path}: {back.size} frame(s) out of timestamp order, first frame {first + 1} "
-        f"at t={t[first]:.6f} s after t={t[first - 1]:.6f} s; replayed in time order")
-    return np.argsort(t, kind="stable")
+    """Frame indices in time order, non-finite timestamps last (None: already in order)."""
+    order, problem = time_order(columns.path, columns.timestamps)
+    if problem is not None:
+        problems.append(problem)
+    return order
+
+
+def _bad_timestamps(t: np.ndarray, path: Path, problems: list[str]) -> int:
+    """How many timestamps at the end of the (time-ordered) ``t`` are NaN or infinite."""
+    finite = np.isfinite(t)
+    if finite.all():
+        return 0
+    bad = np.flatnonzero(~finite)
+    problems.append(f"{path}: {bad.size} frame(s) with a NaN or infinite timestamp rejected "
+                    f"(bad_timestamp)")
+    return int(bad.size)
 
 
 def _report_gaps(path: Path, t: np.ndarray, problems: list[str]) -> None:
@@ -169,13 +172,18 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     """Replay one log's frames through ``tick`` (fresh, at its start state)."""
     problems: list[str] = []
     order = _order(columns, problems)
-    t, ids, payloads, dlcs, errors, remotes = (
+    t, ids, payloads, dlcs, errors, remotes, extended = (
         c if order is None else c[order]  # copies only for a log out of time order
         for c in (columns.timestamps, columns.ids, columns.payloads, columns.dlcs,
-                  columns.error_frames, columns.remote_frames))
+                  columns.error_frames, columns.remote_frames, columns.extended_frames))
+    bad_time = _bad_timestamps(t, columns.path, problems)
+    if bad_time:  # sorted last by _order; no tick can place them: rejected, as the decoders do
+        t, ids, payloads, dlcs, errors, remotes, extended = (
+            c[:-bad_time] for c in (t, ids, payloads, dlcs, errors, remotes, extended))
     _report_gaps(columns.path, t, problems)
     output = signal_map.output_message
-    is_estimate = (ids == output.frame_id) & ~errors & ~remotes
+    is_estimate = ((ids == output.frame_id) & (extended == output.is_extended) & ~errors
+                   & ~remotes)
     recorded = np.flatnonzero(is_estimate)
     if tick_source not in ("auto", "log", "grid"):
         raise ConfigError(f'Expected tick_source "auto", "log" or "grid", but got {tick_source!r}')
@@ -197,12 +205,14 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     if isinstance(tick, EstimatorTick):
         with _cyclic_gc_paused():
             out_cols, out_payloads, rejected = run_batch(
-                tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick,
+                tick, signal_map, t, ids, payloads, dlcs, errors, remotes, extended, frame_tick,
                 fed_mask, tick_times, driver)
     else:
         out_cols, out_payloads, rejected = _run_per_frame(
-            tick, signal_map, t, ids, payloads, dlcs, errors, remotes, frame_tick, fed_mask,
-            tick_times, driver)
+            tick, signal_map, t, ids, payloads, dlcs, errors, remotes, extended, frame_tick,
+            fed_mask, tick_times, driver)
+    if bad_time:
+        rejected["bad_timestamp"] += bad_time
     cols = _typed(out_cols)
     result_ = ReplayResult(
         path=str(columns.path), tick_source="log" if use_log else "grid", columns=cols,
@@ -213,7 +223,8 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
         recorded_frames=int(recorded.size))
     if use_log:
         result_.matching_frames = _matching(out_payloads, payloads[recorded], dlcs[recorded])
-    _accuracy(result_, signal_map, t, ids, payloads, errors, out_payloads)
+    # the truth messages are 11-bit ones: a 29-bit frame with their number is not one of them
+    _accuracy(result_, signal_map, t, ids, payloads, errors | extended, out_payloads)
     return result_
 
 
@@ -259,8 +270,8 @@ def _row(result: TickResult) -> tuple[float, ...]:
 
 def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
                    payloads: np.ndarray, dlcs: np.ndarray, errors: np.ndarray,
-                   remotes: np.ndarray, frame_tick: np.ndarray, fed: np.ndarray,
-                   tick_times: np.ndarray, driver: list[int]) -> Rows:
+                   remotes: np.ndarray, extended: np.ndarray, frame_tick: np.ndarray,
+                   fed: np.ndarray, tick_times: np.ndarray, driver: list[int]) -> Rows:
     """Any tick implementation: every frame through ``tick.receive`` as the daemon does."""
     import can
 
@@ -269,7 +280,8 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
     lengths = dlcs[rows_fed].tolist()
     frame_t = t[rows_fed].tolist()
     frame_id = ids[rows_fed].tolist()
-    flags = list(zip(errors[rows_fed].tolist(), remotes[rows_fed].tolist(), strict=True))
+    flags = list(zip(errors[rows_fed].tolist(), remotes[rows_fed].tolist(),
+                     extended[rows_fed].tolist(), strict=True))
     bounds = np.searchsorted(frame_tick[rows_fed], np.arange(tick_times.size + 1),
                              side="left").tolist()
     receive = tick.receive
@@ -279,9 +291,9 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
     frames: list[bytes] = []
     for k, now in enumerate(tick_times.tolist()):
         for j in range(bounds[k], bounds[k + 1]):
-            error, remote = flags[j]
+            error, remote, extended_id = flags[j]
             receive(can.Message(timestamp=frame_t[j], arbitration_id=frame_id[j],
-                                is_extended_id=frame_id[j] > 0x7FF, is_error_frame=error,
+                                is_extended_id=extended_id, is_error_frame=error,
                                 is_remote_frame=remote, dlc=lengths[j],
                                 data=None if remote else blob[8 * j: 8 * j + lengths[j]]))
         result = tick.step(now, faults=FaultReason(driver[k]))

@@ -49,6 +49,7 @@ from dls_can.logs.frame_log import FrameRecorder
 from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack, try_realtime_priority
 from dls_can.runtime.tick import Tick, TickResult
+from dls_can.signals.signal_map import CAN_EFF_FLAG
 
 LOG = logging.getLogger("dls_can.runtime.daemon")
 
@@ -170,8 +171,10 @@ class Daemon:
             LOG.debug("bus still unavailable: %s", exc)
             return False
         if self.settings.kernel_filters and self._input_ids and _filters_in_kernel(bus):
-            bus.set_filters([{"can_id": fid, "can_mask": 0x1FFFFFFF if fid > 0x7FF else 0x7FF,
-                              "extended": fid > 0x7FF} for fid in sorted(self._input_ids)])
+            bus.set_filters([{"can_id": key & 0x1FFFFFFF,
+                              "can_mask": 0x1FFFFFFF if key & CAN_EFF_FLAG else 0x7FF,
+                              "extended": bool(key & CAN_EFF_FLAG)}
+                             for key in sorted(self._input_ids)])
         self.bus = bus
         LOG.info("bus open: %s", bus.channel_info)
         return True

@@ -35,6 +35,9 @@ def with_measured_cycle_times(signal_map: SignalMap, timestamps: np.ndarray, ids
                               *, where: str, required: bool) -> tuple[SignalMap, list[str]]:
     """The map with every missing input cycle time measured from the log, and notes saying so.
 
+    ``ids`` are the frames' keys (``signal_map.frame_key``: a 29-bit ID carries its flag), so a
+    29-bit frame with an input's number is not counted as that input.
+
     ``required``: a message that cannot be measured (fewer than 4 frames) is a ConfigError
     (replay needs its timeout); otherwise it keeps no cycle time (decode only decodes).
     """
@@ -45,14 +48,14 @@ def with_measured_cycle_times(signal_map: SignalMap, timestamps: np.ndarray, ids
     for key, spec in signal_map.input_messages.items():
         if spec.cycle_time_s is not None:
             continue
-        period = measure_cycle_time(timestamps, ids, spec.frame_id)
+        period = measure_cycle_time(timestamps, ids, spec.key)
         if period is None:
             if required:
                 raise ConfigError(
                     f'{where}: message "{spec.name}" (0x{spec.frame_id:X}) has no cycle time in '
                     f"the DBC or config, and the log has too few of its frames to measure one: "
                     f"Expected at least {MIN_INTERVALS + 1}, but got "
-                    f"{int(np.count_nonzero(ids == spec.frame_id))} "
+                    f"{int(np.count_nonzero(ids == spec.key))} "
                     f"(set [messages.{spec.name}] cycle_time_ms)")
             notes.append(f'{where}: message "{spec.name}" (0x{spec.frame_id:X}): no cycle time '
                          f"in the DBC and too few frames to measure one")

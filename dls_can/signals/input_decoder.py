@@ -7,7 +7,9 @@ A rejected frame never raises; it is counted in :attr:`InputDecoder.rejected` by
 flagged invalid with the fault reason when a required input message is timed out or invalid.
 
 Checks, in order, and the reason a failure is counted under:
-``error_frame``, ``remote_frame``, ``unknown_id``, ``dlc``, ``crc``, ``counter`` /
+``error_frame``, ``remote_frame``, ``bad_timestamp`` (NaN or infinite), ``unknown_id`` (the
+frame's identity is its ID *and* its extended flag: a 29-bit 0x000001A0 is not the 11-bit
+0x1A0), ``dlc``, ``crc``, ``counter`` /
 ``counter_stale``, then per mapped signal ``not_available`` and ``range``. A required signal
 failing rejects the frame; an optional one (e.g. throttle) only becomes NaN.
 
@@ -30,11 +32,13 @@ from dls_can.core.sample import Sample
 from dls_can.core.status import FaultReason
 from dls_can.signals.e2e import CounterCheck, E2eSettings
 from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth, MessageState
-from dls_can.signals.signal_map import MessageSpec, SignalMap
+from dls_can.signals.signal_map import CAN_EFF_FLAG, MessageSpec, SignalMap
 
 #: Every reason a frame can be rejected for, in check order (stats keys).
-REJECT_REASONS = ("error_frame", "remote_frame", "unknown_id", "dlc", "crc", "counter",
-                  "counter_stale", "not_available", "range")
+REJECT_REASONS = ("error_frame", "remote_frame", "bad_timestamp", "unknown_id", "dlc", "crc",
+                  "counter", "counter_stale", "not_available", "range")
+
+_HUGE = math.inf
 
 #: Inputs held at their newest valid value when their message is stale (see module doc).
 HELD_INPUTS = ("atf_temperature",)
@@ -127,8 +131,9 @@ class InputDecoder:
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
         #: Payload of the newest accepted frame per frame ID (the fixed-point tick reads raws).
+        #: Keyed by frame key (ID, extended flag; see ``signal_map.frame_key``).
         self.last_payloads: dict[int, bytes] = {}
-        self._binding_message = {name: self._messages[b.frame_id]
+        self._binding_message = {name: self._messages[b.key]
                                  for name, b in signal_map.inputs.items()}
         self._required, self._held = split_required(signal_map, uses_temperature)
         self._hold_s = signal_map.decoder.temperature_hold_s
@@ -136,7 +141,8 @@ class InputDecoder:
         self._driven = signal_map.vehicle.driven_wheels
 
     def feed(self, timestamp: float, arbitration_id: int, data: bytes, *,
-             is_error_frame: bool = False, is_remote_frame: bool = False) -> bool:
+             is_error_frame: bool = False, is_remote_frame: bool = False,
+             is_extended_id: bool = False) -> bool:
         """Check and decode one frame; True if accepted. Never raises on a bad frame."""
         if is_error_frame:
             self.rejected["error_frame"] += 1
@@ -144,7 +150,11 @@ class InputDecoder:
         if is_remote_frame:
             self.rejected["remote_frame"] += 1
             return False
-        message = self._messages.get(arbitration_id)
+        if not -_HUGE < timestamp < _HUGE:  # NaN and +-inf: no tick can place the frame
+            self.rejected["bad_timestamp"] += 1
+            return False
+        key = arbitration_id | CAN_EFF_FLAG if is_extended_id else arbitration_id
+        message = self._messages.get(key)
         if message is None:
             self.rejected["unknown_id"] += 1
             return False
@@ -154,7 +164,7 @@ class InputDecoder:
             message.health.bad(reason)
             return False
         self.accepted += 1
-        self.last_payloads[arbitration_id] = data
+        self.last_payloads[key] = data
         message.health.good(timestamp)
         return True
 

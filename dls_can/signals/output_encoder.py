@@ -43,6 +43,7 @@ class MessageEncoder:
             ) from None
         self.name = message.name
         self.frame_id: int = message.frame_id
+        self.is_extended: bool = bool(message.is_extended_frame)
         self.length: int = message.length
         self.is_extended_id: bool = bool(message.is_extended_frame)
         if e2e is True:

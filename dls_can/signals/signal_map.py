@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import difflib
 import functools
+import math
 import re
-import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +22,7 @@ from typing import Any
 
 from cantools.database.can import Database, Message
 
+from dls_can.core.toml_files import load_toml
 from dls_can.errors import ConfigError, DbcError
 from dls_can.signals.dbc_catalogue import DbcCatalogue
 from dls_can.signals.dbc_files import POWERTRAIN_DBC
@@ -75,6 +76,32 @@ DEFAULT_BINDINGS: dict[str, tuple[str, str]] = {
 }
 #: Inputs not needed by the estimator; they may be left unmapped.
 OPTIONAL_INPUTS = ("throttle",)
+
+#: Cycle times accepted [ms]: timeouts are derived from them, so NaN, inf or 0 would switch
+#: timeout detection off. 1 ms is the fastest cyclic CAN message in use, 10 s a slow one.
+CYCLE_TIME_MS = (1.0, 10_000.0)
+
+#: Gear numbers a gear_values table may map to: reverse (-1), neutral (0), up to 10 forward
+#: gears (the most of any production automatic transmission).
+GEAR_RANGE = (-1, 10)
+
+#: Bit 31 of a frame key: the ID is a 29-bit (extended) one, as in SocketCAN's ``can_id``.
+CAN_EFF_FLAG = 0x80000000
+
+
+def frame_key(frame_id: int, is_extended: bool) -> int:
+    """A frame's identity as one int: the ID, with :data:`CAN_EFF_FLAG` for a 29-bit ID.
+
+    An 11-bit frame 0x1A0 and a 29-bit frame 0x000001A0 are different messages on the bus; every
+    table of messages is keyed by this, so neither is taken for the other.
+    """
+    return frame_id | CAN_EFF_FLAG if is_extended else frame_id
+
+
+def format_frame_id(frame_id: int, is_extended: bool) -> str:
+    """``0x1A0`` for an 11-bit ID, ``0x000001A0`` (eight digits, as candump) for a 29-bit one."""
+    return f"0x{frame_id:08X}" if is_extended else f"0x{frame_id:03X}"
+
 
 #: Why an input cannot be left out, added to the error when it is missing.
 _WHY_NEEDED = {
@@ -137,6 +164,12 @@ class SignalBinding:
     conversion: UnitConversion
     required: bool
     gear_values: Mapping[int, int] | None = None
+    is_extended: bool = False  # the message has a 29-bit ID
+
+    @property
+    def key(self) -> int:
+        """The message's :func:`frame_key`."""
+        return frame_key(self.frame_id, self.is_extended)
 
     @property
     def signal(self) -> str:
@@ -165,6 +198,12 @@ class MessageSpec:
     e2e: E2eSettings | None
     bindings: tuple[SignalBinding, ...]
     cycle_source: str = "dbc"  # "dbc", "config", "log" (measured) or "none"
+    is_extended: bool = False  # a 29-bit ID
+
+    @property
+    def key(self) -> int:
+        """The message's :func:`frame_key` (how :attr:`SignalMap.input_messages` is keyed)."""
+        return frame_key(self.frame_id, self.is_extended)
 
 
 @dataclass(frozen=True)
@@ -173,7 +212,7 @@ class SignalMap:
 
     inputs: dict[str, SignalBinding]
     outputs: dict[str, SignalBinding]
-    input_messages: dict[int, MessageSpec]
+    input_messages: dict[int, MessageSpec]  # by frame_key (ID, extended flag)
     output_message: MessageSpec
     vehicle: VehicleSettings
     decoder: DecoderSettings
@@ -184,7 +223,7 @@ class SignalMap:
 
     @property
     def input_frame_ids(self) -> frozenset[int]:
-        """Frame IDs of every input message (for kernel receive filters)."""
+        """Frame keys (:func:`frame_key`) of every input message (for kernel receive filters)."""
         return frozenset(self.input_messages)
 
     @property
@@ -209,14 +248,7 @@ class SignalMap:
         states ``[vehicle] tire_radius_m`` too must agree with it (ConfigError otherwise).
         """
         file = Path(path)
-        try:
-            config = tomllib.loads(file.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(
-                f"{file}: Expected a readable signal-map file, but got: {exc.strerror or exc}"
-            ) from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{file}: invalid TOML: {exc}") from exc
+        config = load_toml(file, "signal-map config")
         try:
             return build_signal_map(config, base_dir=file.parent, source=str(file),
                                     tire_radius_m=tire_radius_m)
@@ -242,7 +274,7 @@ class SignalMap:
         rows = []
         for direction, bindings in (("input", self.inputs), ("output", self.outputs)):
             for binding in bindings.values():
-                spec = (self.input_messages.get(binding.frame_id) if direction == "input"
+                spec = (self.input_messages.get(binding.key) if direction == "input"
                         else self.output_message)
                 assert spec is not None
                 e2e = spec.e2e
@@ -252,6 +284,7 @@ class SignalMap:
                     "required": binding.required,
                     "message": binding.message,
                     "frame_id": binding.frame_id,
+                    "extended": binding.is_extended,
                     "signal": binding.signal,
                     "unit": binding.unit,
                     "si_unit": binding.si_unit,
@@ -319,11 +352,17 @@ def _gear_values(binding_cfg: Mapping[str, Any], signal_choices: Mapping[Any, An
                 f"{what}.gear_values: Expected a table raw -> gear, got {configured!r}"
             )
         try:
-            return {int(raw, 0): int(gear) for raw, gear in configured.items()}
+            mapped = {int(raw, 0): gear for raw, gear in configured.items()}
         except (TypeError, ValueError) as exc:
             raise ConfigError(
                 f"{what}.gear_values: Expected integer raw values and gears, got {configured!r}"
             ) from exc
+        for raw, gear in mapped.items():
+            if (isinstance(gear, bool) or not isinstance(gear, int)
+                    or not GEAR_RANGE[0] <= gear <= GEAR_RANGE[1]):
+                raise ConfigError(f"{what}.gear_values: Expected raw {raw} to map to a gear in "
+                                  f"{GEAR_RANGE[0]}..{GEAR_RANGE[1]}, but got {gear!r}")
+        return mapped
     if not signal_choices:
         return None  # the raw value is the gear number itself
     values: dict[int, int] = {}
@@ -365,7 +404,7 @@ def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: DbcCata
                                 what=f'{what} (signal "{signal.name}")')
     gears = _gear_values(cfg, signal.choices, what) if logical == "gear" else None
     return SignalBinding(logical, kind, message.name, message.frame_id, layout, conversion,
-                         required, gears)
+                         required, gears, bool(message.is_extended_frame))
 
 
 @functools.cache
@@ -380,7 +419,8 @@ def _vehicle(config: Mapping[str, Any], tire_radius_m: float | None) -> VehicleS
     table = _table(config, "vehicle")
     _check_keys(table, _VEHICLE_KEYS, "in [vehicle]: ")
     radius = table.get("tire_radius_m")
-    if radius is not None and (not isinstance(radius, int | float) or not 0.1 <= radius <= 1.5):
+    if radius is not None and (isinstance(radius, bool) or not isinstance(radius, int | float)
+                               or not 0.1 <= radius <= 1.5):
         raise ConfigError(f"Expected [vehicle] tire_radius_m in 0.1..1.5 m, but got {radius!r}")
     if tire_radius_m is not None:
         if radius is not None and abs(radius - tire_radius_m) > 1e-9:
@@ -397,6 +437,22 @@ def _vehicle(config: Mapping[str, Any], tire_radius_m: float | None) -> VehicleS
     return VehicleSettings(float(radius), axle)
 
 
+def _number(table: Mapping[str, Any], key: str, default: float, where: str) -> float:
+    """A finite number (int or float, not a bool or a string) from ``table``."""
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"Expected {where} {key} to be a finite number, but got {value!r}")
+    return float(value)
+
+
+def _integer(table: Mapping[str, Any], key: str, default: int, where: str) -> int:
+    """An integer (not a bool, not a float such as 2.7) from ``table``."""
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"Expected {where} {key} to be an integer, but got {value!r}")
+    return value
+
+
 def _decoder(config: Mapping[str, Any], vehicle: VehicleSettings) -> DecoderSettings:
     table = _table(config, "decoder")
     _check_keys(table, _DECODER_KEYS, "in [decoder]: ")
@@ -408,12 +464,12 @@ def _decoder(config: Mapping[str, Any], vehicle: VehicleSettings) -> DecoderSett
             raise ConfigError(f"[decoder] required: unknown input {name!r}"
                               f"{_suggest(name, INPUT_KINDS)}")
     settings = DecoderSettings(
-        timeout_cycles=float(table.get("timeout_cycles", 3.0)),
-        recovery_frames=int(table.get("recovery_frames", 3)),
-        max_counter_skips=int(table.get("max_counter_skips", 2)),
-        error_limit=int(table.get("error_limit", 3)),
+        timeout_cycles=_number(table, "timeout_cycles", 3.0, "[decoder]"),
+        recovery_frames=_integer(table, "recovery_frames", 3, "[decoder]"),
+        max_counter_skips=_integer(table, "max_counter_skips", 2, "[decoder]"),
+        error_limit=_integer(table, "error_limit", 3, "[decoder]"),
         required=required,
-        temperature_hold_s=float(table.get("temperature_hold_s", 30.0)),
+        temperature_hold_s=_number(table, "temperature_hold_s", 30.0, "[decoder]"),
     )
     checks = [("timeout_cycles", settings.timeout_cycles, 1.0, 100.0),
               ("recovery_frames", settings.recovery_frames, 1, 1000),
@@ -432,6 +488,14 @@ def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
     _check_keys(overrides, _MESSAGE_KEYS, f"in {where}: ")
     cycle_ms = overrides.get("cycle_time_ms", message.cycle_time)
     source = "config" if "cycle_time_ms" in overrides else ("dbc" if cycle_ms else "none")
+    invalid = (isinstance(cycle_ms, bool) or not isinstance(cycle_ms, int | float)
+               or not (cycle_ms == 0 or CYCLE_TIME_MS[0] <= cycle_ms <= CYCLE_TIME_MS[1]))
+    if source != "none" and invalid:
+        given = f"{where} cycle_time_ms" if source == "config" else "GenMsgCycleTime"
+        raise ConfigError(
+            f'message "{message.name}" (0x{message.frame_id:X}): Expected {given} in '
+            f"{CYCLE_TIME_MS[0]:g}..{CYCLE_TIME_MS[1]:g} ms (or 0: none, measured from the log),"
+            f" but got {cycle_ms!r}")
     if overrides.get("e2e", True) is False:
         e2e = None
     else:
@@ -445,7 +509,27 @@ def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
         except DbcError as exc:
             raise ConfigError(str(exc)) from exc
     return MessageSpec(message.name, message.frame_id, message.length,
-                       float(cycle_ms) / 1000.0 if cycle_ms else None, e2e, bindings, source)
+                       float(cycle_ms) / 1000.0 if cycle_ms else None, e2e, bindings, source,
+                       bool(message.is_extended_frame))
+
+
+def _check_bindings(inputs: Mapping[str, SignalBinding],
+                    outputs: Mapping[str, SignalBinding]) -> None:
+    """One DBC signal feeds one logical input; no signal has scale 0; outputs scale upwards."""
+    seen: dict[tuple[str, str], str] = {}
+    for name, binding in inputs.items():
+        other = seen.setdefault((binding.message, binding.signal), name)
+        if other != name:
+            raise ConfigError(f"[inputs.{name}]: Expected its own DBC signal, but "
+                              f"{binding.message}.{binding.signal} is also [inputs.{other}]")
+    for section, bindings in (("inputs", inputs), ("outputs", outputs)):
+        for name, binding in bindings.items():
+            scale = binding.layout.scale
+            if scale == 0 or (section == "outputs" and scale < 0):
+                raise ConfigError(
+                    f'[{section}.{name}]: Expected signal "{binding.signal}" to have a '
+                    f"{'positive' if section == 'outputs' else 'non-zero'} DBC scale, but got "
+                    f"{scale:g}")
 
 
 def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None, source: str,
@@ -498,25 +582,26 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None, source
                                        f"[{section}.{logical}]")
         bound[section] = result
     inputs, outputs = bound["inputs"], bound["outputs"]
+    _check_bindings(inputs, outputs)
     used = [db.get_message_by_name(b.message) for b in (*inputs.values(), *outputs.values())]
     sent = db.get_message_by_name(next(iter(outputs.values())).message) if outputs else None
     merged, skipped = db.resolve(used, sent)
     notes.extend(skipped)
     notes.extend(f"[inputs.{b.logical}] {b.message}.{b.signal}: {b.conversion.assumed}"
                  for b in inputs.values() if b.conversion.assumed)
-    input_messages = {}
-    for frame_id in sorted({b.frame_id for b in inputs.values()}):
-        in_message = merged.get_message_by_frame_id(frame_id)
-        members = tuple(b for b in inputs.values() if b.frame_id == frame_id)
-        input_messages[frame_id] = _message_spec(in_message, members,
-                                                 message_cfg.get(in_message.name, {}))
-    output_ids = {b.frame_id for b in outputs.values()}
+    input_messages: dict[int, MessageSpec] = {}
+    for frame in sorted({b.key for b in inputs.values()}):
+        members = tuple(b for b in inputs.values() if b.key == frame)
+        in_message = merged.get_message_by_name(members[0].message)
+        input_messages[frame] = _message_spec(in_message, members,
+                                              message_cfg.get(in_message.name, {}))
+    output_ids = {b.message for b in outputs.values()}
     if len(output_ids) != 1:
         names = {b.logical: b.message for b in outputs.values()}
         raise ConfigError(f"Expected every output in one message (one estimate frame), "
                           f"but got {names}")
-    out_spec_message = merged.get_message_by_frame_id(output_ids.pop())
-    if out_spec_message.frame_id in input_messages:
+    out_spec_message = merged.get_message_by_name(output_ids.pop())
+    if frame_key(out_spec_message.frame_id, out_spec_message.is_extended_frame) in input_messages:
         raise ConfigError(f'message "{out_spec_message.name}" is both an input and the output')
     output_spec = _message_spec(out_spec_message, tuple(outputs.values()),
                                 message_cfg.get(out_spec_message.name, {}))

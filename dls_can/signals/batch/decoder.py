@@ -20,7 +20,7 @@ import numpy as np
 from dls_can.errors import DecodeError
 from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE_NP, E2eSettings
 from dls_can.signals.input_decoder import REJECT_REASONS, CompiledField, compile_fields
-from dls_can.signals.signal_map import SignalMap
+from dls_can.signals.signal_map import CAN_EFF_FLAG, SignalMap
 
 #: Code 0 in :attr:`BatchResult.reason` means accepted; code i > 0 is ``REASONS[i]``.
 REASONS: tuple[str, ...] = ("accepted", *REJECT_REASONS)
@@ -36,6 +36,14 @@ class BatchResult:
     reason: np.ndarray  # int8 code per frame, 0 = accepted, see REASONS
     index: dict[str, np.ndarray] = field(default_factory=dict)  # frames carrying each signal
     values: dict[str, np.ndarray] = field(default_factory=dict)  # SI values at those frames
+    extended: np.ndarray | None = None  # per frame: a 29-bit ID
+
+    @property
+    def keys(self) -> np.ndarray:
+        """Per frame its frame key (ID, with ``CAN_EFF_FLAG`` for a 29-bit ID)."""
+        if self.extended is None:
+            return self.ids
+        return np.where(self.extended, self.ids | CAN_EFF_FLAG, self.ids)
 
     @property
     def accepted(self) -> np.ndarray:
@@ -138,8 +146,13 @@ class BatchDecoder:
 
     def decode(self, timestamps: np.ndarray, ids: np.ndarray, payloads: np.ndarray,
                dlcs: np.ndarray, *, error_frames: np.ndarray | None = None,
-               remote_frames: np.ndarray | None = None) -> BatchResult:
-        """Decode N frames: timestamps [s], IDs, payloads (N, 8) uint8 zero-padded, DLCs."""
+               remote_frames: np.ndarray | None = None,
+               extended_frames: np.ndarray | None = None) -> BatchResult:
+        """Decode N frames: timestamps [s], IDs, payloads (N, 8) uint8 zero-padded, DLCs.
+
+        ``extended_frames`` flags 29-bit IDs (default: only IDs above 0x7FF, which cannot be
+        11-bit ones); a frame matches a message only with the message's own ID and flag.
+        """
         t = np.asarray(timestamps, dtype=np.float64)
         frame_ids = np.asarray(ids, dtype=np.int64)
         data = np.ascontiguousarray(payloads, dtype=np.uint8)
@@ -150,6 +163,8 @@ class BatchDecoder:
                               f"with N={n}, but got {frame_ids.shape}, {data.shape}, "
                               f"{lengths.shape}")
         reason = np.zeros(n, dtype=np.int8)
+        extended = (frame_ids > 0x7FF if extended_frames is None
+                    else np.asarray(extended_frames, dtype=bool))
         flagged = False
         if error_frames is not None and np.any(error_frames):
             reason[np.asarray(error_frames, dtype=bool)] = _CODE["error_frame"]
@@ -157,11 +172,15 @@ class BatchDecoder:
         if remote_frames is not None and np.any(remote_frames):
             reason[(reason == 0) & np.asarray(remote_frames, dtype=bool)] = _CODE["remote_frame"]
             flagged = True
+        bad_time = ~np.isfinite(t)
+        if bad_time.any():
+            reason[(reason == 0) & bad_time] = _CODE["bad_timestamp"]
+            flagged = True
         known = np.zeros(n, dtype=bool)
-        result = BatchResult(t, frame_ids, reason)
+        result = BatchResult(t, frame_ids, reason, extended=extended)
         words = data.view("<u8").reshape(n)
         for spec, fields, field_plans, timeout, crc_plan in self._plans:
-            mine = frame_ids == spec.frame_id
+            mine = (frame_ids == spec.frame_id) & (extended == spec.is_extended)
             known |= mine
             rows = np.flatnonzero(mine & (reason == 0) if flagged else mine)
             bad_dlc = lengths[rows] != spec.length

@@ -59,16 +59,16 @@ class BatchSampler:
         settings = signal_map.decoder
         self.health: dict[int, MessageHealth] = {}
         signal_map.require_cycle_times("the batch sampler")
-        for fid, spec in signal_map.input_messages.items():
+        for key, spec in signal_map.input_messages.items():
             assert spec.cycle_time_s is not None
-            self.health[fid] = MessageHealth(spec.name, fid,
+            self.health[key] = MessageHealth(spec.name, spec.frame_id,
                                              settings.timeout_cycles * spec.cycle_time_s,
                                              settings.recovery_frames, settings.error_limit)
         # Messages of the required inputs, each once (is_valid at one instant is idempotent and
         # the fault bits are OR-ed, so asking once per message gives the decoder's answer).
         required, self._held = split_required(signal_map, uses_temperature)
-        self._required = list({signal_map.inputs[name].frame_id: None for name in required})
-        self._held_ids = {signal_map.inputs[name].frame_id for name in self._held}
+        self._required = list({signal_map.inputs[name].key: None for name in required})
+        self._held_ids = {signal_map.inputs[name].key for name in self._held}
         self._hold_s = settings.temperature_hold_s
         # Per held input: whether its message was valid at a tick yet, and the time of its
         # newest value (both carried to the next call, as the per-frame decoder keeps them).
@@ -99,32 +99,34 @@ class BatchSampler:
         """FaultReason bits of the required messages at each tick, and whether each tick is
         valid; feeds every input's health.
 
-        Frames with ``frame_tick >= len(tick_times)`` are never fed; error and remote frames and
-        IDs other than the inputs never touch a message's health. Messages no required input
+        Frames with ``frame_tick >= len(tick_times)`` are never fed; error and remote frames,
+        frames without a finite timestamp and IDs other than the inputs never touch a
+        message's health. Messages no required input
         comes from are fed but never asked (as ``InputDecoder.sample`` never asks them). A held
         input's message that is not valid adds TEMPERATURE_HELD (and INPUT_TIMEOUT after the
         hold time) without invalidating the tick, as in ``InputDecoder.sample``.
         """
         ticks = int(tick_times.size)
-        ids = result.ids
+        keys = result.keys
         reason = result.reason
         fed = ((frame_tick < ticks) & (reason != REASONS.index("error_frame"))
-               & (reason != REASONS.index("remote_frame")))
+               & (reason != REASONS.index("remote_frame"))
+               & (reason != REASONS.index("bad_timestamp")))
         no_queries = np.empty(0, dtype=np.float64)
         bits = np.zeros(ticks, dtype=np.int64)
         held = {}
-        for fid, health in self.health.items():
-            rows = np.flatnonzero((ids == fid) & fed)
-            asked = fid in self._required or fid in self._held_ids
+        for key, health in self.health.items():
+            rows = np.flatnonzero((keys == key) & fed)
+            asked = key in self._required or key in self._held_ids
             trace = advance_health(health, result.timestamps[rows], result.reason[rows],
                                    frame_tick[rows], tick_times if asked else no_queries)
-            if fid in self._required:
+            if key in self._required:
                 bits |= np.where(trace.valid, 0, self._cause_bits[trace.cause])
-            if fid in self._held_ids:
-                held[fid] = trace.valid
+            if key in self._held_ids:
+                held[key] = trace.valid
         invalid = bits != 0
         for name in self._held:
-            fresh = held[self.signal_map.inputs[name].frame_id]
+            fresh = held[self.signal_map.inputs[name].key]
             stale = ~fresh
             ready = np.logical_or.accumulate(fresh) | self._hold_ready[name]
             if ticks:
