@@ -165,7 +165,7 @@ class FixedPointTick:
         payload = self.encoder.encode_raw(packed)
         self.ticks += 1
         return TickResult(sample, self._estimate(sample.t, out), self.frame_id, payload,
-                          self.signal_map.output_message.is_extended)
+                          is_extended=self.signal_map.output_message.is_extended)
 
     def _si(self, name: str, raw: int) -> float:
         binding = self._outputs[name]

@@ -44,12 +44,9 @@ class TickResult:
     estimate: Estimate
     frame_id: int
     payload: bytes
-<<<<<<< HEAD
     #: Frames besides the estimate this tick: (frame ID, payload), e.g. DLS_Adaptation.
     extra: tuple[tuple[int, bytes], ...] = ()
-=======
     is_extended: bool = False  # the estimate frame has a 29-bit ID
->>>>>>> 555dd3e (Frame identity is (ID, extended flag) everywhere; NaN/inf timestamps rejected as bad_timestamp; decode takes a log in time order as replay does; configs: bounded cycle times, typed decoder settings, real gears, one DBC signal per input, no zero/negative output scale, non-UTF-8 TOML a clear error; replay --max-gap > 0)
 
     def to_message(self, timestamp: float | None = None) -> can.Message:
         """The estimate frame as a python-can message (timestamp default: the tick's time)."""
@@ -112,16 +109,13 @@ class EstimatorTick:
         self.encoder = OutputEncoder(signal_map)
         self.estimator = estimator
         self.ticks = 0
-<<<<<<< HEAD
         #: The DLS_Adaptation frame (docs/adaptation.md), when the estimator adapts and the
         #: signal map's DBC has the message.
         self.adaptation_frame = (
             AdaptationFrame(signal_map.database)
             if estimator.adaptation is not None and AdaptationFrame.available(signal_map.database)
             else None)
-=======
         self._extended = signal_map.output_message.is_extended
->>>>>>> 555dd3e (Frame identity is (ID, extended flag) everywhere; NaN/inf timestamps rejected as bad_timestamp; decode takes a log in time order as replay does; configs: bounded cycle times, typed decoder settings, real gears, one DBC signal per input, no zero/negative output scale, non-UTF-8 TOML a clear error; replay --max-gap > 0)
 
     def receive(self, msg: can.Message) -> bool:
         """Feed one received frame to the decoder; True if accepted. Never raises on bad frames."""
@@ -154,8 +148,7 @@ class EstimatorTick:
             extra = ((self.adaptation_frame.frame_id, self.adaptation_frame.encode(
                 self.adaptation_values())),)
         self.ticks += 1
-<<<<<<< HEAD
-        return TickResult(sample, estimate, frame_id, payload, extra)
+        return TickResult(sample, estimate, frame_id, payload, extra, self._extended)
 
     def adaptation_values(self) -> AdaptationValues:
         """What DLS_Adaptation carries now (the estimator must adapt)."""
@@ -167,9 +160,6 @@ class EstimatorTick:
             mass=f.mass, mass_ready=a.mass_ready, grade_pct=a.grade_pct,
             grade_ready=a.grade_ready, kappa=f.kappa, kappa_ready=a.kappa_ready,
             mass_std=f.std(0))
-=======
-        return TickResult(sample, estimate, frame_id, payload, self._extended)
->>>>>>> 555dd3e (Frame identity is (ID, extended flag) everywhere; NaN/inf timestamps rejected as bad_timestamp; decode takes a log in time order as replay does; configs: bounded cycle times, typed decoder settings, real gears, one DBC signal per input, no zero/negative output scale, non-UTF-8 TOML a clear error; replay --max-gap > 0)
 
     def __call__(
         self,
