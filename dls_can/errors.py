@@ -8,6 +8,8 @@ or key, then say what was expected and what was seen, e.g.
 
 from __future__ import annotations
 
+import importlib
+
 
 class DlsCanError(Exception):
     """Root of every error dls-can raises on purpose."""
@@ -51,3 +53,28 @@ class MissingDependencyError(DlsCanError, ImportError):
     The message names the feature and the command that fixes it, e.g.
     ``pip install 'dls-can[plot]'``.
     """
+
+
+#: The pyproject extras and what each adds: extra -> (module, the features that need it).
+EXTRAS: dict[str, tuple[str, str]] = {
+    "plot": ("matplotlib", "the bench report's plots (dls-can bench --report)"),
+    "metrics": ("prometheus_client", "the daemon's Prometheus endpoint (--metrics-port)"),
+    "train": ("onnx", "training and exporting a network (dls-can train)"),
+    "multicast": ("msgpack", "python-can's udp_multicast bus (-i udp_multicast)"),
+}
+
+
+def require_extra(extra: str) -> None:
+    """Raise :class:`MissingDependencyError` unless the module of ``extra`` imports.
+
+    Call it where a feature starts, then import the module as usual (so its types stay known):
+    the user reads which ``pip install 'dls-can[extra]'`` to run instead of a ModuleNotFoundError.
+    """
+    module, feature = EXTRAS[extra]
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingDependencyError(
+            f"Expected {module} for {feature}, but it is not installed: "
+            f"pip install 'dls-can[{extra}]'"
+        ) from exc

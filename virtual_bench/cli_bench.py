@@ -13,12 +13,12 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from dls_can.cli.bus_options import add_bus_options, open_bus
 from dls_can.core.output_files import check_outputs, write_json
 from dls_can.core.parameters import load_parameters
-from dls_can.errors import ConfigError
+from dls_can.errors import ConfigError, require_extra
 from dls_can.signals.signal_map import SignalMap
 from virtual_bench.bench_runner import BenchResult, run_realtime
 from virtual_bench.parallel_runs import RunJob, run_job, run_jobs
@@ -91,23 +91,33 @@ def _record_paths(base: Sequence[Path], label: str, many: bool) -> list[Path]:
 
 
 class _Progress:
-    """A tqdm progress bar in simulated seconds, one per run."""
+    """Progress on one stderr line redrawn in place: simulated seconds of a run, or runs done.
 
-    def __init__(self, label: str, total: float, enabled: bool) -> None:
-        self._bar: Any = None
-        if enabled:
-            from tqdm import tqdm
+    Only on a terminal (the caller decides): a log file gets no carriage returns. ``close``
+    clears the line, so the metrics table that follows starts clean.
+    """
 
-            self._bar = tqdm(total=round(total), desc=label, unit="s", leave=False,
-                             file=sys.stderr)
+    def __init__(self, label: str, total: float, enabled: bool,
+                 stream: TextIO | None = None, unit: str = "s simulated") -> None:
+        self._stream = (stream or sys.stderr) if enabled else None
+        self._label = label
+        self._unit = unit
+        self._total = round(total)
+        self._shown = -1
 
     def __call__(self, now: float, total: float) -> None:
-        if self._bar is not None:
-            self._bar.update(round(now) - self._bar.n)
+        done = min(round(now), self._total)
+        if self._stream is None or done == self._shown:
+            return
+        self._shown = done
+        percent = 100 * done // max(self._total, 1)
+        self._stream.write(f"\r{self._label}: {done}/{self._total} {self._unit} ({percent} %)")
+        self._stream.flush()
 
     def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
+        if self._stream is not None and self._shown >= 0:
+            self._stream.write("\r\033[K")  # carriage return, erase to the end of the line
+            self._stream.flush()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -123,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
                    **{f"--record {p}": p for p in args.record}}, inputs)
     if args.report is not None and args.report.exists() and not args.report.is_dir():
         raise ConfigError(f"Expected --report to be a folder, but {args.report} is a file")
+    if args.report is not None:
+        require_extra("plot")  # before the runs, not after them
     show_progress = not args.quiet and sys.stderr.isatty()
     params = load_parameters(args.params)  # a bad parameter file fails before any run starts
     radius = params.vehicle.tire_radius  # the one source of the tire radius
@@ -184,17 +196,17 @@ def _run_jobs(jobs: list[RunJob], processes: int | None, show_progress: bool) ->
             finally:
                 progress.close()
         return results
-    bar: Any = None
-    if show_progress:
-        from tqdm import tqdm
+    bar = _Progress(f"{processes} processes", len(jobs), show_progress, unit="runs")
+    finished = [0]
 
-        bar = tqdm(total=len(jobs), desc=f"{processes} processes", unit="run", leave=False,
-                   file=sys.stderr)
+    def done(job: RunJob) -> None:
+        finished[0] += 1
+        bar(finished[0], len(jobs))
+
     try:
-        return run_jobs(jobs, processes, done=None if bar is None else lambda job: bar.update())
+        return run_jobs(jobs, processes, done=done if show_progress else None)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:

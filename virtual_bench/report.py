@@ -5,7 +5,8 @@ T_L (paper Figs. 7-11, 15), the estimation error with the +-5 % band of the load
 torque the observer used against the true one (Fig. 14), and the inputs (vehicle speed,
 throttle, gear, grade). Braking and standstill, which the metrics leave out, are shaded.
 Rendering uses matplotlib's non-interactive Agg backend, so it works on a machine without a
-display.
+display. matplotlib is the ``plot`` extra (``pip install 'dls-can[plot]'``), imported only when a
+plot is drawn, so the bench runs without it.
 """
 
 from __future__ import annotations
@@ -13,16 +14,14 @@ from __future__ import annotations
 import html
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-import matplotlib
+import numpy as np
+import numpy.typing as npt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
-import numpy.typing as npt  # noqa: E402
-
-from dls_can.core.output_files import write_json, write_text  # noqa: E402
+from dls_can.core.output_files import write_json, write_text
+from dls_can.errors import require_extra
 
 Columns = Mapping[str, npt.NDArray[Any]]
 
@@ -41,8 +40,20 @@ TABLE_FIELDS = (
 )
 
 
+def _pyplot() -> ModuleType:
+    """matplotlib's pyplot on the Agg backend, or the error naming the ``plot`` extra."""
+    require_extra("plot")
+    import matplotlib
+
+    matplotlib.use("Agg")  # before pyplot is imported: no display needed
+    import matplotlib.pyplot
+
+    return matplotlib.pyplot
+
+
 def plot_run(columns: Columns, title: str, path: Path) -> Path:
     """Write the four-panel figure of one run to ``path`` (PNG)."""
+    plt = _pyplot()
     t = columns["t"]
     fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True, constrained_layout=True)
     ax_load, ax_err, ax_tt, ax_in = axes

@@ -13,7 +13,7 @@ from typing import Any
 import can
 import can.cli
 
-from dls_can.errors import BusError
+from dls_can.errors import BusError, require_extra
 
 
 def add_bus_options(parser: argparse.ArgumentParser, *, prefix: str | None = None) -> None:
@@ -23,6 +23,8 @@ def add_bus_options(parser: argparse.ArgumentParser, *, prefix: str | None = Non
 
 def open_bus(args: argparse.Namespace, *, prefix: str | None = None, **kwargs: Any) -> can.BusABC:
     """Open the bus the options name; a failure raises :class:`BusError` saying which bus."""
+    if getattr(args, _key(prefix, "interface"), None) == "udp_multicast":
+        require_extra("multicast")
     try:
         return can.cli.create_bus_from_namespace(args, prefix=prefix, **kwargs)
     except (argparse.ArgumentError, can.CanError, OSError, ValueError) as exc:
@@ -32,3 +34,8 @@ def open_bus(args: argparse.Namespace, *, prefix: str | None = None, **kwargs: A
 
 
 _BUS_KEYS = ("interface", "channel", "bitrate", "bus_kwargs")
+
+
+def _key(prefix: str | None, name: str) -> str:
+    """The namespace attribute of bus option ``name`` (``prefix_name`` with a prefix)."""
+    return f"{prefix}_{name}" if prefix else name

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from dls_can.cli.bus_options import add_bus_options, open_bus
 from dls_can.core.output_files import check_outputs, write_json
-from dls_can.errors import ConfigError
+from dls_can.errors import ConfigError, require_extra
 from dls_can.logs.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
 from dls_can.runtime.daemon import Daemon, DaemonSettings
 from dls_can.runtime.daemon_metrics import DaemonMetrics
@@ -105,6 +105,8 @@ def _check_options(args: argparse.Namespace, period_s: float) -> None:
         raise ConfigError(f"Expected --duration > 0 s, but got {args.duration:g}")
     if args.log_max_bytes < 0:
         raise ConfigError(f"Expected --log-max-bytes >= 0, but got {args.log_max_bytes}")
+    if args.metrics_port is not None:
+        require_extra("metrics")
     inputs = [f for f in (args.config, args.params) if f]
     check_outputs({"--stats-json": args.stats_json}, inputs)
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from dls_can.core.status import EstimatorStatus
+from dls_can.errors import require_extra
 
 #: Upper bucket bounds [s] of both latency histograms (Prometheus ``le`` labels), plus +Inf.
 LATENCY_BUCKETS: tuple[float, ...] = (
@@ -149,6 +150,7 @@ class DaemonMetrics:
 
     def serve(self, port: int, host: str = "127.0.0.1") -> int:
         """Serve these metrics for Prometheus on ``host:port``; returns the bound port."""
+        require_extra("metrics")
         from prometheus_client import start_http_server
         from prometheus_client.registry import CollectorRegistry
 

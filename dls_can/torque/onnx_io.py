@@ -13,8 +13,8 @@ Tanh on the hidden layers, the output de-normalisation as Mul/Add.
   clamps and reports it.
 
 :func:`onnx_session` opens a file in onnxruntime (what the ``nn`` model runs); the ``onnx``
-package is imported only by the functions that build or read a graph, so running a model needs
-only onnxruntime.
+package (the ``train`` extra) is imported only by the functions that build or read a graph, so
+running a model needs only onnxruntime.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import onnxruntime as ort
 
-from dls_can.errors import ModelError
+from dls_can.errors import ModelError, require_extra
 from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp, Normalisation, pack
 from dls_can.version import __version__
 
@@ -40,6 +40,7 @@ OUTPUT_NAME = "turbine_torque"
 
 def build_onnx(mlp: Mlp) -> onnx.ModelProto:
     """The ONNX model of ``mlp`` (checked with ``onnx.checker``)."""
+    require_extra("train")
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -110,6 +111,7 @@ def build_onnx(mlp: Mlp) -> onnx.ModelProto:
 
 def save_onnx(mlp: Mlp, path: Path) -> Path:
     """Write ``mlp`` as an ONNX file; returns the path."""
+    require_extra("train")
     import onnx
 
     onnx.save_model(build_onnx(mlp), str(path))
@@ -122,6 +124,7 @@ def read_mlp(path: Path) -> Mlp:
     Used for the plain-Python evaluation and by the firmware model, which need the weights
     rather than a runtime. Refuses a graph that lacks the expected initializers.
     """
+    require_extra("train")
     import onnx
     from onnx import numpy_helper
 

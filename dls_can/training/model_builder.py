@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from dls_can.errors import require_extra
 from dls_can.torque.bundle import ModelBundle, write_bundle
 from dls_can.torque.domain import ModelDomain
 from dls_can.torque.protocol import TorqueModel
@@ -105,6 +106,7 @@ def build_model(
     ``params`` feed the static comparison (see :func:`static_model`); ``progress``
     gets a line per restart (stderr by default, None for silence).
     """
+    require_extra("train")  # before minutes of fitting, not at the export after them
     config = config or TrainingConfig()
     data = read_dyno_csv(data_path)
     domain = ModelDomain.from_samples(data.engine_speed, data.turbine_speed,
