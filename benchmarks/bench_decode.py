@@ -20,9 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
-from signal_frames import PowertrainFrames  # noqa: E402
+# the test helpers are the package ``tests.helpers`` at the repository root
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from dls_can.core.sample import Estimate  # noqa: E402
 from dls_can.core.status import EstimatorStatus, FaultReason  # noqa: E402
@@ -31,6 +30,7 @@ from dls_can.signals.batch.encoder import BatchOutputEncoder  # noqa: E402
 from dls_can.signals.input_decoder import InputDecoder  # noqa: E402
 from dls_can.signals.output_encoder import OutputEncoder  # noqa: E402
 from dls_can.signals.signal_map import SignalMap  # noqa: E402
+from tests.helpers.signal_frames import PowertrainFrames  # noqa: E402
 
 
 def _best(function, repeat: int) -> float:  # type: ignore[no-untyped-def]

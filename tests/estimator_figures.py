@@ -5,7 +5,7 @@ Runs the same closed loops as ``tests/test_observer.py`` and ``tests/test_estima
 steady-state error, the bias from a 10 % turbine-torque error against its prediction, and the
 shift-hold figures.
 
-    /tmp/venv/bin/python -m tests.estimator_figures
+    python -m tests.estimator_figures        (from the repository root, dls-can installed)
 """
 
 from __future__ import annotations
@@ -13,26 +13,29 @@ from __future__ import annotations
 import numpy as np
 
 from dls_can.estimation.estimator import Estimator
-from tests.linear_plant import LinearPlant
-from tests.test_estimator import STATIC, U, _cruise, _sample
-from tests.test_estimator import ScaledModel as _Scaled
-from tests.test_observer import (
+from tests.helpers.closed_loops import (
     DT,
     GEARS,
     PARAMS,
+    STATIC,
     STEP,
-    _reduction,
-    _settling_time,
-    _shift_run,
-    _simulate,
+    ScaledModel,
+    U,
+    estimator_cruise,
+    observer_cruise,
+    plant_sample,
+    reduction,
+    settling_time,
+    shift_run,
+    simulate,
 )
-from tests.test_observer import _cruise as _observer_cruise
+from tests.helpers.linear_plant import LinearPlant
 
 
 def _observer_step(gear: int) -> tuple[float, float]:
     load0 = 100.0
-    plant, observer, u = _observer_cruise(gear, load0)
-    run = _simulate(
+    plant, observer, u = observer_cruise(gear, load0)
+    run = simulate(
         plant,
         observer,
         400,
@@ -42,15 +45,15 @@ def _observer_step(gear: int) -> tuple[float, float]:
         lambda k: (gear, False),
     )
     error = abs(run.load_hat[-1] - run.load[-1]) / run.load[-1]
-    return _settling_time(run, 150, 0.05 * STEP), error
+    return settling_time(run, 150, 0.05 * STEP), error
 
 
 def _estimator_step(gear: int) -> tuple[float, float]:
-    plant, load0 = _cruise(gear)
+    plant, load0 = estimator_cruise(gear)
     est = Estimator(PARAMS, STATIC)
     estimates, loads, load = [], [], load0
     for k in range(450):
-        estimates.append(est.step(_sample(k, plant)).load_torque)
+        estimates.append(est.step(plant_sample(k, plant)).load_torque)
         loads.append(load)
         load = load0 if k < 150 else load0 + STEP
         plant.advance(U, load, DT)
@@ -64,11 +67,11 @@ def _estimator_bias(gear: int) -> tuple[float, float]:
     load = 300.0
     plant = LinearPlant(PARAMS, gear)
     plant.settle_accelerating(load, U, wheel_speed=10.0)
-    est = Estimator(PARAMS, _Scaled(1.10))
+    est = Estimator(PARAMS, ScaledModel(1.10))
     for k in range(400):
-        e = est.step(_sample(k, plant))
+        e = est.step(plant_sample(k, plant))
         plant.advance(U, load, DT)
-    return e.load_torque - load, 0.10 * U / _reduction(gear)
+    return e.load_torque - load, 0.10 * U / reduction(gear)
 
 
 def main() -> None:
@@ -83,7 +86,7 @@ def main() -> None:
             f"{gear:4d} | {s_obs:6.2f} {100 * e_obs:9.4f} | {s_est:6.2f} {100 * e_est:9.4f} | "
             f"{bias:8.2f} {predicted:8.2f}"
         )
-    held, naive = _shift_run(hold=True), _shift_run(hold=False)
+    held, naive = shift_run(hold=True), shift_run(hold=False)
     h = np.abs(np.array(held.load_hat[200:]) - 250.0).max()
     n = np.abs(np.array(naive.load_hat[200:]) - 250.0).max()
     shaft = np.array(held.shaft[200:250])

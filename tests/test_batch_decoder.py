@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 from dls_can.errors import DecodeError
 from dls_can.signals.batch.decoder import REASONS, BatchDecoder
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.signal_map import SignalMap, build_signal_map
+from tests.helpers.signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
 KINDS = ("good", "good", "good", "crc", "dlc", "repeat", "jump", "sna", "range", "unknown",

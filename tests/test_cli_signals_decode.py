@@ -5,18 +5,14 @@ from __future__ import annotations
 import csv
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
 
 from dls_can.cli import main
+from tests.helpers import make_logs
 
-DATA = Path(__file__).resolve().parent / "data"
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "configs"
-sys.path.insert(0, str(DATA))
-
-import make_logs  # noqa: E402
 
 
 def test_signals_table(capsys: pytest.CaptureFixture[str]) -> None:
@@ -48,10 +44,10 @@ def test_signals_bad_config_fails_with_named_key(tmp_path: Path,
     assert "bad.toml" in err and '"TCU_Speed"' in err and "TCU_Speeds" in err
 
 
-def test_decode_writes_csv_and_stats(tmp_path: Path) -> None:
+def test_decode_writes_csv_and_stats(recorded_logs: Path, tmp_path: Path) -> None:
     out = tmp_path / "out.csv"
     stats = tmp_path / "stats.json"
-    logs = [str(DATA / "powertrain_1s.blf"), str(DATA / "powertrain_1s.asc")]
+    logs = [str(recorded_logs / "powertrain_1s.blf"), str(recorded_logs / "powertrain_1s.asc")]
     assert main(["decode", *logs, "--out", str(out), "--stats-json", str(stats)]) == 0
     report = json.loads(stats.read_text())
     expected = make_logs.EXPECTED
@@ -71,8 +67,8 @@ def test_decode_writes_csv_and_stats(tmp_path: Path) -> None:
 
 
 def test_decode_damaged_log_keeps_what_it_read_and_fails(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    content = (DATA / "powertrain_1s.log").read_text().splitlines(keepends=True)
+        recorded_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    content = (recorded_logs / "powertrain_1s.log").read_text().splitlines(keepends=True)
     content[120] = "(garbage\n"
     damaged = tmp_path / "damaged.log"
     damaged.write_text("".join(content))

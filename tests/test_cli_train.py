@@ -6,12 +6,12 @@ import json
 from pathlib import Path
 
 import pytest
-from synthetic_dyno import synthetic_dyno
 
 from dls_can.cli import main
 from dls_can.core.digest import file_sha256
 from dls_can.torque.bundle import load_bundle
 from dls_can.training.dyno_data import write_dyno_csv
+from tests.helpers.synthetic_dyno import synthetic_dyno
 
 
 @pytest.fixture(scope="module")

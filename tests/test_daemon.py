@@ -17,13 +17,13 @@ from pathlib import Path
 
 import can
 import pytest
-from daemon_harness import Plug, Running, Sender, make_daemon, pluggable_factory
 
 from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.logs.log_reader import read_log
 from dls_can.runtime.daemon import Daemon, DaemonSettings, TimeBase
 from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.signals.signal_map import SignalMap
+from tests.helpers.daemon_harness import Plug, Running, Sender, make_daemon, pluggable_factory
 
 OK, DEGRADED, FAULT = EstimatorStatus.OK, EstimatorStatus.DEGRADED, EstimatorStatus.FAULT
 

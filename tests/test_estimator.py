@@ -9,76 +9,30 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dls_can.core.parameters import load_parameters
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.estimation.estimator import Estimator
-from dls_can.torque.protocol import BoolArray, FloatArray
-from dls_can.torque.static_converter import StaticConverterModel
-from tests.linear_plant import LinearPlant
-
-PARAMS = load_parameters()
-DT = PARAMS.observer.dt
-STATIC = StaticConverterModel(PARAMS.converter)
-ENGINE, TURBINE = 250.0, 100.0  # rad/s: r = 0.4, T_t = 175.8 N m
-U, _ = STATIC.turbine_torque(ENGINE, TURBINE, 80.0)
-
-
-class ScaledModel:
-    """The static model with its torque scaled: a turbine-torque model that errs by a factor."""
-
-    name = "scaled"
-
-    def __init__(self, factor: float) -> None:
-        self.factor = factor
-
-    def turbine_torque(self, we: float, wt: float, atf: float) -> tuple[float, bool]:
-        torque, clamped = STATIC.turbine_torque(we, wt, atf)
-        return torque * self.factor, clamped
-
-    def turbine_torque_batch(
-        self, we: FloatArray, wt: FloatArray, atf: FloatArray
-    ) -> tuple[FloatArray, BoolArray]:
-        torque, clamped = STATIC.turbine_torque_batch(we, wt, atf)
-        return torque * self.factor, clamped
-
-
-def _reduction(gear: int) -> float:
-    return PARAMS.driveline.gears[gear].speed_ratio * PARAMS.driveline.final_drive_speed_ratio
-
-
-def _sample(k: int, plant: LinearPlant, **changes: object) -> Sample:
-    s = Sample(
-        t=k * DT,
-        engine_speed=ENGINE,
-        turbine_speed=TURBINE,
-        output_speed=plant.output_speed,
-        wheel_speed=plant.wheel_speed,
-        atf_temperature=80.0,
-        gear=plant.gear,
-        shift_active=False,
-        throttle=30.0,
-    )
-    for name, value in changes.items():
-        setattr(s, name, value)
-    return s
-
-
-def _cruise(gear: int, load: float | None = None) -> tuple[LinearPlant, float]:
-    plant = LinearPlant(PARAMS, gear)
-    load = U / _reduction(gear) if load is None else load
-    plant.settle(load, wheel_speed=15.0)
-    return plant, load
+from tests.helpers.closed_loops import (
+    DT,
+    PARAMS,
+    STATIC,
+    ScaledModel,
+    U,
+    estimator_cruise,
+    plant_sample,
+    reduction,
+)
+from tests.helpers.linear_plant import LinearPlant
 
 
 @pytest.mark.parametrize("gear", sorted(PARAMS.driveline.gears))
 def test_load_step_through_the_whole_estimator(gear: int) -> None:
-    plant, load0 = _cruise(gear)
+    plant, load0 = estimator_cruise(gear)
     est = Estimator(PARAMS, STATIC)
     k_step, estimates, loads = 150, [], []
     load = load0
     for k in range(450):
-        estimates.append(est.step(_sample(k, plant)))
+        estimates.append(est.step(plant_sample(k, plant)))
         loads.append(load)
         load = load0 if k < k_step else load0 + 176.0
         plant.advance(U, load, DT)
@@ -98,18 +52,18 @@ def test_ten_percent_torque_error_biases_the_load_by_the_predicted_amount() -> N
     plant.settle_accelerating(load, U, wheel_speed=10.0)
     est = Estimator(PARAMS, ScaledModel(1.10))
     for k in range(400):
-        e = est.step(_sample(k, plant))
+        e = est.step(plant_sample(k, plant))
         plant.advance(U, load, DT)
-    predicted = 0.10 * U / _reduction(gear)  # dT_t / (R_i R_d)
+    predicted = 0.10 * U / reduction(gear)  # dT_t / (R_i R_d)
     assert e.load_torque - load == pytest.approx(predicted, rel=0.01)
 
 
 def test_status_init_until_converged_then_ok() -> None:
-    plant, load = _cruise(3)
+    plant, load = estimator_cruise(3)
     est = Estimator(PARAMS, STATIC)
     statuses = []
     for k in range(est.convergence_ticks + 5):
-        statuses.append(est.step(_sample(k, plant)).status)
+        statuses.append(est.step(plant_sample(k, plant)).status)
         plant.advance(U, load, DT)
     n = est.convergence_ticks
     assert statuses[: n - 1] == [EstimatorStatus.INIT] * (n - 1)
@@ -118,27 +72,27 @@ def test_status_init_until_converged_then_ok() -> None:
 
 
 def _converged(gear: int = 3) -> tuple[LinearPlant, float, Estimator, int]:
-    plant, load = _cruise(gear)
+    plant, load = estimator_cruise(gear)
     est = Estimator(PARAMS, STATIC)
     for k in range(200):
-        est.step(_sample(k, plant))
+        est.step(plant_sample(k, plant))
         plant.advance(U, load, DT)
     return plant, load, est, 200
 
 
 def test_steady_state_std_is_the_design_covariance() -> None:
     plant, _, est, k = _converged(3)
-    e = est.step(_sample(k, plant))
+    e = est.step(plant_sample(k, plant))
     assert e.load_torque_std == pytest.approx(math.sqrt(est.designs[3].covariance[3, 3]), rel=1e-6)
 
 
 def test_shift_is_degraded_holds_load_and_inflates_std() -> None:
     plant, load, est, k0 = _converged(3)
-    base = est.step(_sample(k0, plant))
+    base = est.step(plant_sample(k0, plant))
     during = []
     for k in range(k0 + 1, k0 + 41):
         plant.advance(U, load, DT)
-        during.append(est.step(_sample(k, plant, shift_active=True)))
+        during.append(est.step(plant_sample(k, plant, shift_active=True)))
     assert all(e.status is EstimatorStatus.DEGRADED for e in during)
     assert all(e.faults & FaultReason.SHIFT_IN_PROGRESS for e in during)
     assert max(abs(e.load_torque - load) for e in during) < 1.0
@@ -149,7 +103,7 @@ def test_shift_is_degraded_holds_load_and_inflates_std() -> None:
     after = []
     for k in range(k0 + 41, k0 + 141):
         plant.advance(U, load, DT)
-        after.append(est.step(_sample(k, plant)))
+        after.append(est.step(plant_sample(k, plant)))
     assert after[0].status is EstimatorStatus.OK and not after[0].faults
     assert after[-1].load_torque_std == pytest.approx(base.load_torque_std, rel=1e-3)
 
@@ -162,7 +116,7 @@ def test_invalid_inputs_degrade_then_fault_then_recover() -> None:
     for _ in range(hold_ticks + 20):
         plant.advance(U, load, DT)
         k += 1
-        e = est.step(_sample(k, plant, valid=False, faults=FaultReason.INPUT_TIMEOUT))
+        e = est.step(plant_sample(k, plant, valid=False, faults=FaultReason.INPUT_TIMEOUT))
         statuses.append(e.status)
         assert e.faults & FaultReason.INPUT_TIMEOUT and math.isfinite(e.load_torque)
     assert statuses[: hold_ticks - 1] == [EstimatorStatus.DEGRADED] * (hold_ticks - 1)
@@ -171,7 +125,7 @@ def test_invalid_inputs_degrade_then_fault_then_recover() -> None:
     for _ in range(est.convergence_ticks + 100):
         plant.advance(U, load, DT)
         k += 1
-        recovered.append(est.step(_sample(k, plant)))
+        recovered.append(est.step(plant_sample(k, plant)))
     assert recovered[0].status is EstimatorStatus.INIT
     assert recovered[-1].status is EstimatorStatus.OK
     assert recovered[-1].load_torque == pytest.approx(load, rel=0.01)
@@ -193,7 +147,7 @@ def test_invalid_inputs_degrade_then_fault_then_recover() -> None:
 def test_bad_inputs_are_flagged_never_raised(changes: dict[str, object], bit: FaultReason) -> None:
     plant, load, est, k0 = _converged(3)
     for k in range(k0, k0 + 50):  # long enough for the prefilter to follow a speed change
-        e = est.step(_sample(k, plant, **changes))
+        e = est.step(plant_sample(k, plant, **changes))
         plant.advance(U, load, DT)
     assert e.faults & bit
     assert e.status is EstimatorStatus.DEGRADED
@@ -202,13 +156,13 @@ def test_bad_inputs_are_flagged_never_raised(changes: dict[str, object], bit: Fa
 
 def _varied_samples() -> list[Sample]:
     """Accelerating, shifting, dropping out and coming back: everything step() handles."""
-    plant, load = _cruise(1, load=150.0)
+    plant, load = estimator_cruise(1, load=150.0)
     samples = []
     for k in range(700):
         gear = 1 if k < 200 else (2 if k < 450 else 3)
         shifting = 190 <= k < 230 or 440 <= k < 470
         plant.gear = gear
-        s = _sample(k, plant, gear=gear, shift_active=shifting)
+        s = plant_sample(k, plant, gear=gear, shift_active=shifting)
         s.engine_speed = 200.0 + 0.3 * k + 5.0 * math.sin(0.1 * k)
         s.turbine_speed = 0.5 * s.engine_speed + 0.05 * k
         s.atf_temperature = 40.0 + 0.05 * k
@@ -273,9 +227,9 @@ def test_garbage_inputs_never_raise_nor_leak_nan(
         assert math.isfinite(e.load_torque) and math.isfinite(e.load_torque_std)
         assert math.isfinite(e.shaft_torque)
         assert math.isfinite(e.output_speed) and math.isfinite(e.wheel_speed)
-    plant, load = _cruise(3)
+    plant, load = estimator_cruise(3)
     for k in range(len(rows), len(rows) + 400):  # good data again: it recovers
-        e = est.step(_sample(k, plant))
+        e = est.step(plant_sample(k, plant))
         plant.advance(U, load, DT)
     assert e.status is EstimatorStatus.OK
     assert e.load_torque == pytest.approx(load, rel=0.01)

@@ -13,7 +13,6 @@ import re
 from pathlib import Path
 
 import pytest
-from firmware_support import build_harness, converter_lut, drive_frames, gcc, run_harness
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -26,6 +25,13 @@ from firmware_model.fixed_design import build_design
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput
 from firmware_model.fixed_tick import FixedPointTick
 from firmware_model.vectors import format_outputs, read_vectors, write_inputs, write_vectors
+from tests.helpers.firmware_support import (
+    build_harness,
+    converter_lut,
+    drive_frames,
+    gcc,
+    run_harness,
+)
 
 pytestmark = pytest.mark.skipif(gcc() is None, reason="gcc is not installed")
 
@@ -127,10 +133,9 @@ def test_c_is_bit_identical_on_random_raw_inputs(harness: Path, tmp_path: Path,
 @pytest.fixture(scope="module")
 def trained_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small trained model directory (network, LUT, manifest) on synthetic dyno data."""
-    from synthetic_dyno import synthetic_dyno
-
     from dls_can.training.mlp_fit import TrainingConfig
     from dls_can.training.model_builder import build_model
+    from tests.helpers.synthetic_dyno import synthetic_dyno
 
     base = tmp_path_factory.mktemp("model")
     data = synthetic_dyno(samples=200, seed=6)

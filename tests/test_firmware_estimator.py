@@ -6,7 +6,6 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from firmware_support import converter_lut, drive_frames
 
 from dls_can.core.parameters import load_parameters
 from dls_can.core.status import EstimatorStatus, FaultReason
@@ -19,6 +18,7 @@ from firmware_model.fixed_design import build_design, hold_ticks
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput
 from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_tick import FixedPointTick
+from tests.helpers.firmware_support import converter_lut, drive_frames
 
 PARAMS = load_parameters()
 LUT = converter_lut()

@@ -115,9 +115,8 @@ def test_row_keeps_relative_precision_of_the_largest_coefficient() -> None:
 
 
 def test_formats_follow_the_default_signal_ranges() -> None:
-    from firmware_support import converter_lut
-
     from firmware_model.fixed_design import build_design
+    from tests.helpers.firmware_support import converter_lut
 
     design = build_design(SignalMap.default(), load_parameters(), converter_lut())
     f = design.formats

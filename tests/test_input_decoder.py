@@ -8,11 +8,11 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 from dls_can.core.status import FaultReason
 from dls_can.signals.input_decoder import REJECT_REASONS, InputDecoder
 from dls_can.signals.signal_map import SignalMap
+from tests.helpers.signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 RPM = 2 * math.pi / 60
 

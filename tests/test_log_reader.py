@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import can
@@ -10,11 +9,7 @@ import pytest
 
 from dls_can.errors import LogFormatError
 from dls_can.logs.log_reader import SUPPORTED_SUFFIXES, read_log, read_log_columns
-
-DATA = Path(__file__).resolve().parent / "data"
-sys.path.insert(0, str(DATA))
-
-import make_logs  # noqa: E402
+from tests.helpers import make_logs
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +35,8 @@ def test_every_format_reads_back_every_frame(logs: dict[str, Path], suffix: str)
 
 
 @pytest.mark.parametrize("name", ["powertrain_1s.blf", "powertrain_1s.asc", "powertrain_1s.log"])
-def test_committed_logs_read(name: str) -> None:
-    columns = read_log_columns(DATA / name)
+def test_committed_logs_read(recorded_logs: Path, name: str) -> None:
+    columns = read_log_columns(recorded_logs / name)
     assert columns.error is None and len(columns) == make_logs.EXPECTED["frames"]
     assert columns.payloads.shape == (len(columns), 8)
     assert set(columns.ids.tolist()) == {0x1A0, 0x1B0, 0x3A0, 0x555}

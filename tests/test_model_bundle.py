@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from synthetic_dyno import synthetic_dyno
 
 from dls_can.core.digest import file_sha256
 from dls_can.errors import ConfigError, ModelError
@@ -29,6 +28,7 @@ from dls_can.torque.registry import TORQUE_MODEL_NAMES, default_model_dir, make_
 from dls_can.torque.table import build_lut, save_lut
 from dls_can.torque.table_model import LutTorqueModel
 from dls_can.training.mlp_fit import TrainingConfig, train_mlp
+from tests.helpers.synthetic_dyno import synthetic_dyno
 
 
 @pytest.fixture(scope="module")

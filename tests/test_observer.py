@@ -2,92 +2,32 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
-
 import numpy as np
 import pytest
 
-from dls_can.core.parameters import load_parameters
 from dls_can.estimation.observer import GearScheduledObserver
-from dls_can.estimation.observer_design import design_observer, design_shift_observer
-from tests.linear_plant import LinearPlant
-
-PARAMS = load_parameters()
-DT = PARAMS.observer.dt
-DESIGNS = design_observer(PARAMS)
-SHIFT = design_shift_observer(PARAMS)
-GEARS = sorted(DESIGNS)
-STEP = 176.0  # 5 % grade: M g r_t 0.05
-
-
-def _reduction(gear: int) -> float:
-    return PARAMS.driveline.gears[gear].speed_ratio * PARAMS.driveline.final_drive_speed_ratio
-
-
-@dataclass
-class Run:
-    """Per-tick records of a closed loop: true and estimated T_L and T_s."""
-
-    load: list[float] = field(default_factory=list)
-    load_hat: list[float] = field(default_factory=list)
-    shaft: list[float] = field(default_factory=list)
-    shaft_hat: list[float] = field(default_factory=list)
-
-
-def _simulate(
-    plant: LinearPlant,
-    observer: GearScheduledObserver,
-    ticks: int,
-    load: Callable[[int], float],
-    plant_input: Callable[[int], float],
-    observer_input: Callable[[int], float],
-    mode: Callable[[int], tuple[int, bool]],
-) -> Run:
-    """Tick k: measure y_k, observer step with u_k, then the plant runs over [k, k+1] with u_k.
-
-    ``mode(k)`` gives (gear, shift_active) for tick k; the plant takes that gear from tick k on.
-    The recorded true load at tick k is the one that acted over the period ending at k.
-    """
-    run = Run()
-    true_load = load(0)
-    for k in range(ticks):
-        gear, shifting = mode(k)
-        if shifting:
-            observer.step_shift(plant.output_speed, plant.wheel_speed, observer_input(k))
-        else:
-            observer.step(plant.output_speed, plant.wheel_speed, observer_input(k), gear)
-        run.load.append(true_load)
-        run.load_hat.append(observer.load_torque)
-        run.shaft.append(plant.shaft_torque)
-        run.shaft_hat.append(observer.shaft_torque)
-        plant.gear = gear
-        true_load = load(k)
-        plant.advance(plant_input(k), true_load, DT)
-    return run
-
-
-def _settling_time(run: Run, k_step: int, band: float) -> float:
-    errors = np.abs(np.array(run.load_hat) - np.array(run.load))
-    outside = np.nonzero(errors[k_step:] > band)[0]
-    last = int(outside[-1]) + 1 if outside.size else 0
-    return last * DT
-
-
-def _cruise(gear: int, load: float) -> tuple[LinearPlant, GearScheduledObserver, float]:
-    plant = LinearPlant(PARAMS, gear)
-    u = plant.settle(load, wheel_speed=20.0)
-    observer = GearScheduledObserver(DESIGNS, SHIFT)
-    observer.initialise(plant.output_speed * 1.01, plant.wheel_speed * 0.99)  # T_L unknown: 0
-    return plant, observer, u
+from tests.helpers.closed_loops import (
+    DESIGNS,
+    DT,
+    GEARS,
+    PARAMS,
+    SHIFT,
+    STEP,
+    observer_cruise,
+    reduction,
+    settling_time,
+    shift_run,
+    simulate,
+)
+from tests.helpers.linear_plant import LinearPlant
 
 
 @pytest.mark.parametrize("gear", GEARS)
 def test_load_step_settles_within_half_a_second(gear: int) -> None:
     load0 = 100.0  # rolling on concrete plus some aero drag
-    plant, observer, u = _cruise(gear, load0)
+    plant, observer, u = observer_cruise(gear, load0)
     k_step = 150
-    run = _simulate(
+    run = simulate(
         plant,
         observer,
         400,
@@ -96,7 +36,7 @@ def test_load_step_settles_within_half_a_second(gear: int) -> None:
         observer_input=lambda k: u,
         mode=lambda k: (gear, False),
     )
-    settling = _settling_time(run, k_step, 0.05 * STEP)
+    settling = settling_time(run, k_step, 0.05 * STEP)
     steady_error = abs(run.load_hat[-1] - run.load[-1]) / run.load[-1]
     assert settling <= 0.5, f"gear {gear}: settled after {settling:.2f} s"
     assert steady_error <= 0.01, f"gear {gear}: steady-state error {100 * steady_error:.3f} %"
@@ -116,7 +56,7 @@ def test_turbine_torque_error_gives_the_predicted_bias() -> None:
     plant.settle_accelerating(300.0, u, wheel_speed=10.0)
     observer = GearScheduledObserver(DESIGNS, SHIFT)
     observer.initialise(plant.output_speed, plant.wheel_speed, 300.0)
-    run = _simulate(
+    run = simulate(
         plant,
         observer,
         300,
@@ -126,7 +66,7 @@ def test_turbine_torque_error_gives_the_predicted_bias() -> None:
         mode=lambda k: (gear, False),
     )
     bias = run.load_hat[-1] - run.load[-1]
-    physical = error * u / _reduction(gear)
+    physical = error * u / reduction(gear)
     d = DESIGNS[gear]
     K = np.eye(4) - d.L @ d.C
     from_design = np.linalg.solve(np.eye(4) - d.error_matrix, K @ d.Bd[:, 0] * error * u)[3]
@@ -138,15 +78,15 @@ def test_turbine_torque_error_gives_the_predicted_bias() -> None:
 @pytest.mark.parametrize(("old", "new"), [(1, 2), (2, 3), (3, 4), (4, 3), (2, 1)])
 def test_no_jump_in_load_at_a_gear_change_in_steady_state(old: int, new: int) -> None:
     load = 250.0
-    plant, observer, _ = _cruise(old, load)
+    plant, observer, _ = observer_cruise(old, load)
     k_change = 200
-    run = _simulate(
+    run = simulate(
         plant,
         observer,
         300,
         load=lambda k: load,
-        plant_input=lambda k: _reduction(old if k < k_change else new) * load,
-        observer_input=lambda k: _reduction(old if k < k_change else new) * load,
+        plant_input=lambda k: reduction(old if k < k_change else new) * load,
+        observer_input=lambda k: reduction(old if k < k_change else new) * load,
         mode=lambda k: (old if k < k_change else new, False),
     )
     before = np.array(run.load_hat[k_change - 20 : k_change])
@@ -156,38 +96,9 @@ def test_no_jump_in_load_at_a_gear_change_in_steady_state(old: int, new: int) ->
     assert np.abs(after - load).max() < 0.05, "T_L moved at the gear change"
 
 
-def _shift_run(hold: bool) -> Run:
-    """Cruise in 2nd; a 0.5 s 2-3 shift whose clutch torques the observer cannot know (the
-    carrier sees 55 % of the nominal torque, then 3rd gear); the load is constant."""
-    load = 250.0
-    plant, observer, _ = _cruise(2, load)
-    start, end = 200, 250
-    observer_u = {2: _reduction(2) * load, 3: _reduction(3) * load}
-
-    def plant_u(k: int) -> float:
-        if start <= k < end:
-            return 0.55 * observer_u[2]
-        return observer_u[2] if k < start else observer_u[3]
-
-    def mode(k: int) -> tuple[int, bool]:
-        if start <= k < end:
-            return 2, hold
-        return (2 if k < start else 3), False
-
-    return _simulate(
-        plant,
-        observer,
-        400,
-        load=lambda k: load,
-        plant_input=plant_u,
-        observer_input=lambda k: observer_u[2] if k < end else observer_u[3],
-        mode=mode,
-    )
-
-
 def test_shift_strategy_holds_load_and_keeps_tracking_the_shaft() -> None:
-    held = _shift_run(hold=True)
-    naive = _shift_run(hold=False)
+    held = shift_run(hold=True)
+    naive = shift_run(hold=False)
     window = slice(200, 400)
     held_err = np.abs(np.array(held.load_hat[window]) - 250.0).max()
     naive_err = np.abs(np.array(naive.load_hat[window]) - 250.0).max()
@@ -202,8 +113,8 @@ def test_shift_strategy_holds_load_and_keeps_tracking_the_shaft() -> None:
 
 def test_predict_propagates_the_model_and_holds_load() -> None:
     load = 180.0
-    plant, observer, u = _cruise(3, load)
-    _simulate(plant, observer, 200, lambda k: load, lambda k: u * 1.2, lambda k: u * 1.2,
+    plant, observer, u = observer_cruise(3, load)
+    simulate(plant, observer, 200, lambda k: load, lambda k: u * 1.2, lambda k: u * 1.2,
               lambda k: (3, False))  # fmt: skip
     observer.step(plant.output_speed, plant.wheel_speed, u * 1.2, 3)  # catch up to the plant
     for _ in range(10):

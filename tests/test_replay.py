@@ -11,8 +11,6 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from daemon_harness import Running, Sender, make_daemon
-from signal_frames import PowertrainFrames
 
 from dls_can.cli import main
 from dls_can.core.status import EstimatorStatus
@@ -21,6 +19,8 @@ from dls_can.logs.frame_log import FrameRecorder
 from dls_can.logs.log_reader import read_log_columns
 from dls_can.replay.log_replay import replay_columns, replay_file, replay_files
 from dls_can.runtime.tick_factory import TickSpec
+from tests.helpers.daemon_harness import Running, Sender, make_daemon
+from tests.helpers.signal_frames import PowertrainFrames
 
 DATA = Path(__file__).resolve().parent / "data"
 

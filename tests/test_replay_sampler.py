@@ -9,7 +9,6 @@ import struct
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 from dls_can.core.sample import Sample
 from dls_can.core.status import FaultReason
@@ -17,6 +16,7 @@ from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
 from dls_can.signals.batch.sampler import BatchSampler, SampleColumns
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.signal_map import SignalMap, build_signal_map
+from tests.helpers.signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 _KINDS = ("speeds", "wheels", "temps", "bad_crc", "repeat", "short", "foreign", "error", "skip")
 _FRAMES = PowertrainFrames()

@@ -93,9 +93,9 @@ def test_daemon_on_vcan0_with_a_sender_in_another_process(tmp_path: Path) -> Non
          "--log", str(log_dir), "--stats-json", str(stats), "--priority", "0",
          "--summary-interval", "2"], stderr=subprocess.PIPE, text=True)
     sender = subprocess.Popen(
-        [sys.executable, str(HERE / "daemon_harness.py"), "-i", "socketcan", "-c", CHANNEL,
+        [sys.executable, "-m", "tests.helpers.daemon_harness", "-i", "socketcan", "-c", CHANNEL,
          "--seconds", "600", "--flood", "2000"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=HERE.parent)
     frames: list[can.Message] = []
     marks = {}
     OK, DEGRADED = EstimatorStatus.OK, EstimatorStatus.DEGRADED

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from synthetic_dyno import converter_torque, synthetic_dyno
 
 from dls_can.errors import ModelError
 from dls_can.torque.protocol import BoolArray, FloatArray
@@ -17,6 +16,7 @@ from dls_can.training.mlp_fit import (
     split_heldout,
     train_mlp,
 )
+from tests.helpers.synthetic_dyno import converter_torque, synthetic_dyno
 
 
 @pytest.fixture(scope="module")

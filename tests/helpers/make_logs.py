@@ -1,4 +1,4 @@
-"""Regenerate the small recorded logs in this folder: ``python tests/data/make_logs.py``.
+"""Regenerate the small recorded logs in ``tests/data``: ``python -m tests.helpers.make_logs``.
 
 One second of powertrain input frames at their cycle times, plus one of each damaged kind the
 decoder must reject (bad CRC, replayed frame, short DLC, unknown ID). Written with python-can's
@@ -7,15 +7,14 @@ own writers so the files are what a real logger produces.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import can
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+from tests.helpers.signal_frames import PowertrainFrames
 
-from signal_frames import PowertrainFrames  # noqa: E402
+#: The folder the logs are written to (and read from by the tests).
+DATA = Path(__file__).resolve().parent.parent / "data"
 
 #: Expected stats of every log written here (checked by tests/test_cli_signals_decode.py).
 EXPECTED = {"frames": 214, "accepted": 210, "rejected": {"crc": 1, "counter_stale": 1, "dlc": 1,
@@ -51,5 +50,5 @@ def write(path: Path) -> None:
 
 if __name__ == "__main__":
     for name in ("powertrain_1s.blf", "powertrain_1s.asc", "powertrain_1s.log"):
-        write(HERE / name)
-        print("wrote", HERE / name)
+        write(DATA / name)
+        print("wrote", DATA / name)

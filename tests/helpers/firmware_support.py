@@ -17,11 +17,11 @@ from pathlib import Path
 
 import can
 import numpy as np
-from synthetic_dyno import converter_torque
 
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.table import Axis, TorqueLut
+from tests.helpers.synthetic_dyno import converter_torque
 
 RPM = 60.0 / (2.0 * math.pi)  # rad/s -> rpm
 #: gcc flags of the bit-exactness tests (the brief's, plus stop at the first sanitizer report).

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
-from signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 from dls_can.core.parameters import load_parameters
 from dls_can.core.status import EstimatorStatus
@@ -21,6 +20,7 @@ from dls_can.runtime.daemon import Daemon, DaemonSettings
 from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.static_converter import StaticConverterModel
+from tests.helpers.signal_frames import SPEEDS, TEMPS, WHEELS, PowertrainFrames
 
 
 class Sender(threading.Thread):
@@ -197,7 +197,7 @@ class Running:
 def main(argv: list[str] | None = None) -> int:
     """Run a :class:`Sender` on a real bus for a while (the other process of the socketcan test).
 
-    ``python tests/daemon_harness.py -i socketcan -c vcan0 --seconds 10 --pause-at 4
+    ``python -m tests.helpers.daemon_harness -i socketcan -c vcan0 --seconds 10 --pause-at 4
     --pause-for 1 --flood 2000``: input frames for ``seconds``, none from ``pause-at`` for
     ``pause-for`` seconds, and ``flood`` foreign-ID frames per second throughout. SIGUSR1
     toggles the input frames off and on.
@@ -237,8 +237,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     raise SystemExit(main())
