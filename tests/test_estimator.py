@@ -21,6 +21,7 @@ from tests.helpers.closed_loops import (
     estimator_cruise,
     plant_sample,
     reduction,
+    varied_samples,
 )
 from tests.helpers.linear_plant import LinearPlant
 
@@ -154,31 +155,8 @@ def test_bad_inputs_are_flagged_never_raised(changes: dict[str, object], bit: Fa
     assert all(math.isfinite(v) for v in (e.load_torque, e.shaft_torque, e.load_torque_std))
 
 
-def _varied_samples() -> list[Sample]:
-    """Accelerating, shifting, dropping out and coming back: everything step() handles."""
-    plant, load = estimator_cruise(1, load=150.0)
-    samples = []
-    for k in range(700):
-        gear = 1 if k < 200 else (2 if k < 450 else 3)
-        shifting = 190 <= k < 230 or 440 <= k < 470
-        plant.gear = gear
-        s = plant_sample(k, plant, gear=gear, shift_active=shifting)
-        s.engine_speed = 200.0 + 0.3 * k + 5.0 * math.sin(0.1 * k)
-        s.turbine_speed = 0.5 * s.engine_speed + 0.05 * k
-        s.atf_temperature = 40.0 + 0.05 * k
-        if 300 <= k < 320:
-            s.valid, s.faults = False, FaultReason.E2E_ERROR
-        if k == 350:
-            s.output_speed = math.nan
-        if 500 <= k < 630:
-            s.valid, s.faults = False, FaultReason.INPUT_TIMEOUT
-        samples.append(s)
-        plant.advance(U * (1.0 + 0.2 * math.sin(0.02 * k)), load + 0.2 * k, DT)
-    return samples
-
-
 def test_step_values_is_step_on_plain_values() -> None:
-    samples = _varied_samples()
+    samples = varied_samples()
     stepped = Estimator(PARAMS, STATIC)
     one_by_one: list[Estimate] = [stepped.step(s) for s in samples]
     plain = Estimator(PARAMS, STATIC)
@@ -196,7 +174,7 @@ def test_step_values_is_step_on_plain_values() -> None:
 
 
 def test_reset_starts_afresh() -> None:
-    samples = _varied_samples()[:250]
+    samples = varied_samples()[:250]
     est = Estimator(PARAMS, STATIC)
     first = [est.step(s) for s in samples]
     est.reset()

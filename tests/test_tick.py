@@ -86,9 +86,9 @@ def test_step_columns_is_step_sample_tick_by_tick(adapt: bool) -> None:
     from dls_can.replay.batch_path import step_columns
     from dls_can.runtime.tick_factory import with_adaptation
     from dls_can.signals.batch.sampler import SampleColumns
-    from tests.test_estimator import _varied_samples
+    from tests.helpers.closed_loops import varied_samples
 
-    samples = _varied_samples()
+    samples = varied_samples()
     driver = [int(FaultReason.DEADLINE_MISSED) if k % 97 == 0 else
               int(FaultReason.BUS_OFF) if 400 <= k < 420 else 0 for k in range(len(samples))]
     sm = SignalMap.default()

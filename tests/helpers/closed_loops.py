@@ -7,6 +7,7 @@ independent of the observer design); the load step is 5 % grade, M g r_t 0.05 = 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from dls_can.core.parameters import load_parameters
 from dls_can.core.sample import Sample
+from dls_can.core.status import FaultReason
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import design_observer, design_shift_observer
 from dls_can.torque.protocol import BoolArray, FloatArray
@@ -162,3 +164,26 @@ def estimator_cruise(gear: int, load: float | None = None) -> tuple[LinearPlant,
     load = U / reduction(gear) if load is None else load
     plant.settle(load, wheel_speed=15.0)
     return plant, load
+
+
+def varied_samples() -> list[Sample]:
+    """Accelerating, shifting, dropping out and coming back: everything step() handles."""
+    plant, load = estimator_cruise(1, load=150.0)
+    samples = []
+    for k in range(700):
+        gear = 1 if k < 200 else (2 if k < 450 else 3)
+        shifting = 190 <= k < 230 or 440 <= k < 470
+        plant.gear = gear
+        s = plant_sample(k, plant, gear=gear, shift_active=shifting)
+        s.engine_speed = 200.0 + 0.3 * k + 5.0 * math.sin(0.1 * k)
+        s.turbine_speed = 0.5 * s.engine_speed + 0.05 * k
+        s.atf_temperature = 40.0 + 0.05 * k
+        if 300 <= k < 320:
+            s.valid, s.faults = False, FaultReason.E2E_ERROR
+        if k == 350:
+            s.output_speed = math.nan
+        if 500 <= k < 630:
+            s.valid, s.faults = False, FaultReason.INPUT_TIMEOUT
+        samples.append(s)
+        plant.advance(U * (1.0 + 0.2 * math.sin(0.02 * k)), load + 0.2 * k, DT)
+    return samples
