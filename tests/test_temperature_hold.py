@@ -11,8 +11,6 @@ from __future__ import annotations
 import can
 import numpy as np
 import pytest
-from firmware_support import drive_frames
-from signal_frames import PowertrainFrames
 
 from dls_can.core.parameters import load_parameters
 from dls_can.core.status import EstimatorStatus, FaultReason
@@ -24,6 +22,8 @@ from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap, build_signal_map
 from dls_can.torque.registry import make_torque_model
+from tests.helpers.firmware_support import drive_frames
+from tests.helpers.signal_frames import PowertrainFrames
 
 PARAMS = load_parameters()
 HELD = FaultReason.TEMPERATURE_HELD
