@@ -36,7 +36,15 @@ def _gain(d: GearDesign) -> tuple[float, ...]:
 
 
 class GearScheduledObserver:
-    """State x = [w_cr, w_w, T_s, T_L] as four floats; one design per gear, one for shifts."""
+    """State x = [w_cr, w_w, T_s, T_L] as four floats; one design per gear, one for shifts.
+
+    Parameters
+    ----------
+    designs : dict of int to GearDesign
+        The per-gear designs (:func:`~dls_can.estimation.observer_design.design_observer`).
+    shift : ShiftDesign
+        The reduced observer run while no fixed ratio holds.
+    """
 
     __slots__ = (
         "_models",
@@ -73,7 +81,15 @@ class GearScheduledObserver:
     def schedule(self, models: dict[int, tuple[float, ...]],
                  gains: dict[int, tuple[float, ...]]) -> None:
         """Replace every gear's model and gain floats (the same gears; e.g. for a new mass,
-        :mod:`dls_can.estimation.mass_schedule`). The state is physical, so this is bumpless."""
+        :mod:`dls_can.estimation.mass_schedule`). The state is physical, so this is bumpless.
+
+        Parameters
+        ----------
+        models : dict of int to tuple of float
+            Per gear, Ad row by row then Bd: 20 floats.
+        gains : dict of int to tuple of float
+            Per gear, L (4 x 2) row by row: 8 floats.
+        """
         self._models = models
         self._gains = gains
 
@@ -94,7 +110,17 @@ class GearScheduledObserver:
         self.initialised = False
 
     def initialise(self, output_speed: float, wheel_speed: float, load_torque: float = 0.0) -> None:
-        """Start from measured speeds and a load guess; T_s starts equal to it (steady axle)."""
+        """Start from measured speeds and a load guess; T_s starts equal to it (steady axle).
+
+        Parameters
+        ----------
+        output_speed : float
+            Transmission output (carrier) speed w_cr [rad/s].
+        wheel_speed : float
+            Driven-wheel speed w_w [rad/s].
+        load_torque : float, optional
+            Initial driving-load torque T_L [N m] at the wheel (default 0: unknown).
+        """
         self.output_speed = output_speed
         self.wheel_speed = wheel_speed
         self.shaft_torque = load_torque
@@ -109,10 +135,20 @@ class GearScheduledObserver:
     ) -> None:
         """One fixed-gear tick: predict with last tick's T_t, correct with the measured speeds.
 
-        ``turbine_torque`` is this tick's T_t; it is held as the input over the next period.
-        ``gear`` must have a design (see :attr:`gears`). The prediction uses the model of the
-        gear that held over the period just ended (bumpless: at a direct gear change the last
-        period was still in the old gear), the correction the new gear's gain.
+        The prediction uses the model of the gear that held over the period just ended (bumpless:
+        at a direct gear change the last period was still in the old gear), the correction the new
+        gear's gain. The first call after a reset only initialises the state.
+
+        Parameters
+        ----------
+        output_speed : float
+            Measured (prefiltered) carrier speed w_cr [rad/s].
+        wheel_speed : float
+            Measured (prefiltered) driven-wheel speed w_w [rad/s].
+        turbine_torque : float
+            This tick's T_t [N m]; it is held as the input over the next period.
+        gear : int
+            The engaged gear; it must have a design (see :attr:`gears`).
         """
         if not self.initialised:
             self.initialise(output_speed, wheel_speed)
@@ -142,7 +178,17 @@ class GearScheduledObserver:
         self._interval_gear = gear
 
     def step_shift(self, output_speed: float, wheel_speed: float, turbine_torque: float) -> None:
-        """One tick with no fixed ratio: T_L held, w_cr measured, [w_w, T_s] reduced observer."""
+        """One tick with no fixed ratio: T_L held, w_cr measured, [w_w, T_s] reduced observer.
+
+        Parameters
+        ----------
+        output_speed : float
+            Measured carrier speed w_cr [rad/s], an input of the reduced model here.
+        wheel_speed : float
+            Measured driven-wheel speed w_w [rad/s], its measurement.
+        turbine_torque : float
+            This tick's T_t [N m], kept as the input for the first fixed-gear tick after the shift.
+        """
         if not self.initialised:
             self.initialise(output_speed, wheel_speed)
         a00, a01, a10, a11, b00, b01, b10, b11, l0, l1 = self._shift
@@ -165,8 +211,14 @@ class GearScheduledObserver:
         self._interval_gear = 0
 
     def predict(self, gear: int) -> None:
-        """A tick without valid measurements: propagate the model in ``gear`` (a designed gear)
-        with the last input and no correction; T_L stays as it was."""
+        """A tick without valid measurements: propagate the model with the last input and no
+        correction; T_L stays as it was.
+
+        Parameters
+        ----------
+        gear : int
+            The gear whose model is propagated (a designed gear).
+        """
         if not self.initialised:
             return
         (

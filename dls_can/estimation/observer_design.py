@@ -85,7 +85,30 @@ class SwitchingAnalysis:
 
 
 def continuous_model(params: EstimatorParameters, gear: int) -> tuple[Matrix, Matrix, Matrix]:
-    """A, B, C of paper eq. 18 in ``gear`` (R_i, R_d output/input speed ratios)."""
+    """A, B, C of paper eq. 18 in ``gear`` (R_i, R_d output/input speed ratios).
+
+    Parameters
+    ----------
+    params : EstimatorParameters
+        Vehicle and driveline: wheel inertia, shaft stiffness, gear and final-drive ratios,
+        carrier inertia per gear.
+    gear : int
+        The engaged gear, a key of ``params.driveline.gears``.
+
+    Returns
+    -------
+    A : ndarray, shape (4, 4)
+        State matrix of x = [w_cr, w_w, T_s, T_L] [rad/s, rad/s, N m, N m].
+    B : ndarray, shape (4, 1)
+        Input matrix of u = T_t [N m].
+    C : ndarray, shape (2, 4)
+        The measured speeds w_cr and w_w.
+
+    Raises
+    ------
+    ConfigError
+        If ``gear`` is not a configured gear.
+    """
     v, d = params.vehicle, params.driveline
     if gear not in d.gears:
         raise ConfigError(f"Expected a gear in {sorted(d.gears)}, but got {gear}")
@@ -105,14 +128,46 @@ def continuous_model(params: EstimatorParameters, gear: int) -> tuple[Matrix, Ma
 
 
 def discretize(A: Matrix, B: Matrix, dt: float) -> tuple[Matrix, Matrix]:
-    """Exact zero-order-hold discretisation (scipy.signal.cont2discrete)."""
+    """Exact zero-order-hold discretisation (scipy.signal.cont2discrete).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        Continuous state matrix.
+    B : ndarray, shape (n, m)
+        Continuous input matrix.
+    dt : float
+        Sample period [s]; the input is held over it.
+
+    Returns
+    -------
+    Ad : ndarray, shape (n, n)
+        e^(A dt).
+    Bd : ndarray, shape (n, m)
+        Integral of e^(A s) B ds over [0, dt].
+    """
     n = A.shape[0]
     Ad, Bd, *_ = scipy.signal.cont2discrete((A, B, np.eye(n), np.zeros_like(B)), dt, "zoh")
     return np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float)
 
 
 def observability(Ad: Matrix, C: Matrix) -> tuple[int, float]:
-    """Rank and 2-norm condition number of the observability matrix [C; C Ad; ...; C Ad^(n-1)]."""
+    """Rank and 2-norm condition number of the observability matrix [C; C Ad; ...; C Ad^(n-1)].
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        Discrete state matrix.
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+
+    Returns
+    -------
+    rank : int
+        n means every state, the load torque included, is seen in the measurements.
+    condition : float
+        How close to unobservable it is (large: weakly observable).
+    """
     n = Ad.shape[0]
     blocks = [C]
     for _ in range(n - 1):
@@ -122,8 +177,26 @@ def observability(Ad: Matrix, C: Matrix) -> tuple[int, float]:
 
 
 def process_noise(A: Matrix, G: Matrix, intensities: Matrix, dt: float) -> Matrix:
-    """Exact discrete covariance of white noise w (spectral density ``intensities``) entering as
-    ``dx/dt = A x + G w``, by Van Loan's method: integral of e^(A s) G W G' e^(A' s) ds over dt."""
+    """Exact discrete covariance of white noise w entering as ``dx/dt = A x + G w``.
+
+    Van Loan's method: the integral of e^(A s) G W G' e^(A' s) ds over one period.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        Continuous state matrix.
+    G : ndarray, shape (n, q)
+        How the noise enters the states.
+    intensities : ndarray, shape (q, q)
+        Spectral density W of w (for a random walk of intensity s [unit/sqrt(s)]: s^2).
+    dt : float
+        Sample period [s].
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        The symmetric discrete process covariance Q.
+    """
     n = A.shape[0]
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -A
@@ -143,6 +216,24 @@ def noise_covariances(
     T_L and T_s take random walks of intensity ``load_torque_noise`` and ``shaft_torque_noise``
     [N m/sqrt(s)]; the turbine-torque input errs by ``turbine_torque_noise`` [N m] held over a
     sample (Bd s^2 Bd'); the prefiltered speeds carry ``*_speed_noise_std`` [rad/s].
+
+    Parameters
+    ----------
+    params : EstimatorParameters
+        Its ``observer`` section holds the noise settings.
+    A : ndarray, shape (4, 4)
+        Continuous state matrix of the gear (:func:`continuous_model`).
+    Bd : ndarray, shape (4, 1)
+        Discrete input matrix of the gear (:func:`discretize`).
+    dt : float
+        Sample period [s].
+
+    Returns
+    -------
+    Q : ndarray, shape (4, 4)
+        Process noise covariance per period.
+    R : ndarray, shape (2, 2)
+        Measurement noise covariance of [w_cr, w_w] [(rad/s)^2].
     """
     o = params.observer
     G = np.zeros((4, 2))
@@ -155,20 +246,69 @@ def noise_covariances(
 
 
 def kalman_gain(Ad: Matrix, C: Matrix, Q: Matrix, R: Matrix) -> Matrix:
-    """Steady-state Kalman gain of the filter form, L = P C' (C P C' + R)^-1 with P from DARE."""
+    """Steady-state Kalman gain of the filter form, L = P C' (C P C' + R)^-1 with P from DARE.
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        Discrete state matrix.
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    Q : ndarray, shape (n, n)
+        Process noise covariance per period.
+    R : ndarray, shape (p, p)
+        Measurement noise covariance.
+
+    Returns
+    -------
+    ndarray, shape (n, p)
+        The gain L of ``x = x_pred + L (y - C x_pred)``.
+    """
     P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Q, R)
     return np.asarray(P @ C.T @ np.linalg.inv(C @ P @ C.T + R), dtype=float)
 
 
 def placement_gain(Ad: Matrix, C: Matrix, poles: tuple[float, ...], dt: float) -> Matrix:
-    """Gain placing the eigenvalues of Ad - L C Ad at exp(p dt) for continuous poles p [1/s]."""
+    """Gain placing the eigenvalues of Ad - L C Ad at exp(p dt) for continuous poles p [1/s].
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        Discrete state matrix.
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    poles : tuple of float
+        n continuous-time poles [1/s], negative for a stable observer.
+    dt : float
+        Sample period [s] mapping them to z = exp(p dt).
+
+    Returns
+    -------
+    ndarray, shape (n, p)
+        The gain L.
+    """
     z = np.exp(np.asarray(poles, dtype=float) * dt)
     placed = scipy.signal.place_poles(Ad.T, (C @ Ad).T, z)
     return np.asarray(placed.gain_matrix.T, dtype=float)
 
 
 def error_matrix(Ad: Matrix, C: Matrix, L: Matrix) -> Matrix:
-    """Error dynamics of the predictor-corrector form: e_k = (Ad - L C Ad) e_{k-1}."""
+    """Error dynamics of the predictor-corrector form: e_k = (Ad - L C Ad) e_{k-1}.
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        Discrete state matrix.
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    L : ndarray, shape (n, p)
+        Observer gain.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        F = Ad - L C Ad; the observer is stable when its spectral radius is below 1.
+    """
     return np.asarray(Ad - L @ C @ Ad, dtype=float)
 
 
@@ -177,6 +317,24 @@ def steady_state_covariance(Ad: Matrix, C: Matrix, L: Matrix, Q: Matrix, R: Matr
 
     For the Kalman gain it equals the DARE's (I - L C) P; for placed poles it is what that gain
     achieves under the same noise, so ``load_torque_std`` means the same in both designs.
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        Discrete state matrix.
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    L : ndarray, shape (n, p)
+        The gain, Kalman or placed.
+    Q : ndarray, shape (n, n)
+        Process noise covariance per period.
+    R : ndarray, shape (p, p)
+        Measurement noise covariance.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        The symmetric error covariance after the correction step.
     """
     n = Ad.shape[0]
     K = np.eye(n) - L @ C
@@ -187,7 +345,28 @@ def steady_state_covariance(Ad: Matrix, C: Matrix, L: Matrix, Q: Matrix, R: Matr
 
 
 def design_gear(params: EstimatorParameters, gear: int, dt: float | None = None) -> GearDesign:
-    """Full design of one gear; refuses an unobservable or unstable configuration."""
+    """Full design of one gear; refuses an unobservable or unstable configuration.
+
+    Parameters
+    ----------
+    params : EstimatorParameters
+        Vehicle, driveline and observer settings (``gain_design`` picks Kalman or poles).
+    gear : int
+        The gear to design, a key of ``params.driveline.gears``.
+    dt : float, optional
+        Sample period [s]; default ``params.observer.dt``.
+
+    Returns
+    -------
+    GearDesign
+        Model, discretisation, gain, checks and error covariance of the gear.
+
+    Raises
+    ------
+    ConfigError
+        If the gear is not observable (rank < 4 or condition above
+        ``MAX_OBSERVABILITY_CONDITION``) or its error dynamics are not stable.
+    """
     step = params.observer.dt if dt is None else dt
     A, B, C = continuous_model(params, gear)
     Ad, Bd = discretize(A, B, step)
@@ -228,7 +407,20 @@ def design_gear(params: EstimatorParameters, gear: int, dt: float | None = None)
 
 
 def design_observer(params: EstimatorParameters, dt: float | None = None) -> dict[int, GearDesign]:
-    """One :class:`GearDesign` per gear, at ``dt`` (default ``params.observer.dt``)."""
+    """One :class:`GearDesign` per gear, at ``dt`` (default ``params.observer.dt``).
+
+    Parameters
+    ----------
+    params : EstimatorParameters
+        Vehicle, driveline and observer settings.
+    dt : float, optional
+        Sample period [s]; default ``params.observer.dt``.
+
+    Returns
+    -------
+    dict of int to GearDesign
+        Keyed by gear number, in ascending order.
+    """
     return {gear: design_gear(params, gear, dt) for gear in sorted(params.driveline.gears)}
 
 
@@ -240,6 +432,18 @@ def design_shift_observer(params: EstimatorParameters, dt: float | None = None) 
     (``shift_shaft_torque_noise``: the clutch transient moves T_s faster than the sampled carrier
     speed describes) plus the T_L random walk entering the wheel as an input error, since T_L is
     frozen while it may drift.
+
+    Parameters
+    ----------
+    params : EstimatorParameters
+        Vehicle, final drive and observer noise settings.
+    dt : float, optional
+        Sample period [s]; default ``params.observer.dt``.
+
+    Returns
+    -------
+    ShiftDesign
+        Ad, Bd, the Kalman gain L and the error eigenvalues of the reduced observer.
     """
     v, o = params.vehicle, params.observer
     step = o.dt if dt is None else dt
@@ -274,6 +478,16 @@ def switching_stability(designs: dict[int, GearDesign]) -> SwitchingAnalysis:
     for any gear sequence. Independently, a dwell time is derived from the per-gear functions
     V_i = e' P_i e (P_i the information matrices): with mu = max_ij lambda_max(P_i^-1 P_j) and
     per-gear rate r, staying ``dwell_ticks`` > ln(mu) / (-2 ln r) in each gear suffices.
+
+    Parameters
+    ----------
+    designs : dict of int to GearDesign
+        The per-gear designs (:func:`design_observer`).
+
+    Returns
+    -------
+    SwitchingAnalysis
+        The best common Lyapunov matrix found (or None), its contraction rho and the dwell time.
     """
     Fs = [d.error_matrix for d in designs.values()]
     n = Fs[0].shape[0]

@@ -19,7 +19,16 @@ from dls_can.errors import ConfigError
 
 
 class SpeedFilterDesign:
-    """Steady-state gain and error covariance of one speed's filter at period ``dt``."""
+    """Steady-state gain and error covariance of one speed's filter at period ``dt``.
+
+    Parameters
+    ----------
+    tuning : SpeedFilterParameters
+        ``acceleration_noise`` [rad/s^2/sqrt(s)], the random walk of the acceleration, and
+        ``measurement_noise_std`` [rad/s], the white noise on the measured speed.
+    dt : float
+        Sample period [s].
+    """
 
     __slots__ = ("dt", "gain_speed", "gain_acceleration", "speed_std", "acceleration_std")
 
@@ -50,6 +59,16 @@ class EstimatorPrefilters:
     a ~2.3 us tick); a test holds each channel equal, bit for bit, to a one-channel filter
     written out from those equations. The channels
     initialise together: the estimator always updates, predicts or resets all four at once.
+
+    Parameters
+    ----------
+    engine, turbine, output, wheel : SpeedFilterDesign
+        The four channels' designs; they must share one period.
+
+    Raises
+    ------
+    ConfigError
+        If the four designs have different periods.
     """
 
     __slots__ = ("_dt", "_gains", "_state", "initialised")
@@ -83,8 +102,19 @@ class EstimatorPrefilters:
 
     def update(self, engine: float, turbine: float, output: float,
                wheel: float) -> tuple[float, float, float, float]:
-        """Predict one period and correct each channel with its measurement [rad/s]; returns the
-        four filtered speeds (the first call initialises them to the measurements)."""
+        """Predict one period and correct each channel with its measurement; the first call
+        initialises the four to the measurements.
+
+        Parameters
+        ----------
+        engine, turbine, output, wheel : float
+            The measured speeds [rad/s].
+
+        Returns
+        -------
+        tuple of float
+            The four filtered speeds (engine, turbine, output, wheel) [rad/s].
+        """
         if not self.initialised:
             self._state = (engine, 0.0, turbine, 0.0, output, 0.0, wheel, 0.0)
             self.initialised = True

@@ -29,12 +29,36 @@ PAPER_HIDDEN: tuple[int, ...] = (8, 2)
 
 
 def layer_sizes(n_inputs: int, hidden: Sequence[int]) -> tuple[int, ...]:
-    """All layer widths, input to output, e.g. (3, 8, 2, 1)."""
+    """All layer widths, input to output, e.g. (3, 8, 2, 1).
+
+    Parameters
+    ----------
+    n_inputs : int
+        Width of the input layer (3: engine speed, turbine speed, ATF temperature).
+    hidden : sequence of int
+        Widths of the hidden tanh layers.
+
+    Returns
+    -------
+    tuple of int
+        ``(n_inputs, *hidden, 1)``: one linear output, the turbine torque.
+    """
     return (n_inputs, *hidden, 1)
 
 
 def parameter_count(sizes: Sequence[int]) -> int:
-    """Number of weights and biases of a network with these layer widths."""
+    """Number of weights and biases of a network with these layer widths.
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Layer widths, input to output (:func:`layer_sizes`).
+
+    Returns
+    -------
+    int
+        Sum over the layers of n_in n_out + n_out.
+    """
     return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
 
 
@@ -42,6 +66,23 @@ def unpack(theta: FloatArray, sizes: Sequence[int]) -> list[tuple[FloatArray, Fl
     """Split the flat parameter vector into per-layer (W [in, out], b [out]) views.
 
     Layout: for each layer in order, W row-major then b.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (n_params,)
+        The flat parameters, ``parameter_count(sizes)`` of them.
+    sizes : sequence of int
+        Layer widths, input to output.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        Per layer, views of W [in, out] and b [out] into ``theta``.
+
+    Raises
+    ------
+    ModelError
+        If ``theta`` does not have ``parameter_count(sizes)`` elements.
     """
     if theta.shape != (parameter_count(sizes),):
         raise ModelError(
@@ -60,12 +101,38 @@ def unpack(theta: FloatArray, sizes: Sequence[int]) -> list[tuple[FloatArray, Fl
 
 
 def pack(layers: Sequence[tuple[FloatArray, FloatArray]]) -> FloatArray:
-    """Inverse of :func:`unpack`."""
+    """Inverse of :func:`unpack`.
+
+    Parameters
+    ----------
+    layers : sequence of (ndarray, ndarray)
+        Per layer, W [in, out] and b [out].
+
+    Returns
+    -------
+    ndarray, shape (n_params,)
+        The flat parameter vector, W row-major then b, layer by layer.
+    """
     return np.concatenate([np.concatenate([w.ravel(), b.ravel()]) for w, b in layers])
 
 
 def forward(theta: FloatArray, x_norm: FloatArray, sizes: Sequence[int]) -> FloatArray:
-    """Normalised network output, shape [N], for normalised inputs ``x_norm`` [N, n_in]."""
+    """Normalised network output for normalised inputs: tanh hidden layers, linear output.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (n_params,)
+        The flat parameters.
+    x_norm : ndarray, shape (N, n_in)
+        Inputs mapped to [-1, 1] (:meth:`Normalisation.normalise_inputs`).
+    sizes : sequence of int
+        Layer widths, input to output.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        The output in the normalised space (:meth:`Normalisation.normalise_output`).
+    """
     layers = unpack(theta, sizes)
     activation = x_norm
     for weight, bias in layers[:-1]:
@@ -75,7 +142,22 @@ def forward(theta: FloatArray, x_norm: FloatArray, sizes: Sequence[int]) -> Floa
 
 
 def jacobian(theta: FloatArray, x_norm: FloatArray, sizes: Sequence[int]) -> FloatArray:
-    """d(normalised output)/d(theta), shape [N, n_params], by back-propagation."""
+    """d(normalised output)/d(theta) by back-propagation, in :func:`pack`'s layout.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (n_params,)
+        The flat parameters.
+    x_norm : ndarray, shape (N, n_in)
+        Normalised inputs.
+    sizes : sequence of int
+        Layer widths, input to output.
+
+    Returns
+    -------
+    ndarray, shape (N, n_params)
+        Row n is the gradient of sample n's output with respect to every parameter.
+    """
     layers = unpack(theta, sizes)
     activations = [x_norm]
     for weight, bias in layers[:-1]:
@@ -110,7 +192,25 @@ class Normalisation:
 
     @classmethod
     def from_data(cls, inputs: FloatArray, output: FloatArray) -> Normalisation:
-        """Ranges taken from the data; a constant column is refused (nothing to learn)."""
+        """Ranges taken from the data; a constant column is refused (nothing to learn).
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (N, 3)
+            SI inputs: engine speed [rad/s], turbine speed [rad/s], ATF temperature [degC].
+        output : ndarray, shape (N,)
+            Turbine torque [N m].
+
+        Returns
+        -------
+        Normalisation
+            The maps of the data's [min, max] onto [-1, 1].
+
+        Raises
+        ------
+        ModelError
+            If an input or the output is constant in the data.
+        """
         low = inputs.min(axis=0)
         high = inputs.max(axis=0)
         for name, lo, hi in zip(INPUT_NAMES, low, high, strict=False):
@@ -151,11 +251,33 @@ class Normalisation:
         return 0.5 * (self.output_high + self.output_low)
 
     def normalise_inputs(self, inputs: FloatArray) -> FloatArray:
-        """SI inputs [N, 3] to normalised inputs."""
+        """SI inputs to normalised inputs.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (N, 3)
+            Engine speed [rad/s], turbine speed [rad/s], ATF temperature [degC].
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            Each column mapped linearly, the training range onto [-1, 1].
+        """
         return inputs * self.input_scale + self.input_offset
 
     def normalise_output(self, output: FloatArray) -> FloatArray:
-        """Torque [N m] to the normalised output space."""
+        """Torque to the normalised output space.
+
+        Parameters
+        ----------
+        output : ndarray
+            Turbine torque [N m].
+
+        Returns
+        -------
+        ndarray
+            The training range of the torque mapped onto [-1, 1].
+        """
         return (output - self.output_offset) / self.output_scale
 
 
@@ -177,7 +299,18 @@ class Mlp:
         return unpack(self.theta, self.sizes)
 
     def predict(self, inputs: FloatArray) -> FloatArray:
-        """Turbine torque [N m], shape [N], for SI inputs [N, 3]; no range clamping."""
+        """Turbine torque for SI inputs; no range clamping.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (N, 3)
+            Engine speed [rad/s], turbine speed [rad/s], ATF temperature [degC].
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Turbine torque T_t [N m].
+        """
         norm = self.normalisation
         y_norm = forward(self.theta, norm.normalise_inputs(np.asarray(inputs, float)), self.sizes)
         return y_norm * norm.output_scale + norm.output_offset
@@ -191,7 +324,13 @@ class PlainMlp:
     """
 
     def __init__(self, mlp: Mlp) -> None:
-        """Fold the normalisation in and convert weights to nested Python lists."""
+        """Fold the normalisation in and convert weights to nested Python lists.
+
+        Parameters
+        ----------
+        mlp : Mlp
+            The trained network to evaluate sample by sample.
+        """
         norm = mlp.normalisation
         layers = mlp.layers()
         first_w, first_b = layers[0]

@@ -33,7 +33,14 @@ _STOPPED = 1e-3
 
 
 class StaticConverterModel:
-    """Paper eq. 20 as a :class:`~dls_can.torque.protocol.TorqueModel` (name ``static``)."""
+    """Paper eq. 20 as a :class:`~dls_can.torque.protocol.TorqueModel` (name ``static``).
+
+    Parameters
+    ----------
+    params : ConverterParameters
+        The C_p(r) and T_r(r) regressions, ``coupling_blend_start`` and the engine-speed range
+        [rad/s] inside which the curves are used unflagged.
+    """
 
     name = "static"
     #: Paper eq. 20 has no temperature term: the ATF message is not an input.
@@ -57,6 +64,22 @@ class StaticConverterModel:
 
         C_p(r) s(r) and T_r(r) are written out here rather than called (each call would cost
         ~70 ns of a ~2 us tick); :meth:`_capacity_array` is the same capacity on arrays.
+
+        Parameters
+        ----------
+        engine_speed : float
+            Pump (engine) speed w_e [rad/s].
+        turbine_speed : float
+            Turbine speed w_t [rad/s].
+        atf_temperature : float
+            ATF temperature [degC]; accepted and ignored (eq. 20 has no temperature term).
+
+        Returns
+        -------
+        torque : float
+            Turbine torque T_t [N m].
+        clamped : bool
+            True when the result is outside eq. 20's fitted range (overrun, clamped speeds).
         """
         we, wt = engine_speed, turbine_speed
         if not (math.isfinite(we) and math.isfinite(wt)):
@@ -86,7 +109,24 @@ class StaticConverterModel:
     def turbine_torque_batch(
         self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
     ) -> tuple[FloatArray, BoolArray]:
-        """Vectorised :meth:`turbine_torque`: the same operations, element by element."""
+        """Vectorised :meth:`turbine_torque`: the same operations, element by element.
+
+        Parameters
+        ----------
+        engine_speed : ndarray
+            Pump (engine) speeds w_e [rad/s].
+        turbine_speed : ndarray
+            Turbine speeds w_t [rad/s], the same shape.
+        atf_temperature : ndarray
+            ATF temperatures [degC]; ignored.
+
+        Returns
+        -------
+        torque : ndarray
+            Turbine torques T_t [N m].
+        clamped : ndarray of bool
+            Per element, as in :meth:`turbine_torque`.
+        """
         we_in = np.asarray(engine_speed, dtype=float)
         wt_in = np.asarray(turbine_speed, dtype=float)
         finite = np.isfinite(we_in) & np.isfinite(wt_in)

@@ -46,7 +46,20 @@ class Axis:
 
     @classmethod
     def spanning(cls, low: float, high: float, count: int) -> Axis:
-        """``count`` points from ``low`` to ``high`` inclusive."""
+        """``count`` points from ``low`` to ``high`` inclusive.
+
+        Parameters
+        ----------
+        low, high : float
+            First and last grid point, in the axis's unit.
+        count : int
+            Number of points (>= 2).
+
+        Returns
+        -------
+        Axis
+            start ``low``, step ``(high - low) / (count - 1)``.
+        """
         if count < 2:
             raise ModelError(f"Expected a grid axis of >= 2 points, but got {count}")
         return cls(float(low), (float(high) - float(low)) / (count - 1), int(count))
@@ -65,7 +78,20 @@ class TorqueLut:
     """Turbine torque table with trilinear interpolation, per tick and in batch."""
 
     def __init__(self, axes: tuple[Axis, Axis, Axis], values: FloatArray) -> None:
-        """Check the values' shape against the axes and prepare the per-tick flat list."""
+        """Check the values' shape against the axes and prepare the per-tick flat list.
+
+        Parameters
+        ----------
+        axes : tuple of Axis
+            Engine speed [rad/s], speed ratio [-] and ATF temperature [degC] axes.
+        values : ndarray, shape (n_engine, n_ratio, n_temperature)
+            Turbine torque [N m] at the grid points.
+
+        Raises
+        ------
+        ModelError
+            If the shape does not match the axes, a value is not finite or a step is not > 0.
+        """
         values = np.ascontiguousarray(values, dtype=np.float64)
         shape = tuple(axis.count for axis in axes)
         if values.shape != shape:
@@ -97,7 +123,24 @@ class TorqueLut:
     def lookup(
         self, engine_speed: float, turbine_speed: float, atf_temperature: float
     ) -> tuple[float, bool]:
-        """One tick in plain Python: (T_t [N m], clamped). Speeds rad/s, ATF degC."""
+        """One tick in plain Python: turbine torque by trilinear interpolation, clamped to the box.
+
+        Parameters
+        ----------
+        engine_speed : float
+            Pump (engine) speed w_e [rad/s].
+        turbine_speed : float
+            Turbine speed w_t [rad/s]; the table's axis is r = w_t / w_e.
+        atf_temperature : float
+            ATF temperature [degC].
+
+        Returns
+        -------
+        torque : float
+            Turbine torque T_t [N m].
+        clamped : bool
+            True when an input was outside the table's box and was clamped into it.
+        """
         e_low, _, e_inv, e_last = self._e
         r_low, _, r_inv, r_last = self._r
         t_low, _, t_inv, t_last = self._t
@@ -139,7 +182,24 @@ class TorqueLut:
     def lookup_batch(
         self, engine_speed: FloatArray, turbine_speed: FloatArray, atf_temperature: FloatArray
     ) -> tuple[FloatArray, BoolArray]:
-        """Vectorised :meth:`lookup`, the same arithmetic in the same order."""
+        """Vectorised :meth:`lookup`, the same arithmetic in the same order.
+
+        Parameters
+        ----------
+        engine_speed : ndarray
+            Pump speeds w_e [rad/s].
+        turbine_speed : ndarray
+            Turbine speeds w_t [rad/s].
+        atf_temperature : ndarray
+            ATF temperatures [degC].
+
+        Returns
+        -------
+        torque : ndarray
+            Turbine torques T_t [N m].
+        clamped : ndarray of bool
+            Per element, as in :meth:`lookup`.
+        """
         w_e, _, temp, ratio, clamped = self.domain.clamp_batch(
             engine_speed, turbine_speed, atf_temperature
         )
@@ -177,7 +237,22 @@ class TorqueLut:
 def build_lut(
     mlp: Mlp, domain: ModelDomain, shape: tuple[int, int, int] = DEFAULT_SHAPE
 ) -> TorqueLut:
-    """Pre-evaluate ``mlp`` on a uniform ``shape`` grid spanning ``domain``."""
+    """Pre-evaluate ``mlp`` on a uniform ``shape`` grid spanning ``domain``.
+
+    Parameters
+    ----------
+    mlp : Mlp
+        The trained network.
+    domain : ModelDomain
+        Engine-speed [rad/s], speed-ratio and ATF-temperature [degC] ranges of the training data.
+    shape : tuple of int, optional
+        Points per axis (engine speed, speed ratio, temperature); default 25, 25, 11.
+
+    Returns
+    -------
+    TorqueLut
+        The table; between grid points it interpolates the network linearly per axis.
+    """
     ranges = (domain.engine_speed, domain.speed_ratio, domain.atf_temperature)
     axes = tuple(
         Axis.spanning(low, high, count) for (low, high), count in zip(ranges, shape, strict=True)
@@ -189,7 +264,20 @@ def build_lut(
 
 
 def save_lut(lut: TorqueLut, path: Path) -> Path:
-    """Write the table as ``.npz`` (fixed zip timestamps, so equal tables give equal bytes)."""
+    """Write the table as ``.npz`` (fixed zip timestamps, so equal tables give equal bytes).
+
+    Parameters
+    ----------
+    lut : TorqueLut
+        The table to write.
+    path : Path
+        The ``.npz`` file to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     arrays: dict[str, np.ndarray] = {"format_version": np.array(FORMAT_VERSION, np.int64)}
     for name, axis in zip(AXIS_NAMES, lut.axes, strict=True):
         arrays[f"{name}_start"] = np.array(axis.start, np.float64)
@@ -207,7 +295,23 @@ def save_lut(lut: TorqueLut, path: Path) -> Path:
 
 
 def load_lut(path: Path) -> TorqueLut:
-    """Read a table written by :func:`save_lut`; refuses a file that lacks a key or is corrupt."""
+    """Read a table written by :func:`save_lut`; refuses a file that lacks a key or is corrupt.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.npz`` file.
+
+    Returns
+    -------
+    TorqueLut
+        The table.
+
+    Raises
+    ------
+    ModelError
+        If the file cannot be read, lacks a key or holds an invalid table.
+    """
     try:
         with np.load(path, allow_pickle=False) as archive:
             contents = {key: archive[key] for key in archive.files}

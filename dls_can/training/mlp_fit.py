@@ -36,7 +36,13 @@ IndexArray = npt.NDArray[np.intp]
 
 
 def stderr_progress(line: str) -> None:
-    """The default progress sink: one line to stderr, flushed (stdout stays for results)."""
+    """The default progress sink: one line to stderr, flushed (stdout stays for results).
+
+    Parameters
+    ----------
+    line : str
+        The progress line, without a newline.
+    """
     print(line, file=sys.stderr, flush=True)
 
 
@@ -119,7 +125,21 @@ class TrainingResult:
 
 
 def fit_metrics(predicted: FloatArray, measured: FloatArray) -> FitMetrics:
-    """Compare predicted and measured torque [N m]; see :class:`FitMetrics`."""
+    """Compare predicted and measured torque; see :class:`FitMetrics`.
+
+    Parameters
+    ----------
+    predicted : ndarray
+        Model torque [N m].
+    measured : ndarray
+        Measured torque [N m], the same shape.
+
+    Returns
+    -------
+    FitMetrics
+        MSE [N m^2], RMS error relative to the RMS measured torque [%], max |error| [N m] and
+        the sample count.
+    """
     error = np.asarray(predicted, float) - np.asarray(measured, float)
     mse = float(np.mean(error**2))
     rms_measured = float(np.sqrt(np.mean(np.asarray(measured, float) ** 2)))
@@ -128,7 +148,20 @@ def fit_metrics(predicted: FloatArray, measured: FloatArray) -> FitMetrics:
 
 
 def evaluate_model(model: TorqueModel, data: DynoData) -> FitMetrics:
-    """Error of any :class:`TorqueModel` (e.g. the eq. 20 static model) on dyno samples."""
+    """Error of any :class:`TorqueModel` (e.g. the eq. 20 static model) on dyno samples.
+
+    Parameters
+    ----------
+    model : TorqueModel
+        Evaluated with ``turbine_torque_batch`` on the samples' speeds and temperatures.
+    data : DynoData
+        The samples, with their measured turbine torque.
+
+    Returns
+    -------
+    FitMetrics
+        The model's error on ``data``.
+    """
     predicted, _ = model.turbine_torque_batch(
         data.engine_speed, data.turbine_speed, data.atf_temperature
     )
@@ -140,7 +173,21 @@ def band_metrics(
 ) -> list[FitMetrics | None]:
     """:func:`fit_metrics` per band ``edges[i] <= key < edges[i+1]`` (last band closed).
 
-    E.g. the error per ATF-temperature band; None for a band without samples.
+    Parameters
+    ----------
+    predicted : ndarray
+        Model torque [N m].
+    measured : ndarray
+        Measured torque [N m], the same shape.
+    key : ndarray
+        The quantity the bands split, e.g. the ATF temperature [degC], the same shape.
+    edges : sequence of float
+        Ascending band edges, in ``key``'s unit.
+
+    Returns
+    -------
+    list of FitMetrics or None
+        One entry per band; None for a band without samples.
     """
     found: list[FitMetrics | None] = []
     last = len(edges) - 2
@@ -151,7 +198,29 @@ def band_metrics(
 
 
 def split_heldout(samples: int, fraction: float, seed: int) -> tuple[IndexArray, IndexArray]:
-    """Seeded random split into (training, held-out) sample indices, both sorted."""
+    """Seeded random split into (training, held-out) sample indices, both sorted.
+
+    Parameters
+    ----------
+    samples : int
+        Number of samples.
+    fraction : float
+        Share held out, 0..1 (at least one sample is held out).
+    seed : int
+        Seed of the permutation; equal seeds give equal splits.
+
+    Returns
+    -------
+    training : ndarray of int
+        Sorted indices of the training samples.
+    heldout : ndarray of int
+        Sorted indices of the held-out samples.
+
+    Raises
+    ------
+    ModelError
+        If fewer than two samples would remain for training.
+    """
     held = max(1, int(round(samples * fraction)))
     if samples - held < 2:
         raise ModelError(f"Expected enough samples to hold {held} out, but got {samples}")
@@ -160,7 +229,20 @@ def split_heldout(samples: int, fraction: float, seed: int) -> tuple[IndexArray,
 
 
 def initial_parameters(sizes: Sequence[int], rng: np.random.Generator) -> FloatArray:
-    """Glorot-uniform weights, small uniform biases, packed as :func:`dls_can.torque.mlp.pack`."""
+    """Glorot-uniform weights, small uniform biases, packed as :func:`dls_can.torque.mlp.pack`.
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Layer widths, input to output.
+    rng : numpy.random.Generator
+        The restart's generator.
+
+    Returns
+    -------
+    ndarray, shape (n_params,)
+        W of each layer uniform in +-sqrt(6 / (n_in + n_out)), b uniform in +-0.1.
+    """
     parts: list[FloatArray] = []
     for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
         limit = np.sqrt(6.0 / (n_in + n_out))
@@ -176,7 +258,27 @@ def train_mlp(
 ) -> TrainingResult:
     """Fit the network to ``data``: split, normalise, restart LM ``config.restarts`` times.
 
-    ``progress`` receives one line per restart (stderr by default; None for silence).
+    Each restart minimises mean(e_n^2) + l2 |theta|^2 by scipy's Levenberg-Marquardt with the
+    analytic Jacobian; the restart with the lowest regularised cost is kept.
+
+    Parameters
+    ----------
+    data : DynoData
+        The dyno samples (SI units).
+    config : TrainingConfig, optional
+        Hidden sizes, seed, restarts, held-out fraction and L2 weight; default settings if None.
+    progress : callable, optional
+        Receives one line per restart (stderr by default; None for silence).
+
+    Returns
+    -------
+    TrainingResult
+        The chosen network, every restart's outcome and the split's indices.
+
+    Raises
+    ------
+    ModelError
+        If the data cannot be split or no restart converges to a finite cost.
     """
     config = config or TrainingConfig()
     sizes = layer_sizes(3, config.hidden)
