@@ -29,7 +29,7 @@ MODULES = (
     "dls_can/torque/static_converter.py",
     "dls_can/torque/mlp.py",
     "dls_can/torque/table.py",
-    "dls_can/training/levenberg_marquardt.py",
+    "dls_can/training/mlp_fit.py",
 )
 
 _ENTRY = re.compile(r"^(\*{0,2}\w+(?:\s*,\s*\*{0,2}\w+)*)\s*(?::.*)?$")
