@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fleet_logs import bench_recordings, damage, make_fleet
 
 from dls_can import __version__
 from dls_can.cli import main
@@ -27,6 +26,7 @@ from dls_can.replay.fleet_bundle import FleetBundle, make_bundle, materialise
 from dls_can.replay.log_replay import TICK_COLUMNS, replay_file
 from dls_can.runtime.tick_factory import TickSpec
 from dls_can.torque.registry import default_model_dir
+from tests.helpers.fleet_logs import bench_recordings, damage, make_fleet
 
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")

@@ -6,7 +6,8 @@
 - ``daemon_harness``: a daemon on a virtual bus and a frame sender (also a script);
 - ``firmware_support``: building and running the generated C harness;
 - ``synthetic_dyno``: a dyno CSV from a known converter;
-- ``make_logs``: the small recorded logs in ``tests/data`` (also a script).
+- ``make_logs``: the small recorded logs in ``tests/data`` (also a script);
+- ``fleet_logs``: a fleet of recorded logs, some damaged, for fleet replay.
 
 No test imports another test module; fixtures shared by several files are in
 ``tests/conftest.py``.
