@@ -8,13 +8,13 @@ import re
 from pathlib import Path
 
 import pytest
-from signal_frames import PowertrainFrames
 
 from dls_can.cli import main
 from dls_can.errors import ConfigError
 from dls_can.logs.log_reader import read_log_columns
 from dls_can.replay.log_replay import replay_file
 from dls_can.signals.signal_map import SignalMap
+from tests.helpers.signal_frames import PowertrainFrames
 
 
 def _candump(path: Path, seconds: float = 2.0, *, stamp: dict[int, str] | None = None,

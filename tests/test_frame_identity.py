@@ -7,7 +7,6 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from signal_frames import PowertrainFrames
 
 from dls_can.cli import main
 from dls_can.logs.blf_columns import read_columns
@@ -19,6 +18,7 @@ from dls_can.signals.batch.decoder import BatchDecoder
 from dls_can.signals.dbc_files import POWERTRAIN_DBC, shipped_dbc_text
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.signal_map import CAN_EFF_FLAG, SignalMap
+from tests.helpers.signal_frames import PowertrainFrames
 
 #: The shipped DBC with TCU_Speeds (0x1A0) and the estimate frame (0x2C0) as 29-bit messages
 #: (a DBC marks a 29-bit ID by bit 31 of the number, in BO_, BA_, VAL_ and CM_ lines alike).
