@@ -112,8 +112,11 @@ def test_flood_of_foreign_ids_garbage_and_error_frames_keep_it_running() -> None
     summary = run.summary
     _check_counts(summary, log)
     rejected = summary["rejected"]
-    assert rejected["unknown_id"] >= 15_000  # the flood and foreign garbage, all counted
-    assert rejected["error_frame"] >= 80
+    # Every flood frame and error frame the sender got onto the bus is counted (a loaded host
+    # sends fewer than the nominal 20,000 and 100; the daemon must still miss none).
+    assert sender.flood_sent >= 2_000 and sender.error_frames_sent >= 10
+    assert rejected["unknown_id"] >= sender.flood_sent  # plus foreign garbage
+    assert rejected["error_frame"] == sender.error_frames_sent
     assert sum(rejected.get(r, 0) for r in ("crc", "dlc", "counter", "counter_stale")) > 0
     # The loop kept ticking through the flood: each period ran or was counted as skipped.
     during = len(log.statuses_between(start, end))

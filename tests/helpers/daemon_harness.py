@@ -45,6 +45,10 @@ class Sender(threading.Thread):
         self.error_frames = False
         self.sent = 0
         self.failures = 0
+        #: Frames of each kind actually sent, so tests compare counts, not the rate a loaded host
+        #: managed to reach.
+        self.flood_sent = 0
+        self.error_frames_sent = 0
         self._stop_event = threading.Event()
         self._random = random.Random(7)
 
@@ -53,12 +57,14 @@ class Sender(threading.Thread):
         self._stop_event.set()
         self.join(2.0)
 
-    def _send(self, msg: can.Message) -> None:
+    def _send(self, msg: can.Message) -> bool:
         try:
             self.bus.send(msg)
             self.sent += 1
+            return True
         except can.CanError:
             self.failures += 1
+            return False
 
     def run(self) -> None:
         k = 0
@@ -79,16 +85,18 @@ class Sender(threading.Thread):
                     self._send(can.Message(arbitration_id=0x3A0, is_extended_id=False,
                                            data=self.frames.temps.encode(TEMPS)))
             for _ in range(self.flood_per_s // 100):
-                self._send(can.Message(arbitration_id=0x600 + rnd.randrange(0x100),
-                                       data=b"\x00" * 8, is_extended_id=False))
+                self.flood_sent += self._send(can.Message(
+                    arbitration_id=0x600 + rnd.randrange(0x100), data=b"\x00" * 8,
+                    is_extended_id=False))
             if self.garbage:
                 for _ in range(5):
                     fid = rnd.choice([0x1A0, 0x1B0, 0x3A0, rnd.randrange(0x800)])
                     data = bytes(rnd.randrange(256) for _ in range(rnd.randrange(9)))
                     self._send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
             if self.error_frames:
-                self._send(can.Message(arbitration_id=0x4, is_error_frame=True, data=b"\0" * 8,
-                                       is_extended_id=False))
+                self.error_frames_sent += self._send(can.Message(
+                    arbitration_id=0x4, is_error_frame=True, data=b"\0" * 8,
+                    is_extended_id=False))
             k += 1
             next_t += 0.01
             delay = next_t - time.monotonic()
