@@ -23,7 +23,7 @@ OUTPUT = ROOT / "docs" / "api.md"
 #: The packages documented, in layer order (lowest first), then the top-level re-exports.
 PACKAGES = ("dls_can.core", "dls_can.signals", "dls_can.signals.batch", "dls_can.logs",
             "dls_can.torque", "dls_can.estimation", "dls_can.training", "dls_can.runtime",
-            "dls_can.replay", "dls_can")
+            "dls_can.replay", "dls_can.monitor", "dls_can")
 
 
 _ROLE = re.compile(r":(?:class|func|mod|meth|data|attr|exc):`(~?)([^`]+)`")

@@ -53,6 +53,8 @@ LAYERS: dict[str, tuple[float, tuple[str, ...]]] = {
     "training": (3, ("dls_can.training",)),
     "runtime": (4, ("dls_can.runtime",)),
     "replay": (5, ("dls_can.replay",)),
+    # the live view's model: the daemon's decoder on a bus, and replay's truth sources
+    "monitor": (5.5, ("dls_can.monitor",)),
     "cli": (6, ("dls_can.cli", "dls_can.__main__")),
     "package": (7, ("dls_can",)),  # the top ``__init__``: re-exports, imported by no module
 }

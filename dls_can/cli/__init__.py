@@ -30,7 +30,7 @@ from dls_can.version import __version__
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = ("signals", "map_dbc", "decode", "train", "model", "daemon",
-                                     "replay")
+                                     "replay", "monitor")
 
 #: Entry-point group of subcommands provided by the other packages.
 PLUGIN_GROUP = "dls_can.commands"
