@@ -34,6 +34,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -88,14 +89,29 @@ def _tile(base: Path, target: Path, length_s: float) -> None:
                     data=data[:dlc]))
 
 
-def _timed(label: str, logs: list, spec: TickSpec, out: Path, client: object | None) -> float:
+def _cpu(client: Any) -> float:
+    """CPU seconds used so far by this process (client, and a LocalCluster's scheduler) and by
+    every worker process."""
+    own = time.process_time()
+    if client is None:
+        return own
+    return own + sum(client.run(time.process_time).values())
+
+
+def _timed(label: str, logs: list, spec: TickSpec, out: Path,
+           client: Any | None) -> tuple[float, float]:
+    """(wall, CPU) seconds of one pass."""
+    cpu0 = _cpu(client)
     start = time.perf_counter()
     report = run_fleet(logs, spec, out_dir=out, dask=client is not None, client=client)
     elapsed = time.perf_counter() - start
+    cpu = _cpu(client) - cpu0
     failed = report.failed
     if failed:
         raise SystemExit(f"{label}: {len(failed)} logs failed: {failed[0]['error']}")
-    return elapsed
+    print(f"  {label}: {elapsed:.1f} s wall, {cpu:.1f} s CPU, load average "
+          f"{os.getloadavg()[0]:.2f}", flush=True)
+    return elapsed, cpu
 
 
 def _same_dataset(a: Path, b: Path) -> bool:
@@ -127,14 +143,15 @@ def main() -> None:
           f"{os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs", flush=True)
     work = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
     try:
-        plain = _timed("plain", logs, spec, work / "plain", None)
-        times = {}
+        plain, plain_cpu = _timed("plain", logs, spec, work / "plain", None)
+        times, cpus = {}, {}
         for workers in (1, 2):
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                               host="127.0.0.1", dashboard_address=None,
                               silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-                times[workers] = _timed(f"dask {workers}", logs, spec, work / f"dask{workers}",
-                                        client)
+                client.run(lambda: __import__("dls_can.replay.fleet"))  # imports not timed
+                times[workers], cpus[workers] = _timed(f"dask {workers}", logs, spec,
+                                                       work / f"dask{workers}", client)
             if not _same_dataset(work / "plain", work / f"dask{workers}"):
                 raise SystemExit(f"dask {workers}: the Parquet dataset differs from plain")
         load = os.getloadavg()
@@ -151,8 +168,10 @@ def main() -> None:
     for w, t in times.items():
         print(f"dask LocalCluster, {w} worker(s): {t:6.1f} s  {rate[w] / 1e6:6.2f} M frames/s "
               "per worker")
-    print(f"Dask overhead (1 worker vs plain): {100 * overhead:5.1f} %  (goal <= "
-          f"{100 * GOAL_OVERHEAD:g} %)")
+    print(f"Dask overhead (1 worker vs plain): {100 * overhead:5.1f} % in wall time, "
+          f"{100 * (cpus[1] / plain_cpu - 1):5.1f} % in CPU time (client + scheduler + worker "
+          f"against plain); goal <= {100 * GOAL_OVERHEAD:g} %")
+    print(f"CPU time 2 workers vs 1: {100 * (cpus[2] / cpus[1] - 1):+.1f} %")
     print(f"speed-up 1 -> 2 workers:           {speedup:5.2f}x  (goal >= {GOAL_SPEEDUP}x)")
     print(f"projected 1,000 h on 16 workers:   {projected / 60:5.1f} min (the 1-worker rate x 16 "
           f"x the 2-worker efficiency {efficiency:.2f}; reading the logs from a shared "
