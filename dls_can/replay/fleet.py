@@ -3,8 +3,8 @@
 :func:`expand_inputs` turns files, folders and globs (``logs/**/*.blf``) into the fleet's logs
 in name order. :func:`run_fleet` replays each log as one task (:func:`replay_task`, the same
 :func:`~dls_can.replay.log_replay.replay_file` as ``dls-can replay``), writes each log's Parquet
-part as its task finishes (so the client holds one log at a time, not the fleet) and returns the
-per-log summary rows in name order. Where the tasks run:
+part where its task runs (so the client receives only summary rows, and the writing spreads over
+the workers) and returns the per-log summary rows in name order. Where the tasks run:
 
 * ``address=None, dask=False``: in this process (``jobs=1``) or ``jobs`` spawned processes;
 * ``dask=True``: a Dask ``distributed`` cluster, the scheduler at ``address``, or a
@@ -46,8 +46,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from dls_can.errors import ConfigError, DlsCanError
 from dls_can.replay import fleet_output as out
 from dls_can.replay.fleet_bundle import FleetBundle, make_bundle, materialise
@@ -70,16 +68,24 @@ class FleetLog:
     size: int
 
 
+@dataclass(frozen=True)
+class TaskOptions:
+    """How every task replays (``dls-can replay --ticks/--max-gap``) and where it writes its
+    log's Parquet part (an absolute folder every worker sees; None: no dataset)."""
+
+    tick_source: str = "auto"
+    max_gap_s: float = 10.0
+    out_dir: str | None = None
+
+
 @dataclass
 class FleetPart:
-    """What a task returns: the log's summary row and, unless it failed, its per-tick columns
-    and estimate frames."""
+    """What a task returns: the log's summary row, its JSON summary and the part it wrote."""
 
     log: FleetLog
     row: dict[str, Any]
-    columns: dict[str, np.ndarray] | None = None
-    frames: np.ndarray | None = None
     summary: dict[str, Any] | None = None  # ReplayResult.summary(), for --json
+    part: str | None = None
 
 
 @dataclass
@@ -141,27 +147,30 @@ def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def replay_task(log: FleetLog, spec: TickSpec | FleetBundle, tick_source: str = "auto",
-                max_gap_s: float = 10.0) -> FleetPart:
-    """Replay one log (on a worker); never raises: a failure is a ``failed`` row."""
+def replay_task(log: FleetLog, spec: TickSpec | FleetBundle,
+                options: TaskOptions = TaskOptions()) -> FleetPart:
+    """Replay one log and write its part (on a worker); never raises: a failure is a
+    ``failed`` row. The part is written where the task runs, so the client receives only the
+    summary row, and the writing spreads over the workers with the replaying."""
     start = time.perf_counter()
     worker = _worker_name()
     try:
         tick_spec = materialise(spec) if isinstance(spec, FleetBundle) else spec
-        result = replay_file(log.location, tick_spec, tick_source=tick_source,
-                             max_gap_s=max_gap_s)
+        result = replay_file(log.location, tick_spec, tick_source=options.tick_source,
+                             max_gap_s=options.max_gap_s)
         result.path = log.path
+        row = out.summary_row(log.name, result)
+        part = None
+        if options.out_dir is not None and row["outcome"] != "failed":
+            table = out.part_table(log.name, log.path, result.columns, out.frame_matrix(result))
+            part = str(out.write_part(Path(options.out_dir), log.index, table))
     except Exception as exc:  # the fleet goes on: the error is the log's result
         message = str(exc) if isinstance(exc, DlsCanError) else f"{type(exc).__name__}: {exc}"
         row = out.failed_row(log.name, log.path, message)
         row.update(worker=worker, replay_s=time.perf_counter() - start)
         return FleetPart(log=log, row=row)
-    row = out.summary_row(log.name, result)
     row.update(worker=worker, replay_s=time.perf_counter() - start)
-    if row["outcome"] == "failed":
-        return FleetPart(log=log, row=row, summary={"log": log.name, **result.summary()})
-    return FleetPart(log=log, row=row, columns=result.columns, frames=out.frame_matrix(result),
-                     summary={"log": log.name, **result.summary()})
+    return FleetPart(log=log, row=row, summary={"log": log.name, **result.summary()}, part=part)
 
 
 #: What run_fleet calls with each finished part (for progress output).
@@ -180,6 +189,8 @@ def run_fleet(logs: list[FleetLog], spec: TickSpec, *, out_dir: Path | None = No
     if out_dir is not None:
         out.pyarrow_modules()
         out.prepare_dataset_dir(out_dir)
+    options = TaskOptions(tick_source, max_gap_s,
+                          None if out_dir is None else str(out_dir.resolve()))
     start = time.perf_counter()
     rows: dict[int, dict[str, Any]] = {}
     summaries: dict[int, dict[str, Any]] = {}
@@ -189,9 +200,8 @@ def run_fleet(logs: list[FleetLog], spec: TickSpec, *, out_dir: Path | None = No
         rows[part.log.index] = part.row
         if part.summary is not None:
             summaries[part.log.index] = part.summary
-        if out_dir is not None and part.columns is not None and part.frames is not None:
-            table = out.part_table(part.log.name, part.log.path, part.columns, part.frames)
-            parts.append(out.write_part(out_dir, part.log.index, table))
+        if part.part is not None:
+            parts.append(Path(part.part))
         if on_part is not None:
             on_part(part)
 
@@ -202,9 +212,9 @@ def run_fleet(logs: list[FleetLog], spec: TickSpec, *, out_dir: Path | None = No
         with contextlib.ExitStack() as stack:
             if client is None:
                 client = stack.enter_context(dask_client(address, jobs))
-            engine = _run_dask(logs, bundle, client, tick_source, max_gap_s, take)
+            engine = _run_dask(logs, bundle, client, options, take)
     else:
-        engine = _run_local(logs, spec, jobs, tick_source, max_gap_s, take)
+        engine = _run_local(logs, spec, jobs, options, take)
     ordered = [rows[log.index] for log in logs]
     return FleetReport(
         rows=ordered, summaries=[summaries[i] for i in sorted(summaries)],
@@ -217,15 +227,15 @@ def _largest_first(logs: list[FleetLog]) -> list[FleetLog]:
     return sorted(logs, key=lambda log: (-log.size, log.index))
 
 
-def _run_local(logs: list[FleetLog], spec: TickSpec, jobs: int, tick_source: str,
-               max_gap_s: float, take: PartCallback) -> str:
+def _run_local(logs: list[FleetLog], spec: TickSpec, jobs: int, options: TaskOptions,
+               take: PartCallback) -> str:
     if jobs <= 1 or len(logs) <= 1:
         for log in logs:
-            take(replay_task(log, spec, tick_source, max_gap_s))
+            take(replay_task(log, spec, options))
         return "in process"
     context = multiprocessing.get_context("spawn")  # no forked copies of onnxruntime threads
     with ProcessPoolExecutor(min(jobs, len(logs)), mp_context=context) as pool:
-        futures = {pool.submit(replay_task, log, spec, tick_source, max_gap_s): log
+        futures = {pool.submit(replay_task, log, spec, options): log
                    for log in _largest_first(logs)}
         for future in local_completed(futures):
             try:
@@ -274,15 +284,15 @@ def _workers(client: Any) -> int:
     return len(client.scheduler_info(n_workers=-1).get("workers", {}))
 
 
-def _run_dask(logs: list[FleetLog], bundle: FleetBundle, client: Any, tick_source: str,
-              max_gap_s: float, take: PartCallback) -> str:
+def _run_dask(logs: list[FleetLog], bundle: FleetBundle, client: Any, options: TaskOptions,
+              take: PartCallback) -> str:
     distributed = distributed_module()
     if _workers(client) == 0:
         client.wait_for_workers(1, timeout=60)
     shipped = client.scatter(bundle, broadcast=True, hash=False)
     futures = {}
     for log in _largest_first(logs):
-        future = client.submit(replay_task, log, shipped, tick_source, max_gap_s,
+        future = client.submit(replay_task, log, shipped, options,
                                key=f"dls-can-replay-{log.index:05d}-{bundle.digest[:8]}",
                                pure=False, priority=log.size)
         futures[future] = log
