@@ -163,7 +163,8 @@ def test_missing_dask_is_a_named_error(monkeypatch, small_fleet: Path, capsys) -
 
 def test_bundle_ships_model_config_and_params_and_verifies_them(tmp_path: Path) -> None:
     params = tmp_path / "params.toml"
-    params.write_text("[observer]\nload_torque_noise = 300.0\n", encoding="utf-8")
+    params.write_text("[observer]\nload_torque_noise = 300.0\n[vehicle]\ntire_radius = 0.316\n",
+                      encoding="utf-8")  # the user car's tire, as its signal map says
     spec = TickSpec(config=str(EXAMPLES / "user_car.toml"), params=str(params),
                     torque_model="nn", model_dir=str(default_model_dir()))
     bundle = make_bundle(spec)

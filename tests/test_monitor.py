@@ -16,8 +16,6 @@ from pathlib import Path
 
 import can
 import pytest
-from daemon_harness import Running, make_daemon
-from signal_frames import SPEEDS, TEMPS, PowertrainFrames
 
 from dls_can.cli import main
 from dls_can.core.sample import Estimate
@@ -28,6 +26,8 @@ from dls_can.monitor.bus_monitor import BusMonitor
 from dls_can.signals.dbc_files import load_shipped_dbc
 from dls_can.signals.output_encoder import OutputEncoder
 from dls_can.signals.signal_map import SignalMap
+from tests.helpers.daemon_harness import Running, make_daemon
+from tests.helpers.signal_frames import SPEEDS, TEMPS, PowertrainFrames
 
 pytest.importorskip("textual")
 from rich.console import Console  # noqa: E402  (rich comes with textual)
