@@ -249,3 +249,17 @@ def test_common_lyapunov_function_over_gears_and_masses(between: int) -> None:
     analysis = mass_switching_stability(load_parameters(), between=between)
     assert analysis.common_lyapunov is not None
     assert analysis.contraction < 0.99
+
+
+def test_stage_learns_kappa_with_the_mass_known() -> None:
+    """mass_known: a model 1/0.9 too strong (a converter 10 % weak) gives kappa ~ 0.9."""
+    params = load_parameters()
+    known = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
+                                                                       mass_known=True))
+    stage = Adaptation(known)
+    accel, grade, speed = _trip(n=30000, dt=0.01)
+    for acc, gr, v in zip(accel, grade, speed, strict=True):
+        torque, ww, ww_dot, wcr_dot = _stage_inputs(1250.0, acc, gr, v, 2, known)
+        stage.tick(torque / 0.9, 2, True, True, ww, ww_dot, wcr_dot, math.nan, False)
+    assert stage.mass == 1250.0
+    assert stage.kappa == pytest.approx(0.9, rel=0.02)  # measured 0.886

@@ -4,8 +4,9 @@ From a run's per-tick columns (truth, and the newest DLS_Adaptation frame the be
 
 * ``mass_estimate_kg`` / ``mass_error_pct``: the final estimate and its error against the plant;
 * ``mass_converged_s``: the time after which the error stays within 3 % (None if it never does);
-* ``grade_rmse_pct``: grade error [%-points] RMS over the driving ticks (|V| >= 1 m/s) after the
-  first 60 s;
+* ``grade_rmse_pct``: grade error [%-points] RMS over the driving ticks after the first 60 s:
+  moving (|V| >= 1 m/s) and not braking, the ticks the T_L accuracy metrics use too (a brake's
+  torque is unknown, so nothing tells the grade from it without an accelerometer);
 * ``converter_factor``: the final kappa;
 * ``brake_recovery_s``: the worst, over brake releases while moving (of applications peaking at
   100 N m or more), time until the T_L error (smoothed over 0.1 s, as the settling metric) is
@@ -79,7 +80,7 @@ def adaptation_metrics(cols: dict[str, np.ndarray]) -> AdaptationMetrics:
         kappa_col = cols["kappa_est"]
         kappa = float(kappa_col[np.isfinite(kappa_col)][-1])
         driving = ((t >= GRADE_AFTER_S) & (np.abs(cols["vehicle_speed"]) >= MIN_SPEED)
-                   & np.isfinite(cols["grade_est"]))
+                   & (cols["brake"] <= 0.0) & np.isfinite(cols["grade_est"]))
         if driving.any():
             diff = cols["grade_est"][driving] - 100.0 * cols["grade"][driving]
             grade = float(np.sqrt(np.mean(diff * diff)))

@@ -23,6 +23,7 @@ from dls_can.cli.bus_options import add_bus_options, open_bus
 from dls_can.core.output_files import check_outputs, write_json
 from dls_can.errors import ConfigError, require_extra
 from dls_can.logs.frame_log import RECORDABLE_SUFFIXES, FrameRecorder
+from dls_can.runtime.adaptation_state import read_kappa, write_kappa
 from dls_can.runtime.daemon import Daemon, DaemonSettings
 from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.runtime.tick_factory import TickSpec, arithmetic_names
@@ -59,6 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="write the final metrics summary as JSON")
     parser.add_argument("--check-config", action="store_true",
                         help="load config, parameters and model, print them, and exit")
+    parser.add_argument("--adaptation-state", type=Path, metavar="F",
+                        help="JSON file keeping the converter factor kappa across restarts "
+                             "(read at start, written atomically at stop; docs/adaptation.md)")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("--no-fast-exit", dest="fast_exit", action="store_false",
                         help="return to the caller when stopped instead of ending the process "
@@ -134,6 +138,9 @@ def run(args: argparse.Namespace) -> int:
     signal_map.require_cycle_times("daemon (on a live bus the timeouts need them)")
     params = spec.parameters()
     tick = spec.build(signal_map)
+    adaptation = getattr(getattr(tick, "estimator", None), "adaptation", None)
+    if args.adaptation_state is not None and adaptation is not None:
+        adaptation.set_kappa(read_kappa(args.adaptation_state))
     if args.check_config:
         out = signal_map.output_message
         print(json.dumps({
@@ -172,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
         summary = daemon.run(duration_s=args.duration)
     finally:
         metrics.close()
+        if args.adaptation_state is not None and adaptation is not None:
+            write_kappa(args.adaptation_state, adaptation.kappa, learned=adaptation.mass_known)
     if args.stats_json:
         write_json(args.stats_json, summary)
     if args.fast_exit:

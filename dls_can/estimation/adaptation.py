@@ -86,6 +86,7 @@ class Adaptation:
         self._scheduled_mass = math.nan
         self.braking_detected = False
         self.braking_signal = False
+        self._was_braking = False
         self._grade_ref = 0.0
         self.excited_time = 0.0
         self.residual = 0.0
@@ -94,6 +95,10 @@ class Adaptation:
     def kappa(self) -> float:
         """The converter factor applied to the torque model's turbine torque."""
         return self.filter.kappa
+
+    def set_kappa(self, kappa: float) -> None:
+        """Start from a stored kappa (``--adaptation-state``); its uncertainty stays the prior's."""
+        self.filter.x[1] = kappa
 
     @property
     def mass(self) -> float:
@@ -196,13 +201,21 @@ class Adaptation:
             if self.braking_detected:
                 self.braking_detected = self.residual > 0.5 * self._brake_torque
             else:
-                # a driver brakes off the throttle: no traction, slowing down
+                # (not "off the throttle": a car in gear creeps with up to ~250 N m at the wheel
+                # in first, so the turbine torque does not tell a braking driver)
                 self.braking_detected = (self.residual > self._brake_torque and a_w < 0.0
-                                         and not pulling and self.monitor.drive_usable)
+                                         and self.monitor.drive_usable)
                 if self.braking_detected:
                     flt.x[2] = self._grade_ref  # undo what the brake did to the grade
             braking = self.braking_detected
-        if not braking:
+        if braking:
+            self._was_braking = True
+        else:
+            if self._was_braking:
+                # the brake's torque must not linger in the filtered channels after the
+                # release: they restart from the next clean sample
+                self._was_braking = False
+                self._filled = False
             self._grade_ref += self._ref_alpha * (flt.x[2] - self._grade_ref)
         self.monitor.tick(self.dt, gear, fixed, clean, braking, speed, a_w, pulling)
         self._count += 1
