@@ -135,6 +135,10 @@ noise = false
         (GOOD + "[parameters]\n'vehicle.mas' = 1.0\n", '"mas"'),
         (GOOD + "[sensors]\nlowpass_10hz = 1\n", '"lowpass_10hz"'),
         (GOOD + "[initial]\ngear = 7\n", '"initial.gear"'),
+        (GOOD + "kp = 0.3\n", '"driver.kp"'),
+        (GOOD + "preview_s = 0.3\n", '"driver.preview_s"'),
+        ("duration = 5.0\n[initial]\nsteady = true\n[driver]\nspeed_kph = 30.0\n",
+         '"initial.steady"'),
         ("duration = [\n", "TOML"),
     ],
 )
@@ -185,3 +189,16 @@ def test_profile_stays_within_its_points_and_holds_its_ends(
 def test_profile_cursor_handles_out_of_order_queries() -> None:
     profile = Profile([0.0, 1.0, 2.0, 3.0], [0.0, 10.0, 20.0, 30.0])
     assert [profile(t) for t in (2.5, 0.5, 2.9, 1.5)] == pytest.approx([25.0, 5.0, 29.0, 15.0])
+
+
+def test_brake_acts_when_following_a_speed_trace(tmp_path: Path) -> None:
+    """brake_nm is not ignored in speed mode: the plant sees it on top of the driver's brake."""
+    from virtual_bench.simulator import Simulator
+
+    path = _write(tmp_path, "duration = 2.0\n[initial]\nspeed_kph = 60.0\ngear = 3\n"
+                  "[driver]\nspeed_kph = 60.0\nbrake_nm = { steps = [[0, 0], [1, 500]] }\n")
+    sim = Simulator(Scenario.load(path))
+    sim.advance(0.5)
+    assert sim.truth.brake_torque == pytest.approx(0.0, abs=1.0)
+    sim.advance(1.0)
+    assert sim.truth.brake_torque >= 495.0

@@ -55,7 +55,7 @@ class Scenario:
     seed: int | None = None
     #: Throttle profile [%] (throttle mode) or None when a speed trace is followed.
     throttle: Profile | None = None
-    #: Brake torque profile at the wheel [N m] (throttle mode).
+    #: Brake torque profile at the wheel [N m], in both modes (on top of the driver model's).
     brake: Profile = field(default_factory=lambda: Profile.constant(0.0))
     #: Reference speed [m/s] for the driver model (speed mode).
     speed: Profile | None = None
@@ -235,6 +235,16 @@ class _Parser:
         )
         throttle = self.unit_profile("driver", drv, {"throttle_pct": 1.0}, None)
         speed = self.unit_profile("driver", drv, {"speed_kph": 1 / 3.6, "speed_mps": 1.0}, None)
+        # keys a mode would ignore are refused (the brake acts in both modes)
+        if throttle is not None:
+            for key in ("kp", "ki", "preview_s"):
+                if key in drv:
+                    raise self.fail(f"driver.{key}", "only with a speed trace (speed_kph or "
+                                    "speed_mps; with throttle_pct there is no driver model)",
+                                    drv[key])
+        if speed is not None and "steady" in initial:
+            raise self.fail("initial.steady", "only with throttle_pct (a speed trace starts at "
+                            "initial.speed_kph)", initial["steady"])
         brake = self.unit_profile("driver", drv, {"brake_nm": 1.0}, Profile.constant(0.0))
         defaults = DriverGains()
         gains = DriverGains(

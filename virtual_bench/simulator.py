@@ -340,7 +340,9 @@ class Simulator:
         if self.driver is not None:
             pedal, brake_cmd = self.driver.command(t, speed, self._grade, self._mu, self.gear)
             self._pedal = pedal
-            self._brake = brake_cmd * v.max_brake_torque
+            # the scenario's brake comes on top of the driver's (who then corrects the speed)
+            self._brake = min(brake_cmd * v.max_brake_torque + max(sc.brake(t), 0.0),
+                              v.max_brake_torque)
         else:
             assert sc.throttle is not None
             self._pedal = sc.throttle(t)
