@@ -8,7 +8,8 @@ Measures, in one run and on the same inputs (medians over ``--repeat`` runs):
 * ``numpy``: the straightforward numpy version of the same arithmetic (matrix-vector products
   on float64 arrays: Ad x + Bd u, L (y - C x), and each prefilter's 2x2 step);
 * ``estimator``: the whole :meth:`Estimator.step` with the static converter model, for context,
-  and :meth:`Estimator.step_values` (the same tick on plain values, as replay calls it).
+  and :meth:`Estimator.step_values` (the same tick on plain values, as replay calls it), also
+  with the adaptation stage on (docs/adaptation.md).
 
 It prints microseconds per step and the ratio numpy / plain. Goal: plain <= 5 us per step.
 
@@ -30,6 +31,7 @@ from dls_can.estimation.estimator import Estimator
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import design_observer, design_shift_observer
 from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
+from dls_can.runtime.tick_factory import with_adaptation
 from dls_can.torque.static_converter import StaticConverterModel
 
 GOAL_US = 5.0
@@ -109,14 +111,27 @@ def main() -> None:
     def estimator_step_values() -> None:
         step_values(*values)
 
+    # the same tick with the adaptation stage (docs/adaptation.md): its filters every tick, its
+    # EKF every 10th; the inputs alternate so the excitation gate opens
+    adapted = Estimator(with_adaptation(params, True), StaticConverterModel(params.converter))
+    adapted_values = adapted.step_values
+    ramp = [(250.0 + 20.0 * (k % 50), 100.0 + 8.0 * (k % 50), 50.0 + 0.4 * (k % 50),
+             15.0 + 0.12 * (k % 50), 80.0, gear, False, True, 0) for k in range(100)]
+    counter = [0]
+
+    def adapted_step_values() -> None:
+        k = counter[0] = (counter[0] + 1) % 100
+        adapted_values(*ramp[k])
+
     n, r = args.number, args.repeat
-    for warm in (plain, numpy_step, estimator_step, estimator_step_values):
+    for warm in (plain, numpy_step, estimator_step, estimator_step_values, adapted_step_values):
         timeit.timeit(warm, number=n)
     rows = [
         ("plain (observer + 4 prefilters)", per_call_us(plain, n, r)),
         ("numpy (observer + 4 prefilters)", per_call_us(numpy_step, n, r)),
         ("estimator.step (static model)", per_call_us(estimator_step, n, r)),
         ("estimator.step_values (replay's)", per_call_us(estimator_step_values, n, r)),
+        ("step_values with adaptation", per_call_us(adapted_step_values, n, r)),
     ]
     print(f"{'variant':36s} {'us/step':>9s}")
     for name, us in rows:

@@ -58,6 +58,7 @@ class Adaptation:
         self._acc_var = a.accelerometer_noise_std**2
         self._brake_torque = a.brake_detection_torque
         self._traction = 2.0 * a.torque_noise
+        self._c = GRAVITY * v.tire_radius
         self._ref_alpha = 1.0 - math.exp(-dt / GRADE_REFERENCE_TIME)
         self.mass_known = a.mass_known
         self._learn_slow = True
@@ -170,32 +171,42 @@ class Adaptation:
             # (shifts, neutral, invalid inputs) are left out of every channel alike.
             ratio, carrier = self._gear[gear]
             v = r * wheel_speed
-            raw = (torque * ratio,
-                   carrier * output_acc + self._wheels * wheel_acc + self._aero * v * abs(v),
-                   acc, v)
+            x0 = torque * ratio
+            x1 = carrier * output_acc + self._wheels * wheel_acc + self._aero * v * abs(v)
             if not self._filled:
-                lp[0:8] = [x for x in raw for _ in (0, 1)]
+                lp[0:8] = [x0, x0, x1, x1, acc, acc, v, v]
                 self._filled = True
-            else:
-                for j, x in zip((0, 2, 4, 6), raw, strict=True):
-                    lp[j] += al * (x - lp[j])
-                    lp[j + 1] += al * (lp[j] - lp[j + 1])
-        specific = accel - acc
-        if not math.isfinite(specific):
+            else:  # two first-order stages per channel, unrolled (the tick's hot path)
+                a0, a1, b0, b1, c0, c1, d0, d1 = lp[0:8]
+                a0 += al * (x0 - a0)
+                a1 += al * (a0 - a1)
+                b0 += al * (x1 - b0)
+                b1 += al * (b0 - b1)
+                c0 += al * (acc - c0)
+                c1 += al * (c0 - c1)
+                d0 += al * (v - d0)
+                d1 += al * (d0 - d1)
+                lp[0:8] = [a0, a1, b0, b1, c0, c1, d0, d1]
+        if accel != accel:  # no accelerometer (NaN)
             lp[8] = lp[9] = math.nan
-        elif lp[8] != lp[8]:  # NaN: (re)start the accelerometer channel
-            lp[8] = lp[9] = specific
         else:
-            lp[8] += al * (specific - lp[8])
-            lp[9] += al * (lp[8] - lp[9])
+            specific = accel - acc
+            if not math.isfinite(specific):
+                lp[8] = lp[9] = math.nan
+            elif lp[8] != lp[8]:  # NaN: (re)start the accelerometer channel
+                lp[8] = lp[9] = specific
+            else:
+                lp[8] += al * (specific - lp[8])
+                lp[9] += al * (lp[8] - lp[9])
         u, d, a_w, speed, imu = lp[1], lp[3], lp[5], lp[7], lp[9]
         flt = self.filter
+        x = flt.x
         mu = self._mu_g if speed >= 0.0 else -self._mu_g
         a = r * (a_w + mu)
         # The brake residual uses a slow reference of the grade (``_grade_ref``): the grade
         # estimate itself would absorb a brake's torque within a few updates.
-        self.residual = flt.drive_residual(u, d, a, self._grade_ref)
-        pulling = fixed and flt.kappa * torque * self._gear[gear][0] > self._traction
+        self.residual = x[1] * u - d - x[0] * (a + self._c * self._grade_ref)
+        pulling = fixed and x[1] * torque * self._gear[gear][0] > self._traction
         self.braking_signal = bool(braking)
         if braking is None:  # no brake signal: a large unexplained load while slowing down
             if self.braking_detected:
