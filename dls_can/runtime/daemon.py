@@ -67,8 +67,16 @@ WINDOW_MARGIN = 1e-5
 GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.EPIPE,
                          errno.ENETUNREACH})
 
-#: Exceptions that mean the bus is unusable (python-can wraps OS errors in CanOperationError).
+#: Exceptions a bus raises (python-can wraps OS errors in CanOperationError); on receive, only
+#: an OS error in the chain means the bus is gone (see ``Daemon._receive_failed``).
 BUS_FAILURES = (can.CanError, OSError)
+
+#: Reject reason of a frame the interface could not parse (e.g. a stray UDP datagram).
+MALFORMED = "malformed"
+
+#: Receive failures in a row without an OS error that still mean the bus is lost (a backend
+#: that reports a gone device without one fails on every call; a stray datagram is one call).
+UNREADABLE_LIMIT = 100
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,6 +144,9 @@ class Daemon:
         self._last_now = -math.inf  # the previous tick's time: frames are placed after it
         self._next_reconnect = 0.0
         self._bus_off_seen = False
+        #: Frames the interface could not parse (counted as rejected, reason ``malformed``).
+        self.malformed = 0
+        self._unreadable_run = 0
 
     # -- control ---------------------------------------------------------------------------
     def request_stop(self, *_args: Any) -> None:
@@ -286,9 +297,31 @@ class Daemon:
             self.on_tick(result, status)
 
     def tick_rejected(self) -> dict[str, int]:
-        """The decoder's rejected-frame counts (empty for a tick without a decoder)."""
+        """The decoder's rejected-frame counts (empty for a tick without a decoder), with the
+        frames the interface could not parse under ``malformed``."""
         decoder = getattr(self.tick, "decoder", None)
-        return dict(decoder.rejected) if decoder is not None else {}
+        rejected = dict(decoder.rejected) if decoder is not None else {}
+        if self.malformed:
+            rejected[MALFORMED] = self.malformed
+        return rejected
+
+    def _receive_failed(self, exc: BaseException) -> bool:
+        """Classify a failed receive; True when the bus is lost (then reconnect).
+
+        The bus is lost only when the interface says so: an OS error (the socket or device is
+        gone) anywhere in the exception's chain, or :data:`UNREADABLE_LIMIT` failures in a row.
+        Anything else is one frame the interface could not parse (python-can's udp_multicast
+        raises ``CanOperationError("could not unpack received message")`` from msgpack's error
+        for a stray datagram, and has already consumed it): counted as ``malformed``.
+        """
+        self._unreadable_run += 1
+        if not _os_error_in_chain(exc) and self._unreadable_run < UNREADABLE_LIMIT:
+            self.malformed += 1
+            LOG.debug("malformed frame: %s (%s)", exc, exc.__cause__)
+            return False
+        self._unreadable_run = 0
+        self._lose_bus(exc, time.monotonic())
+        return True
 
     def _drain(self) -> float:
         """Read every waiting frame, feed it with its timestamp in this tick's window.
@@ -300,17 +333,23 @@ class Daemon:
         bus = self.bus
         frames: list[can.Message] = []
         if bus is not None:
-            cap = self.settings.max_frames_per_tick
-            try:
-                while len(frames) < cap:
+            budget = self.settings.max_frames_per_tick  # frames and unreadable ones alike
+            while budget:
+                try:
                     msg = bus.recv(0.0)
-                    if msg is None:
+                except BUS_FAILURES as exc:
+                    if self._receive_failed(exc):
                         break
-                    frames.append(msg)
-                else:
-                    self.metrics.drain_capped += 1
-            except BUS_FAILURES as exc:
-                self._lose_bus(exc, time.monotonic())
+                    budget -= 1
+                    continue
+                if msg is None:
+                    self._unreadable_run = 0
+                    break
+                self._unreadable_run = 0
+                frames.append(msg)
+                budget -= 1
+            else:
+                self.metrics.drain_capped += 1
         now = time.monotonic()
         if not frames:
             return now
@@ -344,6 +383,18 @@ class Daemon:
         if self._stop_requested_at is not None:
             self.metrics.stop_latency_ms = 1e3 * (time.monotonic() - self._stop_requested_at)
         LOG.info("stopped: %s", self.metrics.summary_line())
+
+
+def _os_error_in_chain(exc: BaseException) -> bool:
+    """Whether ``exc`` is, or was raised from, an OSError (python-can wraps them)."""
+    seen: BaseException | None = exc
+    for _ in range(8):
+        if seen is None:
+            return False
+        if isinstance(seen, OSError):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def _interface_gone(exc: BaseException) -> bool:
