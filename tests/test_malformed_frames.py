@@ -1,4 +1,5 @@
-"""A frame the interface cannot parse is a rejected frame (``malformed``), not a lost bus."""
+"""On udp_multicast and any bus: a frame the interface cannot parse is a rejected frame
+(``malformed``), not a lost bus; the daemon's own frames handed back are not received frames."""
 
 from __future__ import annotations
 
@@ -7,12 +8,15 @@ import random
 import socket
 import threading
 import time
+from pathlib import Path
 
 import can
 import pytest
 from daemon_harness import Running, Sender, make_daemon
 
 from dls_can.core.status import EstimatorStatus, FaultReason
+from dls_can.logs.frame_log import FrameRecorder
+from dls_can.replay.log_replay import replay_file
 from dls_can.runtime.daemon import UNREADABLE_LIMIT, DaemonSettings
 
 
@@ -128,7 +132,39 @@ def test_random_datagrams_on_udp_multicast_keep_the_estimator_ok() -> None:
     during = [r.estimate for r, t in zip(log.results, log.times, strict=True)
               if start <= t < end]
     assert len(during) > 100
-    # Before: 8 x "bus lost: could not unpack received message", FAULT with BUS_OFF. Now no
-    # fault bit but DEADLINE_MISSED (three threads of this test share one GIL on a busy machine).
-    assert all(e.faults & ~FaultReason.DEADLINE_MISSED == 0 for e in during)
-    assert all(e.status in (EstimatorStatus.OK, EstimatorStatus.DEGRADED) for e in during)
+    # Before: 8 x "bus lost: could not unpack received message", FAULT with BUS_OFF, 7 estimate
+    # frames in 4 s. Now never BUS_OFF or FAULT; nearly all OK (the rest DEADLINE_MISSED: three
+    # threads of this test share one GIL on a busy machine).
+    assert not any(e.faults & FaultReason.BUS_OFF for e in during)
+    assert not any(e.status is EstimatorStatus.FAULT for e in during)
+    assert sum(e.status is EstimatorStatus.OK for e in during) >= 0.8 * len(during)
+
+
+def test_own_frames_handed_back_are_not_received_and_replay_matches(tmp_path: Path) -> None:
+    """udp_multicast hands a sender its own frames back; the daemon's log must hold each of its
+    estimate frames once (as sent), so replay runs one tick per frame and matches every one."""
+    pytest.importorskip("msgpack")
+    group, port = "239.74.163.2", 45000 + os.getpid() % 2000
+    path = tmp_path / "udp.blf"
+    try:
+        daemon, log = make_daemon(lambda: can.Bus(interface="udp_multicast", channel=group,
+                                                  port=port),
+                                  recorder=FrameRecorder([path]),
+                                  settings=DaemonSettings(realtime_priority=None,
+                                                          kernel_filters=False))
+        sender = Sender(can.Bus(interface="udp_multicast", channel=group, port=port))
+    except (OSError, can.CanError) as exc:
+        pytest.skip(f"no IPv4 multicast here: {exc}")
+    sender.start()
+    try:
+        with Running(daemon):
+            time.sleep(2.5)
+    finally:
+        sender.stop()
+        sender.bus.shutdown()
+    assert daemon.metrics.own_frames_received > 0.8 * daemon.metrics.frames_sent
+    assert "unknown_id" not in daemon.tick_rejected()
+    result = replay_file(path)
+    assert result.tick_source == "log"
+    assert result.recorded_frames == daemon.metrics.ticks
+    assert result.matching_frames == result.recorded_frames == result.ticks

@@ -36,6 +36,7 @@ import logging
 import math
 import signal
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
@@ -70,6 +71,9 @@ GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF,
 #: Exceptions a bus raises (python-can wraps OS errors in CanOperationError); on receive, only
 #: an OS error in the chain means the bus is gone (see ``Daemon._receive_failed``).
 BUS_FAILURES = (can.CanError, OSError)
+
+#: Frames sent that are remembered to recognise them coming back (a few ticks' worth).
+OWN_FRAMES_KEPT = 64
 
 #: Reject reason of a frame the interface could not parse (e.g. a stray UDP datagram).
 MALFORMED = "malformed"
@@ -147,6 +151,9 @@ class Daemon:
         #: Frames the interface could not parse (counted as rejected, reason ``malformed``).
         self.malformed = 0
         self._unreadable_run = 0
+        #: IDs and the latest frames this daemon sent, to know its own frames handed back.
+        self._own_ids: set[int] = set()
+        self._recent_sent: deque[tuple[int, bool, bytes]] = deque(maxlen=OWN_FRAMES_KEPT)
 
     # -- control ---------------------------------------------------------------------------
     def request_stop(self, *_args: Any) -> None:
@@ -266,6 +273,7 @@ class Daemon:
             try:
                 bus.send(msg)
                 m.frames_sent += 1
+                self._note_sent(msg)
             except BUS_FAILURES as exc:
                 m.send_errors += 1
                 if _interface_gone(exc):
@@ -281,6 +289,7 @@ class Daemon:
                 try:
                     self.bus.send(frame)
                     m.frames_sent += 1
+                    self._note_sent(frame)
                 except BUS_FAILURES as exc:
                     m.send_errors += 1
                     LOG.debug("send failed: %s", exc)
@@ -359,7 +368,13 @@ class Daemon:
         receive = self.tick.receive
         recorder = self.recorder
         offset = self._log_offset
+        own_ids = self._own_ids
+        echoes = 0
         for msg in frames:
+            if msg.arbitration_id in own_ids and self._is_own(msg):
+                msg.is_rx = False  # our own frame back (udp_multicast): not received, not fed
+                echoes += 1
+                continue
             t = to_monotonic(msg.timestamp, now)
             msg.timestamp = low if t < low else now if t > now else t
             if msg.is_error_frame and msg.arbitration_id & CAN_ERR_BUSOFF:
@@ -367,9 +382,26 @@ class Daemon:
             receive(msg)
             if recorder is not None:
                 msg.timestamp += offset
+        if echoes:
+            self.metrics.own_frames_received += echoes
+            self.metrics.frames_received -= echoes
+            frames = [msg for msg in frames if msg.is_rx]
         if recorder is not None:
-            recorder.write_many(frames)
+            recorder.write_many(frames)  # each own frame is recorded once, when sent
         return now
+
+    def _is_own(self, msg: can.Message) -> bool:
+        """Whether ``msg`` is one of the frames this daemon sent lately (same ID, flag, bytes):
+        interfaces such as udp_multicast hand a sender its own frames back."""
+        sent = (msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+        if sent in self._recent_sent:
+            self._recent_sent.remove(sent)
+            return True
+        return False
+
+    def _note_sent(self, msg: can.Message) -> None:
+        self._own_ids.add(msg.arbitration_id)
+        self._recent_sent.append((msg.arbitration_id, msg.is_extended_id, bytes(msg.data)))
 
     def _shutdown(self) -> None:
         if self.bus is not None:

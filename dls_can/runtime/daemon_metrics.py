@@ -91,6 +91,7 @@ class DaemonMetrics:
         self.frames_sent = 0
         self.send_errors = 0
         self.drain_capped = 0
+        self.own_frames_received = 0  # our own sent frames handed back (udp_multicast)
         self.bus_losses = 0
         self.reconnects = 0
         self.nan_outputs = 0
@@ -124,6 +125,7 @@ class DaemonMetrics:
             "frames_sent": self.frames_sent,
             "send_errors": self.send_errors,
             "drain_capped": self.drain_capped,
+            "own_frames_received": self.own_frames_received,
             "bus_losses": self.bus_losses,
             "reconnects": self.reconnects,
             "nan_outputs": self.nan_outputs,
