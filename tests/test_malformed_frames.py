@@ -12,12 +12,12 @@ from pathlib import Path
 
 import can
 import pytest
-from daemon_harness import Running, Sender, make_daemon
 
 from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.logs.frame_log import FrameRecorder
 from dls_can.replay.log_replay import replay_file
 from dls_can.runtime.daemon import UNREADABLE_LIMIT, DaemonSettings
+from tests.helpers.daemon_harness import Running, Sender, make_daemon
 
 
 class _Scripted(can.BusABC):
