@@ -225,12 +225,16 @@ def test_bench_recording_replays_to_its_frames_and_its_metrics(tmp_path: Path) -
     assert result.recorded_frames == bench.ticks
     assert result.matching_frames == bench.ticks  # the bench's estimator frames, bit for bit
     assert result.accuracy is not None
-    # Same metric function; the truth comes from the 0.1 N m truth frames instead of the plant.
-    assert result.accuracy["tl_rms_error_nm"] == pytest.approx(bench.accuracy.tl_rms_error_nm,
-                                                               rel=0.05)
-    assert result.accuracy["tl_steady_error_pct"] == pytest.approx(
-        bench.accuracy.tl_steady_error_pct, abs=0.5)
-    assert len(result.accuracy["steps"]) == len(bench.accuracy.steps)
+    # One definition (dls_can.replay.log_accuracy): the replay of the recording reports the
+    # bench's own figures (before: RMS within 5 %, max 270 against 187 N m on real-trip).
+    expected = dataclasses.asdict(bench.accuracy)
+    assert result.accuracy.keys() == expected.keys()
+    for key, value in expected.items():
+        if key == "steps":
+            got = [v for step in result.accuracy[key] for v in step.values()]
+            assert got == pytest.approx([v for step in value for v in step.values()], rel=1e-9)
+        else:
+            assert result.accuracy[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
 
 
 class _OpaqueTick:

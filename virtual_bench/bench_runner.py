@@ -33,6 +33,7 @@ from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.estimation.estimator import Estimator
 from dls_can.logs.frame_log import FrameRecorder
 from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
+from dls_can.replay.log_accuracy import FrameColumns, frame_load_torque, log_accuracy
 from dls_can.runtime.deadline_clock import DeadlineClock, set_timer_slack
 from dls_can.runtime.tick import EstimatorTick, TickResult
 from dls_can.signals.adaptation_frame import AdaptationValues
@@ -41,6 +42,7 @@ from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
 from virtual_bench.adaptation_metrics import adaptation_metrics
 from virtual_bench.bridge import DecodedEstimate, DynoBridge
+from virtual_bench.replay_truth import BenchTruth
 from virtual_bench.scenario import Scenario
 from virtual_bench.simulator import Simulator
 from virtual_bench.truth_torque import TruthTorqueModel
@@ -205,12 +207,17 @@ class _BenchSide:
         self.estimates = 0
         self.latest: DecodedEstimate | None = None
         self.adaptation: AdaptationValues | None = None
+        self.signal_map = signal_map
+        #: Every frame on the bus (sent and received) as (t, id, extended, error, remote, data),
+        #: what a recording holds: the metrics are computed from them as replay computes them.
+        self.bus_frames: list[tuple[float, int, bool, bool, bool, bytes]] = []
 
     def publish(self, step_index: int) -> None:
         """Send (and record) the frames due at simulator step ``step_index``."""
         for msg in self.bridge.frames_due(step_index, self.sim.truth, self.sim.measure()):
             self.bus.send(msg)
             self.frames_sent += 1
+            self._keep(msg)
             if self.recorder:
                 self.recorder.write(msg)
 
@@ -223,6 +230,7 @@ class _BenchSide:
             msg.channel = None  # a private bus's random name would differ run to run
             if stamp is not None:
                 msg.timestamp = stamp
+            self._keep(msg)
             if self.recorder:
                 self.recorder.write(msg)
             decoded = self.bridge.decode_estimate(msg)
@@ -238,6 +246,42 @@ class _BenchSide:
         """Flush and close the recording."""
         if self.recorder:
             self.recorder.close()
+
+    def _keep(self, msg: can.Message) -> None:
+        self.bus_frames.append((msg.timestamp, msg.arbitration_id, msg.is_extended_id,
+                                msg.is_error_frame, msg.is_remote_frame, bytes(msg.data)))
+
+    def accuracy(self, settings: MetricSettings | None) -> AccuracyMetrics:
+        """The run's metrics from its frames: :func:`log_accuracy`, exactly what ``dls-can
+        replay`` reports for the recording of this run (NaN figures without estimates)."""
+        frames = _frame_columns(self.bus_frames)
+        out = self.signal_map.output_message
+        rows = np.flatnonzero((frames.ids == out.frame_id)
+                              & (frames.extended_frames == out.is_extended)
+                              & ~frames.error_frames & ~frames.remote_frames)
+        found = log_accuracy(frames, frames.timestamps[rows],
+                             frame_load_torque(frames.payloads[rows], self.signal_map),
+                             self.signal_map, settings=settings,
+                             sources=[("bench", BenchTruth())])
+        if found is None:  # no estimate frame received at all
+            return accuracy_metrics(np.zeros(0), np.zeros(0), np.zeros(0),
+                                    np.zeros(0, dtype=bool), settings or MetricSettings())
+        return found[0]
+
+
+def _frame_columns(kept: list[tuple[float, int, bool, bool, bool, bytes]]) -> FrameColumns:
+    """The kept frames in time order (stable, as replay orders a log) as columns."""
+    order = sorted(range(len(kept)), key=lambda k: kept[k][0])
+    rows = [kept[k] for k in order]
+    payloads = np.frombuffer(b"".join(r[5][:8].ljust(8, b"\0") for r in rows),
+                             dtype=np.uint8).reshape(-1, 8)
+    return FrameColumns(
+        timestamps=np.array([r[0] for r in rows], dtype=np.float64),
+        ids=np.array([r[1] for r in rows], dtype=np.int64), payloads=payloads,
+        dlcs=np.array([len(r[5]) for r in rows], dtype=np.int64),
+        error_frames=np.array([r[3] for r in rows], dtype=bool),
+        remote_frames=np.array([r[4] for r in rows], dtype=bool),
+        extended_frames=np.array([r[2] for r in rows], dtype=bool))
 
 
 def run_in_process(
@@ -304,7 +348,7 @@ def run_in_process(
         seed=sim.seed,
         duration_s=scenario.duration,
         columns=arrays,
-        accuracy=_accuracy(arrays, settings),
+        accuracy=bench.accuracy(settings),
         ticks=tick.ticks,
         late_ticks=0,  # simulated time: a tick cannot be late
         rejected_frames=sum(rejected.values()),
@@ -360,7 +404,7 @@ def run_realtime(
         seed=sim.seed,
         duration_s=sim.time,
         columns=arrays,
-        accuracy=_accuracy(arrays, settings),
+        accuracy=bench.accuracy(settings),
         ticks=tick_index,
         late_ticks=clock.late_ticks,
         rejected_frames=None,  # counted by the device under test, not visible from the bus
@@ -379,10 +423,3 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
     return frames
 
 
-def _accuracy(arrays: dict[str, np.ndarray], settings: MetricSettings | None) -> AccuracyMetrics:
-    settings = settings or MetricSettings()
-    excluded = (arrays["brake"] > 0.0) | (np.abs(arrays["vehicle_speed"]) < settings.min_speed)
-    return accuracy_metrics(
-        arrays["t"], arrays["tl_true"], arrays["tl_est"], arrays["shift_active"], settings,
-        excluded=excluded,
-    )

@@ -46,9 +46,13 @@ from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.errors import ConfigError
 from dls_can.logs.blf_columns import read_columns
 from dls_can.logs.log_reader import LogColumns, time_order
-from dls_can.replay.accuracy import MetricSettings, accuracy_metrics
 from dls_can.replay.batch_path import ADAPTATION_COLUMNS, Rows, run_batch
-from dls_can.replay.truth import LogFrames, log_truth
+from dls_can.replay.log_accuracy import (
+    SAME_INSTANT_S,
+    FrameColumns,
+    frame_load_torque,
+    log_accuracy,
+)
 from dls_can.runtime.tick import EstimatorTick, Tick, TickResult
 from dls_can.runtime.tick_factory import TickSpec
 from dls_can.signals.cycle_times import with_measured_cycle_times
@@ -56,11 +60,6 @@ from dls_can.signals.signal_map import SignalMap
 
 #: Fault bits only the driver (daemon) knows; replay takes them from recorded estimate frames.
 DRIVER_FAULTS = FaultReason.DEADLINE_MISSED | FaultReason.BUS_OFF
-
-#: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends at a
-#: tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon keeps every
-#: frame at least ``dls_can.runtime.daemon.WINDOW_MARGIN`` (10 us) after the previous tick.
-SAME_INSTANT_S = 1e-6
 
 #: Gaps without frames longer than this [s] are reported.
 GAP_REPORT_S = 1.0
@@ -199,7 +198,7 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
     else:
         tick_times = _grid(t[~is_estimate], period, max_gap_s)
         driver = [0] * tick_times.size
-    frame_tick = np.searchsorted(tick_times, t - SAME_INSTANT_S, side="left")
+    frame_tick = np.searchsorted(tick_times, t - SAME_INSTANT_S, side="left")  # frame_ticks
     fed = frame_tick < tick_times.size  # frames after the last tick were never ticked
     fed_mask = fed & ~is_estimate
     if isinstance(tick, EstimatorTick):
@@ -223,8 +222,8 @@ def replay_columns(columns: LogColumns, tick: Tick, signal_map: SignalMap, *, pe
         recorded_frames=int(recorded.size))
     if use_log:
         result_.matching_frames = _matching(out_payloads, payloads[recorded], dlcs[recorded])
-    # the truth messages are 11-bit ones: a 29-bit frame with their number is not one of them
-    _accuracy(result_, signal_map, t, ids, payloads, errors | extended, out_payloads)
+    _accuracy(result_, signal_map,
+              FrameColumns(t, ids, payloads, dlcs, errors, remotes, extended), out_payloads)
     return result_
 
 
@@ -309,46 +308,17 @@ def _run_per_frame(tick: Tick, signal_map: SignalMap, t: np.ndarray, ids: np.nda
     return {name: table[:, i] for i, name in enumerate(names)}, sent, rejected
 
 
-def _sent_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:
-    """T_L [N m] as the estimate frames ``sent`` (N, length) carry it (quantised; NaN where
-    "not available")."""
-    binding = signal_map.outputs["load_torque"]
-    layout = binding.layout
-    frames = np.zeros((sent.shape[0], 8), dtype=np.uint8)
-    frames[:, : min(8, sent.shape[1])] = sent[:, :8]
-    raw = layout.extract_array(frames)
-    conversion = binding.conversion
-    values = (raw * layout.scale + layout.offset) * conversion.scale + conversion.offset
-    if layout.not_available:
-        values[np.isin(raw, np.array(sorted(layout.not_available)))] = np.nan
-    return values
-
-
-def _accuracy(result: ReplayResult, signal_map: SignalMap, t: np.ndarray, ids: np.ndarray,
-              payloads: np.ndarray, errors: np.ndarray, sent: np.ndarray) -> None:
-    """Accuracy against the log's truth, when an installed truth source finds some.
-
-    As in ``dls-can bench``: the estimate as its frame carries it against the source's true
-    load at each tick, standstill (from the measured wheel speed) and the source's own
-    exclusions left out (:mod:`dls_can.replay.truth`).
-    """
-    if result.ticks == 0:
-        return
-    tick_t = result.columns["t"]
-    truth = log_truth(LogFrames(t, ids, payloads, errors), tick_t)
-    if truth is None:
-        return
-    usable = np.isfinite(truth.load_torque)
+def _accuracy(result: ReplayResult, signal_map: SignalMap, frames: FrameColumns,
+              sent: np.ndarray) -> None:
+    """Accuracy of the replayed estimates against the log's truth, when an installed truth
+    source finds some: :func:`~dls_can.replay.log_accuracy.log_accuracy`, as ``dls-can bench``
+    computes it for the run the log recorded."""
     cols = result.columns
-    sent_load = _sent_load_torque(sent, signal_map)
-    settings = MetricSettings()
-    speed = np.abs(cols["wheel_speed"]) * signal_map.vehicle.tire_radius_m
-    excluded = ~(speed >= settings.min_speed) | truth.excluded
-    metrics = accuracy_metrics(
-        tick_t[usable], truth.load_torque[usable], sent_load[usable],
-        cols["shift_active"][usable], settings, excluded=excluded[usable])
-    result.accuracy = asdict(metrics)
-    result.accuracy_note = truth.note
+    found = log_accuracy(frames, cols["t"], frame_load_torque(sent, signal_map), signal_map,
+                         wheel_speed=cols["wheel_speed"], shift_active=cols["shift_active"])
+    if found is not None:
+        result.accuracy = asdict(found[0])
+        result.accuracy_note = found[1]
 
 
 def replay_file(path: str | Path, spec: TickSpec | None = None, *, tick_source: str = "auto",

@@ -1,0 +1,119 @@
+"""Accuracy of a run from its frames: the one definition ``dls-can bench`` and ``replay`` share.
+
+A bench run and the replay of its recording must report the same figures, so both compute them
+here from the same things, the frames on the bus:
+
+* the ticks are the estimate frames, at their timestamps, and the estimate is T_L as the frame
+  carries it (quantised; "not available" is NaN, which :func:`accuracy_metrics` leaves out);
+* the true load at a tick is what an installed truth source (:mod:`dls_can.replay.truth`; the
+  bench's ``BENCH_TruthTorques``) finds: the newest truth frame at or before the tick; the source
+  also names the ticks its rig leaves out (braking);
+* standstill (driven-wheel speed below ``min_speed``) and the shift flag come from the input
+  frames as the estimator's decoder sees them at each tick (:class:`BatchSampler`, frames
+  assigned to ticks as replay assigns them), so a run against any estimator, in process or on a
+  real bus, is judged alike.
+
+Then :func:`~dls_can.replay.accuracy.accuracy_metrics`, the one implementation of the metrics,
+on the tick times counted from the first estimate frame and rounded to 1 us (a log keeps time
+differences at that resolution, not always the origin), so a step's ``time_s`` is seconds after
+the first estimate frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dls_can.replay.accuracy import AccuracyMetrics, MetricSettings, accuracy_metrics
+from dls_can.replay.truth import LogFrames, TruthSource, log_truth
+from dls_can.signals.batch.decoder import BatchDecoder
+from dls_can.signals.batch.sampler import BatchSampler
+from dls_can.signals.signal_map import SignalMap
+
+#: Frames up to this long [s] after a tick belong to it: the bench stamps the frames it sends
+#: at a tick with the tick's time (equal up to float and BLF nanosecond rounding). The daemon
+#: keeps every frame at least ``dls_can.runtime.daemon.WINDOW_MARGIN`` (10 us) after the
+#: previous tick.
+SAME_INSTANT_S = 1e-6
+
+
+@dataclass(frozen=True)
+class FrameColumns:
+    """Frames in time order as columns (what a log or a bench run put on the bus)."""
+
+    timestamps: np.ndarray  # [s] (N,)
+    ids: np.ndarray  # (N,)
+    payloads: np.ndarray  # uint8 (N, 8), zero-padded
+    dlcs: np.ndarray  # (N,)
+    error_frames: np.ndarray  # bool (N,)
+    remote_frames: np.ndarray  # bool (N,)
+    extended_frames: np.ndarray  # bool (N,)
+
+
+def frame_load_torque(sent: np.ndarray, signal_map: SignalMap) -> np.ndarray:
+    """T_L [N m] as the estimate frames ``sent`` (N, length) carry it (quantised; NaN where
+    "not available")."""
+    binding = signal_map.outputs["load_torque"]
+    layout = binding.layout
+    frames = np.zeros((sent.shape[0], 8), dtype=np.uint8)
+    frames[:, : min(8, sent.shape[1])] = sent[:, :8]
+    raw = layout.extract_array(frames)
+    conversion = binding.conversion
+    values = (raw * layout.scale + layout.offset) * conversion.scale + conversion.offset
+    if layout.not_available:
+        values[np.isin(raw, np.array(sorted(layout.not_available)))] = np.nan
+    return values
+
+
+def frame_ticks(frames: FrameColumns, tick_times: np.ndarray) -> np.ndarray:
+    """The tick each frame is fed before: the first at or after it (within SAME_INSTANT_S)."""
+    return np.searchsorted(tick_times, frames.timestamps - SAME_INSTANT_S, side="left")
+
+
+def log_accuracy(frames: FrameColumns, tick_times: np.ndarray, load_torque: np.ndarray,
+                 signal_map: SignalMap, *, settings: MetricSettings | None = None,
+                 wheel_speed: np.ndarray | None = None, shift_active: np.ndarray | None = None,
+                 sources: list[tuple[str, TruthSource]] | None = None,
+                 ) -> tuple[AccuracyMetrics, str] | None:
+    """The metrics of the estimates ``load_torque`` [N m] sent at ``tick_times`` (see the module
+    docstring) and the truth source's note; None when no truth source knows the frames.
+
+    ``wheel_speed`` [rad/s] and ``shift_active`` per tick: the estimator's own samples when the
+    caller has them (replay), else taken from the input frames with the same sampler.
+    ``sources``: the truth sources to ask (default: every installed one).
+    """
+    settings = settings or MetricSettings()
+    if tick_times.size == 0:
+        return None
+    truth = log_truth(LogFrames(frames.timestamps, frames.ids, frames.payloads,
+                                frames.error_frames | frames.extended_frames), tick_times,
+                      sources)
+    if truth is None:
+        return None
+    if wheel_speed is None or shift_active is None:
+        wheel_speed, shift_active = _sampled(frames, tick_times, signal_map)
+    usable = np.isfinite(truth.load_torque)
+    speed = np.abs(wheel_speed) * signal_map.vehicle.tire_radius_m
+    excluded = ~(speed >= settings.min_speed) | truth.excluded
+    # Times from the first estimate frame, at 1 us: a log keeps time differences, not always
+    # the origin (python-can's BLF writer drops a start time before 1990, so a bench log's
+    # times start at 0), and float noise at another origin would move tick-exact boundaries.
+    times = np.round(tick_times[usable] - tick_times[0], 6)
+    metrics = accuracy_metrics(times, truth.load_torque[usable],
+                               load_torque[usable], shift_active[usable], settings,
+                               excluded=excluded[usable])
+    return metrics, truth.note
+
+
+def _sampled(frames: FrameColumns, tick_times: np.ndarray,
+             signal_map: SignalMap) -> tuple[np.ndarray, np.ndarray]:
+    """(wheel speed, shift flag) per tick as the estimator's decoder sees them."""
+    batch = BatchDecoder(signal_map).decode(
+        frames.timestamps, frames.ids, frames.payloads, frames.dlcs,
+        error_frames=frames.error_frames, remote_frames=frames.remote_frames,
+        extended_frames=frames.extended_frames)
+    samples = BatchSampler(signal_map).columns(batch, frame_ticks(frames, tick_times),
+                                               tick_times)
+    return (np.asarray(samples.wheel_speed, dtype=np.float64),
+            np.asarray(samples.shift_active, dtype=bool))
