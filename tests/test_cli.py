@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import functools
 import os
 import subprocess
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from dls_can import __version__
-from dls_can.cli import command_modules, main
+from dls_can.cli import build_parser, command_modules, main
 
 
 def test_version(capsys: pytest.CaptureFixture[str]) -> None:
@@ -98,3 +99,18 @@ def test_unknown_options_of_a_working_command_are_still_refused(
         main(["model", "--no-such-option"])
     assert exc.value.code == 2
     assert "unrecognized arguments: --no-such-option" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", list(command_modules()))
+def test_an_option_means_the_same_in_every_command(command: str) -> None:
+    """``--config`` is the signal map, ``--params`` the estimator parameters and ``--model`` the
+    torque-model folder wherever a command has them (issue 11: one option, one meaning)."""
+    meanings = {"--config": ("F", "signal-map TOML"), "--params": ("F", "estimator-parameter TOML"),
+                "--model": ("DIR", "torque-model folder")}
+    subparsers = next(a for a in build_parser([command])._actions
+                      if isinstance(a, argparse._SubParsersAction))
+    for action in subparsers.choices[command]._actions:
+        for flag in set(action.option_strings) & set(meanings):
+            metavar, meaning = meanings[flag]
+            assert action.metavar == metavar, (command, flag, action.metavar)
+            assert (action.help or "").startswith(meaning), (command, flag, action.help)

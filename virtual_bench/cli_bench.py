@@ -43,7 +43,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--list", action="store_true", help="list the built-in scenarios and exit")
     parser.add_argument("--torque-model", action="append", choices=TORQUE_MODELS, metavar="M",
                         help="truth|static|nn|lut (repeatable; default static)")
-    parser.add_argument("--model", type=Path, metavar="DIR", help="trained model for nn/lut")
+    parser.add_argument("--model", type=Path, metavar="DIR",
+                        help="torque-model folder for nn/lut (default: the shipped model)")
     parser.add_argument("--config", type=Path, metavar="F",
                         help="signal-map TOML (default: powertrain.dbc), as for daemon and replay")
     parser.add_argument("--params", type=Path, metavar="F",

@@ -77,7 +77,8 @@ def add_tick_options(parser: argparse.ArgumentParser) -> None:
                         help="estimator-parameter TOML (default: the shipped parameters)")
     parser.add_argument("--torque-model", default="static", choices=TORQUE_MODEL_NAMES,
                         help="turbine-torque model (default: static, paper eq. 20)")
-    parser.add_argument("--model", metavar="DIR", help="model directory for nn/lut")
+    parser.add_argument("--model", metavar="DIR",
+                        help="torque-model folder for nn/lut (default: the shipped model)")
     parser.add_argument("--arith", default="float",
                         help=f"tick arithmetic: {' | '.join(arithmetic_names())} (default float)")
     parser.add_argument("--adapt", action=argparse.BooleanOptionalAction, default=None,

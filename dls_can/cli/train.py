@@ -89,8 +89,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--params",
         type=Path,
         default=None,
-        metavar="TOML",
-        help="estimator parameters whose [converter] the eq. 20 comparison uses",
+        metavar="F",
+        help="estimator-parameter TOML whose [converter] the eq. 20 comparison uses "
+        "(default: the shipped parameters)",
     )
     parser.set_defaults(func=run)
 
