@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     parser.add_argument("--model", type=Path, metavar="DIR",
-                        help="torque-model folder whose LUT is exported (default: the shipped model)")
+                        help="torque-model folder whose LUT is exported (default: shipped)")
     parser.add_argument("--config", type=Path, metavar="F",
                         help="signal-map TOML (default: powertrain.dbc)")
     parser.add_argument("--params", type=Path, metavar="F",
