@@ -55,26 +55,30 @@ class MissingDependencyError(DlsCanError, ImportError):
     """
 
 
-#: The pyproject extras and what each adds: extra -> (module, the features that need it).
-EXTRAS: dict[str, tuple[str, str]] = {
-    "plot": ("matplotlib", "the bench report's plots (dls-can bench --report)"),
-    "metrics": ("prometheus_client", "the daemon's Prometheus endpoint (--metrics-port)"),
-    "train": ("onnx", "training and exporting a network (dls-can train)"),
-    "multicast": ("msgpack", "python-can's udp_multicast bus (-i udp_multicast)"),
+#: The pyproject extras and what each adds: extra -> (its modules, the features that need them).
+EXTRAS: dict[str, tuple[tuple[str, ...], str]] = {
+    "plot": (("matplotlib",), "the bench report's plots (dls-can bench --report)"),
+    "metrics": (("prometheus_client",), "the daemon's Prometheus endpoint (--metrics-port)"),
+    "train": (("onnx",), "training and exporting a network (dls-can train)"),
+    "multicast": (("msgpack",), "python-can's udp_multicast bus (-i udp_multicast)"),
+    "fleet": (("distributed", "pyarrow"),
+              "fleet replay on a Dask cluster into a Parquet dataset (dls-can replay --dask)"),
 }
 
 
-def require_extra(extra: str) -> None:
-    """Raise :class:`MissingDependencyError` unless the module of ``extra`` imports.
+def require_extra(extra: str, module: str | None = None) -> None:
+    """Raise :class:`MissingDependencyError` unless the modules of ``extra`` import.
 
     Call it where a feature starts, then import the module as usual (so its types stay known):
     the user reads which ``pip install 'dls-can[extra]'`` to run instead of a ModuleNotFoundError.
+    ``module`` checks one module of the extra only (e.g. pyarrow for a Parquet file, no Dask).
     """
-    module, feature = EXTRAS[extra]
-    try:
-        importlib.import_module(module)
-    except ImportError as exc:
-        raise MissingDependencyError(
-            f"Expected {module} for {feature}, but it is not installed: "
-            f"pip install 'dls-can[{extra}]'"
-        ) from exc
+    modules, feature = EXTRAS[extra]
+    for name in (module,) if module else modules:
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise MissingDependencyError(
+                f"Expected {name} for {feature}, but it is not installed: "
+                f"pip install 'dls-can[{extra}]'"
+            ) from exc

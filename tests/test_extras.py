@@ -21,7 +21,9 @@ from dls_can.errors import EXTRAS
 ROOT = Path(__file__).resolve().parent.parent
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
 #: Import names of the optional packages (pyproject names differ: prometheus-client).
-OPTIONAL = ("matplotlib", "prometheus_client", "onnx", "msgpack", "tqdm")
+OPTIONAL = ("matplotlib", "prometheus_client", "onnx", "msgpack", "tqdm", "distributed", "pyarrow")
+#: Import name -> the requirement that brings it, where they differ.
+DISTRIBUTION = {"prometheus_client": "prometheus-client", "distributed": "dask"}
 
 
 def _run(blocked: tuple[str, ...], code: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -43,8 +45,9 @@ def test_every_extra_is_declared_and_the_test_extra_pulls_them_all() -> None:
     extras = PYPROJECT["project"]["optional-dependencies"]
     core = _names(PYPROJECT["project"]["dependencies"])
     assert core == {"python-can", "cantools", "crccheck", "numpy", "scipy", "onnxruntime"}
-    for extra, (module, _feature) in EXTRAS.items():
-        assert _names(extras[extra]) == {module.replace("_", "-")}, extra
+    for extra, (modules, _feature) in EXTRAS.items():
+        assert _names(extras[extra]) == {DISTRIBUTION.get(m, m) for m in modules}, extra
+        assert not _names(extras[extra]) & core, extra
     (self_ref,) = [r for r in extras["test"] if r.startswith("dls-can[")]
     assert set(self_ref[len("dls-can["):-1].split(",")) == set(EXTRAS)
     assert "tqdm" not in set().union(core, *(_names(v) for v in extras.values()))
@@ -120,6 +123,13 @@ def test_udp_multicast_without_msgpack_names_the_multicast_extra(tmp_path: Path)
     assert result.stdout.strip() == (
         "Expected msgpack for python-can's udp_multicast bus (-i udp_multicast), but it is not "
         "installed: pip install 'dls-can[multicast]'")
+
+
+def test_dask_replay_without_distributed_names_the_fleet_extra(tmp_path: Path) -> None:
+    log = ROOT / "tests" / "data" / "powertrain_1s.blf"
+    result = _run(("distributed",), _cli(["replay", str(log), "--dask"]), tmp_path)
+    _refused(result, "replay", "fleet")
+    assert "Expected distributed for fleet replay" in result.stderr
 
 
 @pytest.mark.parametrize("extra", sorted(EXTRAS))

@@ -27,7 +27,7 @@ from dls_can.cli import replay_fleet
 from dls_can.cli.daemon import add_tick_options, tick_spec
 from dls_can.core.output_files import atomic_open, atomic_path, check_outputs, write_json
 from dls_can.core.status import EstimatorStatus
-from dls_can.errors import ConfigError, LogFormatError
+from dls_can.errors import ConfigError, LogFormatError, require_extra
 from dls_can.replay.batch_path import ADAPTATION_COLUMNS
 from dls_can.replay.log_replay import TICK_COLUMNS, ReplayResult, replay_files
 
@@ -98,12 +98,10 @@ def write_csv(path: Path, results: list[ReplayResult]) -> None:
 
 def write_parquet(path: Path, results: list[ReplayResult]) -> None:
     """The same table as :func:`write_csv`, as Parquet (needs pyarrow)."""
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        raise ConfigError(f"--out {path}: writing Parquet needs pyarrow, which is not installed "
-                          "(pip install pyarrow), or use a .csv file") from None
+    require_extra("fleet", "pyarrow")  # or use a .csv file
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     table: dict[str, Any] = {"file": [r.path for r in results for _ in r.payloads]}
     for c in _columns(results):
         table[c] = np.concatenate([r.columns[c] for r in results]) if results else []

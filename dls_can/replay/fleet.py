@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dls_can.errors import ConfigError, DlsCanError
+from dls_can.errors import ConfigError, DlsCanError, require_extra
 from dls_can.replay import fleet_output as out
 from dls_can.replay.fleet_bundle import FleetBundle, make_bundle, materialise
 from dls_can.replay.log_replay import replay_file
@@ -252,11 +252,9 @@ def _lost(log: FleetLog, exc: BaseException) -> FleetPart:
 
 def distributed_module() -> Any:
     """``dask.distributed``, or a ConfigError saying what to install."""
-    try:
-        import distributed
-    except ImportError:
-        raise ConfigError("Expected dask.distributed for --dask, but it is not installed "
-                          "(pip install 'dls-can[fleet]')") from None
+    require_extra("fleet", "distributed")
+    import distributed
+
     return distributed
 
 

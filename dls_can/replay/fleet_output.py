@@ -26,7 +26,7 @@ import numpy as np
 
 from dls_can.core.output_files import atomic_open, atomic_path
 from dls_can.core.status import EstimatorStatus
-from dls_can.errors import ConfigError
+from dls_can.errors import ConfigError, require_extra
 from dls_can.replay.log_replay import TICK_COLUMNS, ReplayResult
 from dls_can.signals.input_decoder import REJECT_REASONS
 
@@ -49,12 +49,10 @@ SUMMARY_COLUMNS = (
 
 def pyarrow_modules() -> tuple[Any, Any]:
     """``pyarrow`` and ``pyarrow.parquet``, or a ConfigError saying what to install."""
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        raise ConfigError("Expected pyarrow for a Parquet dataset, but it is not installed "
-                          "(pip install 'dls-can[fleet]')") from None
+    require_extra("fleet", "pyarrow")
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     return pa, pq
 
 
