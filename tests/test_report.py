@@ -36,3 +36,15 @@ def test_plot_and_index(tmp_path: Path) -> None:
     assert "grade-step-static.png" in page
     assert "<td>grade-step</td>" in page and "<td>1.25</td>" in page and "&ndash;" in page
     assert json.loads((tmp_path / "metrics.json").read_text()) == rows
+
+
+def test_plot_with_the_adaptation_panel(tmp_path: Path) -> None:
+    cols = _columns()
+    n = cols["t"].size
+    cols.update(mass_true=np.full(n, 1650.0), mass_est=np.linspace(1250.0, 1640.0, n),
+                grade_est=100.0 * cols["grade"] + 0.1)
+    plain = plot_run(_columns(), "four panels", tmp_path / "four.png")
+    adapted = plot_run(cols, "five panels", tmp_path / "five.png")
+    # the fifth panel makes the figure taller (PNG height at bytes 20..24)
+    height = int.from_bytes(adapted.read_bytes()[20:24], "big")
+    assert height > int.from_bytes(plain.read_bytes()[20:24], "big")

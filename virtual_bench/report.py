@@ -3,7 +3,9 @@
 Each run gets one PNG of four panels sharing the time axis: true and estimated driving load
 T_L (paper Figs. 7-11, 15), the estimation error with the +-5 % band of the load, the turbine
 torque the observer used against the true one (Fig. 14), and the inputs (vehicle speed,
-throttle, gear, grade). Braking and standstill, which the metrics leave out, are shaded.
+throttle, gear, grade); a run with the adaptation stage (DLS_Adaptation frames received) gets a
+fifth: estimated against true mass and grade (docs/adaptation.md). Braking and standstill,
+which the metrics leave out, are shaded.
 Rendering uses matplotlib's non-interactive Agg backend, so it works on a machine without a
 display. matplotlib is the ``plot`` extra (``pip install 'dls-can[plot]'``), imported only when a
 plot is drawn, so the bench runs without it.
@@ -34,6 +36,11 @@ TABLE_FIELDS = (
     ("tl_max_abs_error_nm", "T_L max |error| [N m]"),
     ("tl_steady_error_pct", "steady error [%]"),
     ("settling_time_s", "settling [s]"),
+    ("mass_error_pct", "mass error [%]"),
+    ("mass_converged_s", "mass within 3 % after [s]"),
+    ("grade_rmse_pct", "grade RMS error [%-pt]"),
+    ("converter_factor", "kappa"),
+    ("brake_recovery_s", "brake recovery [s]"),
     ("ticks", "ticks"),
     ("late_ticks", "late ticks"),
     ("rejected_frames", "rejected frames"),
@@ -55,8 +62,13 @@ def plot_run(columns: Columns, title: str, path: Path) -> Path:
     """Write the four-panel figure of one run to ``path`` (PNG)."""
     plt = _pyplot()
     t = columns["t"]
-    fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True, constrained_layout=True)
-    ax_load, ax_err, ax_tt, ax_in = axes
+    adapted = "mass_est" in columns and bool(np.isfinite(columns["mass_est"]).any())
+    fig, axes = plt.subplots(5 if adapted else 4, 1, figsize=(10, 13.5 if adapted else 11),
+                             sharex=True, constrained_layout=True)
+    ax_load, ax_err, ax_tt, ax_in = axes[:4]
+    if adapted:
+        _adaptation_panel(axes[4], columns)
+        ax_in.set_xlabel("")
 
     ax_load.plot(t, columns["tl_true"], color="black", lw=1.4, label="true $T_L$")
     ax_load.plot(t, columns["tl_est"], color="tab:red", lw=1.0, label="estimated $\\hat T_L$")
@@ -104,6 +116,24 @@ def plot_run(columns: Columns, title: str, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _adaptation_panel(ax: Any, columns: Columns) -> None:
+    """Mass [kg] (left axis) and grade [%] (right axis), estimated against true."""
+    t = columns["t"]
+    ax.plot(t, columns["mass_true"], color="black", lw=1.2, label="true mass [kg]")
+    ax.plot(t, columns["mass_est"], color="tab:red", lw=1.0, label="estimated mass [kg]")
+    ax.fill_between(t, 0.97 * columns["mass_true"], 1.03 * columns["mass_true"],
+                    color="tab:red", alpha=0.1, label="$\\pm$3 %")
+    ax.set_ylabel("mass [kg]")
+    ax.set_xlabel("time [s]")
+    ax_grade = ax.twinx()
+    ax_grade.plot(t, 100.0 * columns["grade"], color="tab:brown", lw=1.0, label="true grade [%]")
+    ax_grade.plot(t, columns["grade_est"], color="tab:cyan", lw=0.9, label="estimated grade [%]")
+    ax_grade.set_ylabel("grade [%]")
+    lines = ax.get_legend_handles_labels()
+    grade_lines = ax_grade.get_legend_handles_labels()
+    ax.legend(lines[0] + grade_lines[0], lines[1] + grade_lines[1], loc="best")
 
 
 def write_index(rows: Sequence[Mapping[str, Any]], images: Sequence[Path], out_dir: Path) -> Path:
