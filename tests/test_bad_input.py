@@ -77,7 +77,7 @@ def _map(tmp_path: Path, text: str) -> SignalMap:
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-10", "0.5", "1e12", "true", '"10"'])
 def test_cycle_time_must_be_finite_positive_and_bounded(tmp_path: Path, value: str) -> None:
-    with pytest.raises(ConfigError, match=r"cycle_time_ms in 1\.\.10000 ms"):
+    with pytest.raises(ConfigError, match=r"cycle_time_ms in 1\.\.600000 ms"):
         _map(tmp_path, f"[messages.TCU_Speeds]\ncycle_time_ms = {value}\n")
 
 

@@ -78,8 +78,9 @@ DEFAULT_BINDINGS: dict[str, tuple[str, str]] = {
 OPTIONAL_INPUTS = ("throttle",)
 
 #: Cycle times accepted [ms]: timeouts are derived from them, so NaN, inf or 0 would switch
-#: timeout detection off. 1 ms is the fastest cyclic CAN message in use, 10 s a slow one.
-CYCLE_TIME_MS = (1.0, 10_000.0)
+#: timeout detection off. 1 ms is the fastest cyclic CAN message in use; real cars' DBCs have
+#: slow status messages at 100 s (opendbc's SelectDriveModeData2), and 10 min bounds those.
+CYCLE_TIME_MS = (1.0, 600_000.0)
 
 #: Gear numbers a gear_values table may map to: reverse (-1), neutral (0), up to 10 forward
 #: gears (the most of any production automatic transmission).
