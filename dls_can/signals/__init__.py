@@ -20,12 +20,13 @@ if TYPE_CHECKING:
     from dls_can.signals.dbc_files import load_shipped_dbc as load_shipped_dbc
     from dls_can.signals.e2e import E2eSettings as E2eSettings
     from dls_can.signals.e2e import crc8_sae_j1850 as crc8_sae_j1850
-    from dls_can.signals.input_decoder import REJECT_REASONS as REJECT_REASONS
     from dls_can.signals.input_decoder import InputDecoder as InputDecoder
     from dls_can.signals.layout import SignalLayout as SignalLayout
     from dls_can.signals.layout import layout_of as layout_of
     from dls_can.signals.message_health import MessageHealth as MessageHealth
     from dls_can.signals.message_health import MessageState as MessageState
+    from dls_can.signals.message_rules import REJECT_REASONS as REJECT_REASONS
+    from dls_can.signals.message_rules import MessageRules as MessageRules
     from dls_can.signals.output_encoder import MessageEncoder as MessageEncoder
     from dls_can.signals.output_encoder import OutputEncoder as OutputEncoder
     from dls_can.signals.signal_map import MessageSpec as MessageSpec
@@ -38,7 +39,8 @@ _EXPORTS: dict[str, str] = {
     "SignalBinding": "dls_can.signals.signal_map",
     "MessageSpec": "dls_can.signals.signal_map",
     "InputDecoder": "dls_can.signals.input_decoder",
-    "REJECT_REASONS": "dls_can.signals.input_decoder",
+    "REJECT_REASONS": "dls_can.signals.message_rules",
+    "MessageRules": "dls_can.signals.message_rules",
     "OutputEncoder": "dls_can.signals.output_encoder",
     "MessageEncoder": "dls_can.signals.output_encoder",
     "MessageHealth": "dls_can.signals.message_health",

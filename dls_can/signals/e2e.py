@@ -182,12 +182,13 @@ class CounterCheck:
     The first frame seen is accepted.
     """
 
-    __slots__ = ("last", "max_skips")
+    __slots__ = ("last", "max_skips", "max_step")
 
     def __init__(self, max_skips: int = 2) -> None:
         if not 0 <= max_skips <= COUNTER_MODULUS - 2:
             raise ConfigError(f"Expected max_skips in 0..14, but got {max_skips}")
         self.max_skips = max_skips
+        self.max_step = 1 + max_skips  # the largest accepted step (the batch decoder's too)
         self.last: int | None = None
 
     def check(self, counter: int) -> str | None:
@@ -199,7 +200,7 @@ class CounterCheck:
         delta = (counter - last) % COUNTER_MODULUS
         if delta == 0:
             return "counter_stale"
-        if delta <= 1 + self.max_skips:
+        if delta <= self.max_step:
             return None
         return "counter"
 

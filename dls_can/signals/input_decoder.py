@@ -26,17 +26,14 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
 
 from dls_can.core.sample import Sample
 from dls_can.core.status import FaultReason
-from dls_can.signals.e2e import CounterCheck, E2eSettings
-from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth, MessageState
+from dls_can.signals.e2e import E2eSettings
+from dls_can.signals.message_health import CAUSE_FAULT, MessageState
+from dls_can.signals.message_rules import REJECT_REASONS as REJECT_REASONS  # (re-export)
+from dls_can.signals.message_rules import message_rules
 from dls_can.signals.signal_map import CAN_EFF_FLAG, MessageSpec, SignalMap
-
-#: Every reason a frame can be rejected for, in check order (stats keys).
-REJECT_REASONS = ("error_frame", "remote_frame", "bad_timestamp", "unknown_id", "dlc", "crc",
-                  "counter", "counter_stale", "not_available", "range")
 
 _HUGE = math.inf
 
@@ -53,51 +50,6 @@ def split_required(signal_map: SignalMap, uses_temperature: bool) -> tuple[tuple
     return tuple(n for n in required if n not in HELD_INPUTS), held
 
 
-@dataclass(frozen=True, slots=True)
-class CompiledField:
-    """Everything the hot path needs about one bound signal, flattened."""
-
-    logical: str
-    lsb: int
-    mask: int
-    sign_bit: int  # 0 for unsigned
-    big_endian: bool
-    scale: float
-    offset: float
-    low: float
-    high: float
-    not_available: frozenset[int]
-    to_si_scale: float
-    to_si_offset: float
-    required: bool
-    gear_values: dict[int, int] | None
-
-
-def compile_fields(spec: MessageSpec) -> tuple[CompiledField, ...]:
-    """Flatten a message's bindings into hot-path records (shared with the batch decoder)."""
-    fields = []
-    for binding in spec.bindings:
-        layout = binding.layout
-        tolerance = abs(layout.scale) * 1e-6
-        fields.append(CompiledField(
-            logical=binding.logical,
-            lsb=layout.lsb,
-            mask=layout.mask,
-            sign_bit=(1 << (layout.length - 1)) if layout.signed else 0,
-            big_endian=layout.big_endian,
-            scale=layout.scale,
-            offset=layout.offset,
-            low=-math.inf if layout.minimum is None else layout.minimum - tolerance,
-            high=math.inf if layout.maximum is None else layout.maximum + tolerance,
-            not_available=layout.not_available,
-            to_si_scale=binding.conversion.scale,
-            to_si_offset=binding.conversion.offset,
-            required=binding.required,
-            gear_values=dict(binding.gear_values) if binding.gear_values is not None else None,
-        ))
-    return tuple(fields)
-
-
 class _MessageDecoder:
     """State of one input message: layout, E2E, counter reference and health."""
 
@@ -105,17 +57,16 @@ class _MessageDecoder:
                  "any_big")
 
     def __init__(self, spec: MessageSpec, signal_map: SignalMap) -> None:
-        settings = signal_map.decoder
         if spec.cycle_time_s is None:
             signal_map.require_cycle_times("the input decoder")
+        rules = message_rules(spec, signal_map.decoder)
         self.spec = spec
-        self.fields = compile_fields(spec)
+        self.fields = rules.fields
         self.any_big = any(f.big_endian for f in self.fields)
-        self.e2e: E2eSettings | None = spec.e2e
-        self.counter = CounterCheck(settings.max_counter_skips)
-        self.timeout_s = settings.timeout_cycles * (spec.cycle_time_s or 0.0)
-        self.health = MessageHealth(spec.name, spec.frame_id, self.timeout_s,
-                                    settings.recovery_frames, settings.error_limit)
+        self.e2e: E2eSettings | None = rules.e2e
+        self.counter = rules.new_counter_check()
+        self.timeout_s = rules.timeout_s
+        self.health = rules.new_health()
         self.last_e2e_t: float | None = None
 
 

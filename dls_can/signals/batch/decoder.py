@@ -11,15 +11,14 @@ column.
 
 from __future__ import annotations
 
-import math
 from collections import Counter
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from dls_can.errors import DecodeError
 from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE_NP, E2eSettings
-from dls_can.signals.input_decoder import REJECT_REASONS, CompiledField, compile_fields
+from dls_can.signals.message_rules import REJECT_REASONS, CompiledField, message_rules
 from dls_can.signals.signal_map import CAN_EFF_FLAG, SignalMap
 
 #: Code 0 in :attr:`BatchResult.reason` means accepted; code i > 0 is ``REASONS[i]``.
@@ -115,19 +114,15 @@ class BatchDecoder:
         self.signal_map = signal_map
         settings = signal_map.decoder
         self._plans = []
-        specs = list(signal_map.input_messages.values())
+        rules = [message_rules(spec, settings) for spec in signal_map.input_messages.values()]
         if include_outputs:
-            specs.append(signal_map.output_message)
-        for spec in specs:
-            cycle = spec.cycle_time_s if spec.cycle_time_s is not None else math.inf
-            timeout = settings.timeout_cycles * cycle
-            fields = compile_fields(spec)
-            if spec is signal_map.output_message:
-                fields = tuple(replace(f, required=False) for f in fields)
+            rules.append(message_rules(signal_map.output_message, settings,
+                                       optional_signals=True))
+        for rule in rules:
+            spec, fields = rule.spec, rule.fields
             crc = _crc_plan(spec.e2e) if spec.e2e is not None else None
             self._plans.append((spec, fields, [self._field_plan(f, spec.length) for f in fields],
-                                timeout, crc))
-        self._max_step = 1 + settings.max_counter_skips
+                                rule.timeout_s, crc, rule.max_counter_step))
 
     @staticmethod
     def _field_plan(
@@ -179,7 +174,7 @@ class BatchDecoder:
         known = np.zeros(n, dtype=bool)
         result = BatchResult(t, frame_ids, reason, extended=extended)
         words = data.view("<u8").reshape(n)
-        for spec, fields, field_plans, timeout, crc_plan in self._plans:
+        for spec, fields, field_plans, timeout, crc_plan, max_step in self._plans:
             mine = (frame_ids == spec.frame_id) & (extended == spec.is_extended)
             known |= mine
             rows = np.flatnonzero(mine & (reason == 0) if flagged else mine)
@@ -190,7 +185,7 @@ class BatchDecoder:
             status = np.zeros(rows.shape[0], dtype=np.int8)
             word = words[rows]
             if spec.e2e is not None and crc_plan is not None:
-                self._check_e2e(spec.e2e, crc_plan, word, t[rows], timeout, status)
+                self._check_e2e(spec.e2e, crc_plan, word, t[rows], timeout, max_step, status)
             big = word.byteswap() if any(f.big_endian for f in fields) else word
             decoded: list[tuple[str, np.ndarray]] = []
             failures: list[tuple[np.ndarray | None, np.ndarray | None]] = []
@@ -235,7 +230,8 @@ class BatchDecoder:
         return result
 
     def _check_e2e(self, e2e: E2eSettings, crc_plan: tuple[int, list[tuple[int, np.ndarray]]],
-                   word: np.ndarray, t: np.ndarray, timeout: float, status: np.ndarray) -> None:
+                   word: np.ndarray, t: np.ndarray, timeout: float, max_step: int,
+                   status: np.ndarray) -> None:
         constant, pairs = crc_plan
         pair_words = word.view(np.uint8).reshape(-1, 8).view(">u2")
         crc = np.full(word.shape[0], constant, dtype=np.uint8)
@@ -255,12 +251,12 @@ class BatchDecoder:
         delta = (counter[1:] - counter[:-1]) % COUNTER_MODULUS
         times = t if checked is None else t[checked]
         fresh = (times[1:] - times[:-1]) > timeout
-        bad = (delta == 0) | (delta > self._max_step)
+        bad = (delta == 0) | (delta > max_step)
         if not bad.any():
             return
         later = np.arange(1, count) if checked is None else checked[1:]
         stale = (delta == 0) & ~fresh
-        jump = (delta > self._max_step) & ~fresh
+        jump = (delta > max_step) & ~fresh
         status[later[stale]] = _CODE["counter_stale"]
         status[later[jump]] = _CODE["counter"]
 

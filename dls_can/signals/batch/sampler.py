@@ -23,6 +23,7 @@ from dls_can.signals.batch.decoder import REASONS, BatchResult
 from dls_can.signals.batch.health import CAUSES, advance_health, count_at_most
 from dls_can.signals.input_decoder import split_required
 from dls_can.signals.message_health import CAUSE_FAULT, MessageHealth
+from dls_can.signals.message_rules import message_rules
 from dls_can.signals.signal_map import SignalMap
 
 
@@ -60,10 +61,7 @@ class BatchSampler:
         self.health: dict[int, MessageHealth] = {}
         signal_map.require_cycle_times("the batch sampler")
         for key, spec in signal_map.input_messages.items():
-            assert spec.cycle_time_s is not None
-            self.health[key] = MessageHealth(spec.name, spec.frame_id,
-                                             settings.timeout_cycles * spec.cycle_time_s,
-                                             settings.recovery_frames, settings.error_limit)
+            self.health[key] = message_rules(spec, settings).new_health()
         # Messages of the required inputs, each once (is_valid at one instant is idempotent and
         # the fault bits are OR-ed, so asking once per message gives the decoder's answer).
         required, self._held = split_required(signal_map, uses_temperature)
