@@ -235,7 +235,7 @@ def test_firmware_model_imports_only_numpy_and_dls_can(path: Path) -> None:
 )
 def test_module_is_short(path: Path) -> None:
     lines = len(path.read_text().splitlines())
-    assert lines <= 650, f"{path} has {lines} lines; split it by concept"
+    assert lines <= 600, f"{path} has {lines} lines; split it by concept"
 
 
 def _public_callables() -> list[tuple[str, object]]:
