@@ -49,7 +49,7 @@ def test_one_counter_setting_moves_both_decoders(skips: int) -> None:
     """Counter steps of 1..1+skips pass, larger ones are rejected: per frame and in batch."""
     sm = SignalMap.default()
     sm = dataclasses.replace(sm, decoder=dataclasses.replace(sm.decoder, max_counter_skips=skips))
-    from signal_frames import SPEEDS, PowertrainFrames
+    from tests.helpers.signal_frames import SPEEDS, PowertrainFrames
 
     frames = PowertrainFrames(sm)
     stream = []

@@ -14,7 +14,6 @@ from __future__ import annotations
 import difflib
 import functools
 import math
-import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,8 @@ from dls_can.errors import ConfigError, DbcError
 from dls_can.signals.dbc_catalogue import DbcCatalogue
 from dls_can.signals.dbc_files import POWERTRAIN_DBC
 from dls_can.signals.e2e import E2eSettings, e2e_settings_from_dbc
+from dls_can.signals.gear_values import GEAR_RANGE as GEAR_RANGE  # (re-export)
+from dls_can.signals.gear_values import gear_values
 from dls_can.signals.layout import SignalLayout, layout_of
 from dls_can.signals.units import SignalKind, UnitConversion, conversion_for
 
@@ -82,10 +83,6 @@ OPTIONAL_INPUTS = ("throttle",)
 #: slow status messages at 100 s (opendbc's SelectDriveModeData2), and 10 min bounds those.
 CYCLE_TIME_MS = (1.0, 600_000.0)
 
-#: Gear numbers a gear_values table may map to: reverse (-1), neutral (0), up to 10 forward
-#: gears (the most of any production automatic transmission).
-GEAR_RANGE = (-1, 10)
-
 #: Bit 31 of a frame key: the ID is a 29-bit (extended) one, as in SocketCAN's ``can_id``.
 CAN_EFF_FLAG = 0x80000000
 
@@ -114,10 +111,6 @@ _WHY_NEEDED = {
     "turbine_speed": (". The turbine torque model needs the turbine (input-shaft) speed with the "
                       "engine speed: their ratio is the converter's speed ratio"),
 }
-
-_NEUTRAL = {"n", "neutral", "p", "park", "0"}
-_REVERSE = {"r", "reverse", "rev", "-1"}
-_GEAR_NUMBER = re.compile(r"^(?:d|gear|g)?[ _]?(\d+)$", re.IGNORECASE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -344,41 +337,6 @@ def _find_message(db: DbcCatalogue, name: str, what: str) -> Message:
         ) from None
 
 
-def _gear_values(binding_cfg: Mapping[str, Any], signal_choices: Mapping[Any, Any] | None,
-                 what: str) -> dict[int, int] | None:
-    configured = binding_cfg.get("gear_values")
-    if configured is not None:
-        if not isinstance(configured, dict):
-            raise ConfigError(
-                f"{what}.gear_values: Expected a table raw -> gear, got {configured!r}"
-            )
-        try:
-            mapped = {int(raw, 0): gear for raw, gear in configured.items()}
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(
-                f"{what}.gear_values: Expected integer raw values and gears, got {configured!r}"
-            ) from exc
-        for raw, gear in mapped.items():
-            if (isinstance(gear, bool) or not isinstance(gear, int)
-                    or not GEAR_RANGE[0] <= gear <= GEAR_RANGE[1]):
-                raise ConfigError(f"{what}.gear_values: Expected raw {raw} to map to a gear in "
-                                  f"{GEAR_RANGE[0]}..{GEAR_RANGE[1]}, but got {gear!r}")
-        return mapped
-    if not signal_choices:
-        return None  # the raw value is the gear number itself
-    values: dict[int, int] = {}
-    for raw, name in signal_choices.items():
-        text = str(name).strip().lower()
-        number = _GEAR_NUMBER.match(text)
-        if text in _NEUTRAL:
-            values[int(raw)] = 0
-        elif text in _REVERSE:
-            values[int(raw)] = -1
-        elif number:
-            values[int(raw)] = int(number.group(1))
-    return values
-
-
 def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: DbcCatalogue,
              vehicle: VehicleSettings, required: bool, what: str) -> SignalBinding:
     _check_keys(cfg, _BINDING_KEYS, f"in {what}: ")
@@ -403,7 +361,7 @@ def _binding(logical: str, kind: SignalKind, cfg: Mapping[str, Any], db: DbcCata
     unit = str(cfg.get("unit", signal.unit or ""))
     conversion = conversion_for(unit, kind, tire_radius_m=vehicle.tire_radius_m,
                                 what=f'{what} (signal "{signal.name}")')
-    gears = _gear_values(cfg, signal.choices, what) if logical == "gear" else None
+    gears = gear_values(cfg, signal.choices, what) if logical == "gear" else None
     return SignalBinding(logical, kind, message.name, message.frame_id, layout, conversion,
                          required, gears, bool(message.is_extended_frame))
 
