@@ -160,3 +160,23 @@ def test_the_bench_progress_line_that_replaced_tqdm() -> None:
     quiet(1.0, 3.0)
     quiet.close()
     assert silent.getvalue() == ""
+
+
+def test_parquet_out_without_pyarrow_names_the_fleet_extra_before_replaying(
+    tmp_path: Path,
+) -> None:
+    log, out = ROOT / "tests" / "data" / "powertrain_1s.blf", tmp_path / "ticks.parquet"
+    result = _run(("pyarrow",), _cli(["replay", str(log), "--out", str(out)]), tmp_path)
+    _refused(result, "replay", "fleet")
+    assert "Expected pyarrow for " in result.stderr and not out.exists()
+
+
+def test_the_readme_quick_start_is_two_commands_and_installs_the_plot_extra() -> None:
+    """Issue 11: the bench demo writes a report, so its first command installs '.[plot]'."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```sh\n(.*?)```", section, flags=re.S)
+    assert len(blocks) == 2 and all(len(b.strip().splitlines()) == 1 for b in blocks)
+    demo, tests = (b.strip() for b in blocks)
+    assert "pip install '.[plot]'" in demo and "dls-can bench" in demo and "--report" in demo
+    assert "pip install -e '.[test]'" in tests and "pytest" in tests

@@ -2,9 +2,9 @@
 
 Produces exactly the estimate frames the daemon would have sent for the same frames (ticks at
 the recorded estimate frames when the log has them, else on a 10 ms grid; see docs/replay.md).
-``--out F.csv`` (or ``.parquet`` with pyarrow installed) writes one row per tick; ``--json F``
-a summary per log: ticks, statuses, rejected frames by reason, how many replayed frames equal
-the recorded ones, bench accuracy metrics where the log holds bench truth frames, and the
+``--out F.csv`` (or ``.parquet`` with pyarrow, the ``fleet`` extra) writes one row per tick;
+``--json F`` a summary per log: ticks, statuses, rejected frames by reason, how many replayed
+frames equal the recorded ones, bench accuracy metrics where the log holds bench truth frames, and the
 problems found (out-of-order timestamps, gaps, corrupt or truncated files, by file and
 position). A damaged log is replayed up to the damage; the command then fails naming it.
 ``--dask [ADDRESS]``, ``--summary F.csv`` or ``--out DIR/`` replay a fleet, one task per log,
@@ -122,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
     out = None if args.out is None else Path(args.out)
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         raise ConfigError(f'Expected --out to end in ".csv" or ".parquet", but got "{out}"')
+    if out is not None and out.suffix.lower() == ".parquet":
+        require_extra("fleet", "pyarrow")  # before the replay, not after it
     inputs = [*args.logs, *(f for f in (args.config, args.params) if f)]
     check_outputs({"--out": out, "--json": args.json}, inputs)
     if args.dump_vectors is not None and not args.dump_vectors.is_dir():
