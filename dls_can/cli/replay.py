@@ -4,8 +4,8 @@ Produces exactly the estimate frames the daemon would have sent for the same fra
 the recorded estimate frames when the log has them, else on a 10 ms grid; see docs/replay.md).
 ``--out F.csv`` (or ``.parquet`` with pyarrow, the ``fleet`` extra) writes one row per tick;
 ``--json F`` a summary per log: ticks, statuses, rejected frames by reason, how many replayed
-frames equal the recorded ones, bench accuracy metrics where the log holds bench truth frames, and the
-problems found (out-of-order timestamps, gaps, corrupt or truncated files, by file and
+frames equal the recorded ones, bench accuracy metrics where the log holds bench truth frames,
+and the problems found (out-of-order timestamps, gaps, corrupt or truncated files, by file and
 position). A damaged log is replayed up to the damage; the command then fails naming it.
 ``--dask [ADDRESS]``, ``--summary F.csv`` or ``--out DIR/`` replay a fleet, one task per log,
 into a Parquet dataset (see docs/fleet.md).
