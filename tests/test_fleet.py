@@ -273,3 +273,24 @@ def test_42_logs_on_a_scheduler_and_two_worker_processes(big_fleet: Path, tmp_pa
     assert [r["outcome"] for r in rows].count("ok") == 42
     assert {r["log"] for r in rows if r["outcome"] == "failed"} == {"car9/garbage.blf"}
     assert len({r["worker"] for r in rows}) == 2
+
+
+def test_adaptation_columns_and_mass_and_grade_in_the_summary(small_fleet: Path,
+                                                               tmp_path: Path) -> None:
+    logs = [log for log in expand_inputs([str(small_fleet)]) if "car9" not in log.name][:3]
+    spec = TickSpec(adapt=True)
+    report = run_fleet(logs, spec, out_dir=tmp_path / "ds")
+    for log, row in zip(logs, report.rows, strict=True):
+        direct = replay_file(log.path, spec)
+        table = pq.read_table(tmp_path / "ds" / f"part-{log.index:05d}.parquet").to_pydict()
+        for name in ("mass", "grade", "converter_factor", "braking"):
+            assert np.array_equal(np.asarray(table[name]), direct.columns[name], equal_nan=True)
+        mass = direct.columns["mass"][np.isfinite(direct.columns["mass"])]
+        grade = direct.columns["grade"][np.isfinite(direct.columns["grade"])]
+        assert row["mass_final_kg"] == mass[-1]
+        assert row["mass_mean_kg"] == pytest.approx(float(np.mean(mass)))
+        assert row["grade_mean_pct"] == pytest.approx(sum(grade.tolist()) / grade.size)
+        assert row["share_braking"] == pytest.approx(
+            float(np.count_nonzero(direct.columns["braking"])) / direct.ticks)
+    plain = run_fleet(logs[:1], TickSpec(), out_dir=None)
+    assert plain.rows[0]["mass_final_kg"] is None  # without --adapt: empty columns

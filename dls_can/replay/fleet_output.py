@@ -27,6 +27,7 @@ import numpy as np
 from dls_can.core.output_files import atomic_open, atomic_path
 from dls_can.core.status import EstimatorStatus
 from dls_can.errors import ConfigError, require_extra
+from dls_can.replay.batch_path import ADAPTATION_COLUMNS
 from dls_can.replay.log_replay import TICK_COLUMNS, ReplayResult
 from dls_can.signals.input_decoder import REJECT_REASONS
 
@@ -37,6 +38,12 @@ PERCENTILES = (5, 50, 95)
 #: other scalar key the metrics carry is added after them.
 ACCURACY_KEYS = ("tl_rms_error_nm", "tl_max_abs_error_nm", "tl_steady_error_pct",
                  "tl_steady_bias_nm", "settling_time_s", "evaluated_ticks")
+
+#: The online adaptation's figures per log (empty without ``--adapt``): the mass it ended the
+#: log with, its mean, the grade's mean and 5/95 % percentiles, the converter factor it ended
+#: with, and the share of ticks it judged braking.
+ADAPTATION_KEYS = ("mass_final_kg", "mass_mean_kg", "grade_mean_pct", "grade_p05_pct",
+                   "grade_p95_pct", "converter_factor_final", "share_braking")
 
 #: Summary columns, in order, before the accuracy and adaptation ones.
 SUMMARY_COLUMNS = (
@@ -73,7 +80,7 @@ def part_table(log: str, path: str, columns: Mapping[str, np.ndarray], frames: n
         "log": pa.DictionaryArray.from_arrays(np.zeros(n, dtype=np.int32), [log]),
         "file": pa.DictionaryArray.from_arrays(np.zeros(n, dtype=np.int32), [path]),
     }
-    for name in TICK_COLUMNS:
+    for name in TICK_COLUMNS + tuple(c for c in ADAPTATION_COLUMNS if c in columns):
         data[name] = np.asarray(columns[name])
     data["status_name"] = pa.DictionaryArray.from_arrays(status.astype(np.int32), names)
     width = frames.shape[1] if frames.ndim == 2 else 8
@@ -143,12 +150,37 @@ def summary_row(log: str, result: ReplayResult) -> dict[str, Any]:
     row["recorded_estimate_frames"] = result.recorded_frames
     row["matching_estimate_frames"] = result.matching_frames
     row["problems"] = len(result.problems)
+    row.update(_adaptation(cols))
     accuracy = result.accuracy or {}
     for key in ACCURACY_KEYS:
         row[key] = _scalar(accuracy.get(key))
     for key, value in sorted(accuracy.items()):
         if key not in row and _scalar(value) is not None:
             row[key] = _scalar(value)
+    return row
+
+
+def _adaptation(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """:data:`ADAPTATION_KEYS` from the adaptation's per-tick columns (None without them)."""
+    row: dict[str, Any] = dict.fromkeys(ADAPTATION_KEYS)
+    if "mass" not in cols:
+        return row
+    mass = np.asarray(cols["mass"], dtype=np.float64)
+    mass = mass[np.isfinite(mass)]
+    grade = np.asarray(cols["grade"], dtype=np.float64)
+    grade = grade[np.isfinite(grade)]
+    factor = np.asarray(cols["converter_factor"], dtype=np.float64)
+    factor = factor[np.isfinite(factor)]
+    if mass.size:
+        row["mass_final_kg"], row["mass_mean_kg"] = float(mass[-1]), float(mass.mean())
+    if grade.size:
+        row["grade_mean_pct"] = float(grade.mean())
+        row["grade_p05_pct"], row["grade_p95_pct"] = (float(v) for v in
+                                                      np.percentile(grade, [5, 95]))
+    if factor.size:
+        row["converter_factor_final"] = float(factor[-1])
+    braking = np.asarray(cols["braking"])
+    row["share_braking"] = float(np.mean(braking > 0)) if braking.size else None
     return row
 
 
@@ -159,7 +191,7 @@ def failed_row(log: str, path: str, error: str) -> dict[str, Any]:
 
 def summary_header(rows: Iterable[Mapping[str, Any]]) -> list[str]:
     """The fixed columns, then every further key in order of first appearance."""
-    header = [*SUMMARY_COLUMNS, *ACCURACY_KEYS]
+    header = [*SUMMARY_COLUMNS, *ADAPTATION_KEYS, *ACCURACY_KEYS]
     seen = set(header)
     for row in rows:
         for key in row:
