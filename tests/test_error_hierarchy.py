@@ -63,6 +63,7 @@ class _Collector(ast.NodeVisitor):
         self.file, self.source = file, source
         self.scope: list[str] = []
         self.found: list[Raise] = []
+        self.built: list[Raise] = []
 
     def _scoped(self, node: ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef) -> None:
         self.scope.append(node.name)
@@ -70,6 +71,14 @@ class _Collector(ast.NodeVisitor):
         self.scope.pop()
 
     visit_ClassDef = visit_FunctionDef = visit_AsyncFunctionDef = _scoped
+
+    def visit_Call(self, node: ast.Call) -> None:
+        """An error built outside a ``raise`` (``return ConfigError(...)``): its message too."""
+        name = node.func.id if isinstance(node.func, ast.Name) else None
+        if name and name.endswith("Error") and name not in BUILTIN_EXCEPTIONS and node.args:
+            self.built.append(Raise(self.file, node.lineno, ".".join(self.scope), name,
+                                    " ".join(_literal_text(node.args[0]))))
+        self.generic_visit(node)
 
     def visit_Raise(self, node: ast.Raise) -> None:
         exc = node.exc
@@ -82,6 +91,7 @@ class _Collector(ast.NodeVisitor):
         if isinstance(exc, ast.Call) and exc.args:
             message = " ".join(_literal_text(exc.args[0]))
         self.found.append(Raise(self.file, node.lineno, ".".join(self.scope), name, message))
+        self.generic_visit(node)
 
 
 def _literal_text(node: ast.expr) -> list[str]:
@@ -96,18 +106,21 @@ def _literal_text(node: ast.expr) -> list[str]:
     return []
 
 
-def _raises() -> list[Raise]:
-    found: list[Raise] = []
+def _scan() -> tuple[list[Raise], list[Raise]]:
+    """Every ``raise`` statement, and every error call (raised or not), of :data:`PACKAGES`."""
+    raised: list[Raise] = []
+    built: list[Raise] = []
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
             source = path.read_text(encoding="utf-8")
             collector = _Collector(path.relative_to(ROOT).as_posix(), source)
             collector.visit(ast.parse(source, filename=str(path)))
-            found += collector.found
-    return found
+            raised += collector.found
+            built += collector.built
+    return raised, built
 
 
-RAISES = _raises()
+RAISES, BUILT = _scan()
 
 
 def test_the_scan_sees_the_packages() -> None:
@@ -144,7 +157,7 @@ _OFF_STYLE = re.compile(r"(?:^|[:;.]\s)(expected|[Cc]annot)\s")
 
 def test_messages_say_expected_but_got() -> None:
     """One style: "Expected X, but got Y" (capital E), never "expected ..." or "Cannot ..."."""
-    off = [r for r in RAISES if _OFF_STYLE.search(r.message)]
+    off = [r for r in RAISES + BUILT if _OFF_STYLE.search(r.message)]
     assert not off, "\n".join(f"  {r.file}:{r.line}: {r.message!r}" for r in off)
 
 

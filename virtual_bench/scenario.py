@@ -116,7 +116,7 @@ class _Parser:
         self.data = data
 
     def fail(self, key: str, expected: str, got: Any) -> ConfigError:
-        return ConfigError(f'{self.path}: expected key "{key}" {expected}, but got {got!r}')
+        return ConfigError(f'{self.path}: Expected key "{key}" {expected}, but got {got!r}')
 
     def table(self, key: str) -> dict[str, Any]:
         value = self.data.get(key, {})

@@ -94,7 +94,7 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
     while pos + _BASE.size <= len(raw):
         signature, _, _, size, kind = _BASE.unpack_from(raw, pos)
         if signature != b"LOBJ" or size < _BASE.size:
-            error = (f"corrupt BLF log at byte {pos}: expected an object (LOBJ), "
+            error = (f"corrupt BLF log at byte {pos}: Expected an object (LOBJ), "
                      f"but got {signature!r}")
             break
         if kind != _LOG_CONTAINER:
@@ -140,7 +140,7 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
     if carry and error is None:
         raise _NotUniform  # a partial object at the end: let python-can's reader say so
     if error is None and declared_size and len(raw) < declared_size:
-        error = (f"truncated BLF log: expected {declared_size} bytes (header), but got {len(raw)}")
+        error = (f"truncated BLF log: Expected {declared_size} bytes (header), but got {len(raw)}")
     timestamps, ids, payloads, dlcs, remote, extended = (
         np.concatenate([part[k] for part in parts]) if parts else empty
         for k, empty in enumerate(_parse(np.zeros(0, dtype=CAN_MESSAGE_DTYPE), start)))
