@@ -11,13 +11,13 @@ gear number (``A``, ``B``, ``C``, ``Ad``, ``Bd``, ``L``, ``observability_rank``,
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dls_can.core.output_files import json_text
 from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.errors import ConfigError
 from dls_can.estimation.observer_design import (
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         )
     report = model_report(load_parameters(args.params))
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json_text(report), end="")
     else:
         print(_text(report))
     return 0

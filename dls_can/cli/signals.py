@@ -7,10 +7,10 @@ offset, cycle time and the message's E2E settings (CRC signal, counter signal, d
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import asdict
 from typing import Any
 
+from dls_can.core.output_files import json_text
 from dls_can.signals.signal_map import SignalMap
 
 
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the map as a table or JSON."""
     signal_map = load_signal_map(args.config)
     if args.json:
-        print(json.dumps(signal_map_report(signal_map), indent=2))
+        print(json_text(signal_map_report(signal_map)), end="")
     else:
         print(format_table(signal_map))
         for note in signal_map.notes:

@@ -56,21 +56,40 @@ def read_columns(path: str | Path) -> LogColumns:
     if file.suffix.lower() != ".blf":
         return read_log_columns(file)
     header = fast_blf_header()
-    if header is None:  # a python-can whose BLF internals were not checked: its own reader
-        return read_log_columns(file)
+    if header is None or not _signed(file):  # unchecked python-can, or no BLF: the reader path
+        return read_log_columns(file)  # (which names the problem from the first bytes)
     try:
         return _read_blf(file, header)
     except _NotUniform:
         return read_log_columns(file)
 
 
+#: Added to a container's compression method when the file ends inside it (truncated).
+_PARTIAL = 16
+
+
+def _signed(file: Path) -> bool:
+    """Whether the file starts with the BLF signature (else it is not read whole into memory)."""
+    try:
+        with file.open("rb") as handle:
+            return handle.read(4) == b"LOGG"
+    except OSError:
+        return False
+
+
 def _inflate(container: tuple[int, int, memoryview]) -> bytes | zlib.error:
-    """A container's objects (method 2: zlib, 0: stored); the zlib error rather than raising."""
+    """A container's objects (method 2: zlib, 0: stored); the zlib error rather than raising.
+
+    A container the file ends in (method + :data:`_PARTIAL`) gives what its bytes hold, as
+    python-can's reader does (``zlib.decompressobj``), so every complete frame is recovered.
+    """
     _, method, body = container
+    partial = method >= _PARTIAL
+    method -= _PARTIAL if partial else 0
     if method == 0:
         return bytes(body)
     try:
-        return zlib.decompress(body)
+        return zlib.decompressobj().decompress(body) if partial else zlib.decompress(body)
     except zlib.error as exc:
         return exc
 
@@ -103,6 +122,11 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
         if end > len(raw):
             error = (f"truncated BLF log at byte {pos}: a container of {size} bytes, but only "
                      f"{len(raw) - pos} are left")
+            body_at = pos + _BASE.size + _CONTAINER.size
+            if body_at < len(raw):
+                method, _ = _CONTAINER.unpack_from(raw, pos + _BASE.size)
+                if method in (0, 2):
+                    containers.append((pos, method + _PARTIAL, view[body_at:]))
             break
         method, _ = _CONTAINER.unpack_from(raw, pos + _BASE.size)
         if method not in (0, 2):
@@ -115,6 +139,7 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
     # The next group is already inflating while this one is parsed.
     parts: list[_Columns] = []
     carry = b""
+    damaged: str | None = None  # a container that does not inflate: the read stops there
     groups = [containers[first: first + _GROUP] for first in range(0, len(containers), _GROUP)]
     with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
         ahead = [pool.submit(_inflate, c) for c in groups[0]] if groups else []
@@ -126,8 +151,8 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
             for (at, _, _), future in zip(group, pending, strict=True):
                 inflated = future.result()
                 if isinstance(inflated, zlib.error):
-                    error = (f"corrupt BLF log at byte {at}: container does not decompress: "
-                             f"{inflated}")
+                    damaged = (f"corrupt BLF log at byte {at}: container does not decompress: "
+                               f"{inflated}")
                     break
                 chunks.append(inflated)
             stream = b"".join(chunks)
@@ -135,10 +160,13 @@ def _read_blf(file: Path, read_header: HeaderReader) -> LogColumns:
             carry = stream[whole * _OBJECT_SIZE:]
             parts.append(_parse(np.frombuffer(stream, dtype=CAN_MESSAGE_DTYPE, count=whole),
                                 start))
-            if error is not None:
+            if damaged is not None:
                 break
+    error = damaged or error  # the first damage in file order
     if carry and error is None:
         raise _NotUniform  # a partial object at the end: let python-can's reader say so
+    if error is None and not any(part[0].size for part in parts):
+        raise _NotUniform  # no frame at all: python-can's reader path says so
     if error is None and declared_size and len(raw) < declared_size:
         error = (f"truncated BLF log: Expected {declared_size} bytes (header), but got {len(raw)}")
     timestamps, ids, payloads, dlcs, remote, extended = (

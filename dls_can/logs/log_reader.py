@@ -97,6 +97,33 @@ def _position(count: int, last_t: float | None, text: _TrackedText | None = None
     return f"{line}frame {count + 1}{after}"
 
 
+#: Bytes of a text log looked at before parsing: a real log has many lines in them.
+SNIFF_BYTES = 64 * 1024
+
+
+def _sniff(file: Path, suffix: str, size: int) -> None:
+    """Refuse at once what cannot be a log of its suffix, from its first bytes: an empty file,
+    a BLF without its signature, a text log with NUL bytes or without a line end (a 2 GB file of
+    zeros would otherwise be read whole, as one line, before python-can gives up)."""
+    kind = SUPPORTED_SUFFIXES[suffix]
+    if size == 0:
+        raise LogFormatError(f"{file}: Expected {kind} log data, but the file is empty")
+    with file.open("rb") as handle:
+        head = handle.read(SNIFF_BYTES)
+    if suffix == ".blf":
+        if not head.startswith(b"LOGG"):
+            raise LogFormatError(f"{file}: Expected a BLF log (signature LOGG), but got "
+                                 f"{head[:4]!r}")
+        return
+    nul = head.find(b"\x00")
+    if nul >= 0:
+        raise LogFormatError(f"{file}: Expected {kind} text, but got a NUL byte at byte "
+                             f"{nul} (a binary file?)")
+    if b"\n" not in head and size > len(head):
+        raise LogFormatError(f"{file}: Expected {kind} text, but its first {len(head)} "
+                             "bytes hold no line end")
+
+
 def read_log(path: str | Path) -> Iterator[can.Message]:
     """Yield every frame of a log file; LogFormatError (file, position) if it is damaged."""
     file = Path(path)
@@ -106,11 +133,14 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
                              f"{sorted(SUPPORTED_SUFFIXES)}, but got {suffix or 'none'!r}")
     try:
         size = file.stat().st_size
+        _sniff(file, suffix, size)
         reader, text = _open_reader(file, suffix)
     except OSError as exc:
         raise LogFormatError(
             f"{file}: Expected a readable log, but got: {exc.strerror or exc}"
         ) from exc
+    except LogFormatError:
+        raise
     except Exception as exc:  # python-can raises struct.error, BLFParseError ... on bad headers
         kind = SUPPORTED_SUFFIXES[suffix]
         raise LogFormatError(f"{file}: not a valid {kind} log: {exc}") from exc
@@ -155,6 +185,9 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
         raise LogFormatError(f"{file}: {len(handler.messages)} unreadable line(s) skipped by "
                              f"the reader, first at {handler.messages[0]}")
     _check_complete(file, suffix, size, reader, count, last_t)
+    if count == 0:
+        raise LogFormatError(f"{file}: Expected at least one frame in the "
+                             f"{SUPPORTED_SUFFIXES[suffix]} log, but it has none")
 
 
 def _check_complete(file: Path, suffix: str, size: int, reader: object, count: int,
