@@ -20,7 +20,7 @@ import pytest
 
 from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.logs.log_reader import read_log
-from dls_can.runtime.daemon import Daemon, DaemonSettings, TimeBase
+from dls_can.runtime.daemon import CAN_ERR_BUSOFF, Daemon, DaemonSettings, TimeBase
 from dls_can.runtime.daemon_metrics import DaemonMetrics
 from dls_can.signals.signal_map import SignalMap
 from tests.helpers.daemon_harness import Plug, Running, Sender, make_daemon, pluggable_factory
@@ -192,6 +192,49 @@ def test_bus_going_away_is_fault_and_it_reconnects() -> None:
     faulted = [r.estimate for r, s in zip(log.results[:down], log.statuses[:down], strict=True)
                if s is FAULT]
     assert faulted and all(e.faults & FaultReason.BUS_OFF for e in faulted)
+
+
+def test_error_frames_are_counted_not_a_bus_off_where_their_id_is_the_senders() -> None:
+    """On a bus without SocketCAN error classes (virtual, udp_multicast) an error frame's ID is
+    whatever its sender wrote: CAN_ERR_BUSOFF's bit there is no bus-off (issue 12's flood set
+    BUS_OFF in 85 % of ticks from random error-frame IDs)."""
+    channel = "dls-daemon-error-ids"
+    daemon, log = make_daemon(_virtual(channel))
+    noise = can.Bus(interface="virtual", channel=channel)
+    with _sending_until_ok(daemon, channel) as (sender, run):
+        start = time.monotonic()
+        for _ in range(40):
+            noise.send(can.Message(arbitration_id=CAN_ERR_BUSOFF | 0x7, is_error_frame=True,
+                                   data=bytes(8), is_extended_id=False))
+            time.sleep(0.01)
+        end = time.monotonic()
+    noise.shutdown()
+    summary = run.summary
+    assert summary["rejected"]["error_frame"] >= 40
+    during = [r.estimate for r, t in zip(log.results, log.times, strict=True)
+              if start <= t < end]
+    assert len(during) >= 20 and not any(e.faults & FaultReason.BUS_OFF for e in during)
+    assert "BUS_OFF" not in summary["fault_ticks"]
+
+
+def test_a_drain_is_bounded_and_foreign_ids_are_counted_undecoded() -> None:
+    """The tick's drain stops at its time bound (the rest is read later, nothing lost), and
+    frames of IDs no input uses are counted as unknown_id without reaching the decoder."""
+    channel = "dls-daemon-bounded"
+    daemon, _ = make_daemon(_virtual(channel))
+    flood = can.Bus(interface="virtual", channel=channel)
+    assert daemon._connect(time.monotonic())
+    for k in range(3000):
+        flood.send(can.Message(arbitration_id=0x600 + k % 0x100, data=bytes(8),
+                               is_extended_id=False))
+    daemon._drain(0)  # a bound already passed: one frame, then the drain returns
+    assert daemon.metrics.frames_received == 1
+    daemon._drain()
+    assert daemon.metrics.frames_received == 3000
+    assert daemon.tick_rejected() == {"unknown_id": 3000}
+    assert daemon.tick.decoder.frames == 0  # type: ignore[attr-defined]
+    daemon._shutdown()
+    flood.shutdown()
 
 
 def test_time_base_maps_wall_clock_and_monotonic_stamps() -> None:

@@ -85,7 +85,7 @@ def test_spin_polls_before_the_deadline_and_never_returns_early() -> None:
     with_polls = 0
     for _ in range(20):
         first = len(polls)
-        timing = clock.wait(lambda: polls.append(time.monotonic_ns()))
+        timing = clock.wait(lambda until: polls.append(time.monotonic_ns()))
         assert timing is not None
         assert timing.started_ns >= timing.deadline_ns
         # this tick's polls fell in the spin window, from 1 ms before the deadline until the
@@ -101,3 +101,30 @@ def test_spin_longer_than_the_period_is_refused() -> None:
 
     with pytest.raises(ConfigError, match=r"spin_s in \[0, 0.01\) s, but got 0.02"):
         DeadlineClock(0.01, spin_s=0.02)
+
+
+def test_slices_call_back_during_the_sleep_with_the_end_of_the_sleep() -> None:
+    clock = DeadlineClock(0.01, spin_s=0.0005, slice_s=0.001)
+    clock.start()
+    calls: list[tuple[int, int]] = []
+    in_sleep = 0
+    for _ in range(10):
+        first = len(calls)
+        timing = clock.wait(lambda until: calls.append((time.monotonic_ns(), until)))
+        assert timing is not None and timing.started_ns >= timing.deadline_ns
+        mine = calls[first:]
+        wake = timing.deadline_ns - 500_000
+        # during the sleep: bounded by the sleep's end (and before it); while spinning: by the
+        # deadline
+        assert all(until in (wake, timing.deadline_ns) for _, until in mine)
+        assert all(at < wake for at, until in mine if until == wake)
+        assert all(at <= timing.started_ns for at, _ in mine)
+        in_sleep += sum(until == wake for _, until in mine)
+    assert in_sleep >= 10  # ~9 slices a period; a loaded host oversleeps some
+
+
+def test_slice_longer_than_the_period_is_refused() -> None:
+    import pytest
+
+    with pytest.raises(ConfigError, match=r"slice_s in \[0, 0.01\] s, but got 0.02"):
+        DeadlineClock(0.01, slice_s=0.02)

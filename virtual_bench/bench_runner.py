@@ -221,12 +221,13 @@ class _BenchSide:
             if self.recorder:
                 self.recorder.write(msg)
 
-    def collect(self, *, stamp: float | None = None) -> None:
+    def collect(self, *, stamp: float | None = None, until_ns: int | None = None) -> None:
         """Record every frame received and keep the newest estimate; then log one row.
 
-        ``stamp`` replaces the frames' timestamps (wall-clock arrivals on simulated time).
+        ``stamp`` replaces the frames' timestamps (wall-clock arrivals on simulated time);
+        ``until_ns`` (monotonic) ends the reading early, the rest waits for the next call.
         """
-        for msg in _drain(self.bus):
+        for msg in _drain(self.bus, until_ns):
             msg.channel = None  # a private bus's random name would differ run to run
             if stamp is not None:
                 msg.timestamp = stamp
@@ -383,15 +384,18 @@ def run_realtime(
     tick_index = 0
     try:
         while tick_index < ticks_total and not should_stop():
-            if clock.wait() is None:
+            timing = clock.wait()
+            if timing is None:
                 continue
             for _ in range(TICK_STEPS):
                 sim.step()
                 n = round(sim.time / sim.step_size)
                 if n % TICK_STEPS == 0:
                     bench.publish(n)
-            # Stamp what came back with the simulated time it arrived at.
-            bench.collect(stamp=sim.time)
+            # Stamp what came back with the simulated time it arrived at. Reading stops half a
+            # period after the deadline, so foreign traffic (a flood on the bus) cannot delay
+            # the car's next frames; what is left is read at the next tick.
+            bench.collect(stamp=sim.time, until_ns=timing.deadline_ns + clock.period_ns // 2)
             tick_index += 1
             if progress is not None and tick_index % 100 == 0:
                 progress(sim.time, scenario.duration)
@@ -415,11 +419,13 @@ def run_realtime(
     )
 
 
-def _drain(bus: can.BusABC) -> list[can.Message]:
-    """Every frame waiting on ``bus``, without blocking."""
+def _drain(bus: can.BusABC, until_ns: int | None = None) -> list[can.Message]:
+    """Every frame waiting on ``bus``, without blocking; only until ``until_ns`` if given."""
     frames = []
     while (msg := bus.recv(timeout=0.0)) is not None:
         frames.append(msg)
+        if until_ns is not None and time.monotonic_ns() >= until_ns:
+            break
     return frames
 
 

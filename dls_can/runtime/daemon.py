@@ -3,10 +3,13 @@
 Each tick, on an absolute monotonic deadline
 (:class:`~dls_can.runtime.deadline_clock.DeadlineClock`):
 
-1. drain the bus without blocking (every frame that has arrived, at most
-   ``max_frames_per_tick`` so a flood cannot starve the loop; the rest wait for the next tick);
-   the clock wakes ``spin_s`` (0.5 ms) before the deadline and drains the bus while it waits
-   for it, so at the deadline only the last few frames are left to read,
+1. drain the bus without blocking: the clock sleeps in slices of ``drain_slice_s`` (1 ms) and
+   the daemon drains the bus after each, then wakes ``spin_s`` (0.5 ms) before the deadline
+   and drains while it waits for it, so frames are read as they arrive and at the deadline only
+   the last few are left; the tick's own drain stops after ``tick_drain_budget_s`` (0.5 ms) or
+   ``max_frames_per_tick`` frames, so a flood cannot make the tick late (the rest are read
+   during the next period). Frames of IDs no input uses are counted (``unknown_id``) and not
+   decoded,
 2. put each frame's timestamp on the loop's monotonic time base and into the window
    ``(previous tick, this tick]``, and feed it to the tick's decoder,
 3. run the tick (:class:`~dls_can.runtime.tick.EstimatorTick`, the same code replay and the
@@ -23,9 +26,12 @@ frames alike, so ``dls-can replay`` of the recording reproduces every estimate f
 it runs the ticks at the recorded estimate frames' times and takes the driver-only fault bits
 from them.
 
-A bad frame never stops the loop (the decoder counts it by reason). When the bus fails (receive
-or send raising), the daemon reports FAULT, keeps ticking (the estimator times its inputs out and
-holds) and tries to reopen the bus every ``reconnect_interval_s``. ``SIGTERM``/``SIGINT`` end the
+A bad frame never stops the loop (the decoder counts it by reason). Error frames are counted;
+only on SocketCAN, where the kernel writes the error class into the ID, does one with the
+bus-off class set BUS_OFF (elsewhere, e.g. ``udp_multicast``, an error frame's ID is whatever its
+sender put there). When the bus fails (receive or send raising), the daemon reports FAULT, keeps
+ticking (the estimator times its inputs out and holds) and tries to reopen the bus every
+``reconnect_interval_s``. ``SIGTERM``/``SIGINT`` end the
 loop at the next wake-up (the sleep is interrupted), the logs are flushed and closed.
 """
 
@@ -92,6 +98,8 @@ class DaemonSettings:
     max_catch_up: int = 10
     max_frames_per_tick: int = 5000
     spin_s: float = 0.0005  # busy-wait (draining the bus) this long before each deadline
+    drain_slice_s: float = 0.001  # drain the bus this often while sleeping towards the spin
+    tick_drain_budget_s: float = 0.0005  # the tick's own drain reads frames this long at most
     reconnect_interval_s: float = 0.5
     summary_interval_s: float = 5.0
     realtime_priority: int | None = 50
@@ -148,6 +156,8 @@ class Daemon:
         self._last_now = -math.inf  # the previous tick's time: frames are placed after it
         self._next_reconnect = 0.0
         self._bus_off_seen = False
+        self._error_classes = False  # whether error-frame IDs are SocketCAN error classes
+        self._unknown = 0  # frames of IDs no input uses, not fed to the decoder
         #: Frames the interface could not parse (counted as rejected, reason ``malformed``).
         self.malformed = 0
         self._unreadable_run = 0
@@ -188,7 +198,8 @@ class Daemon:
             self._next_reconnect = now + self.settings.reconnect_interval_s
             LOG.debug("bus still unavailable: %s", exc)
             return False
-        if self.settings.kernel_filters and self._input_ids and _filters_in_kernel(bus):
+        self._error_classes = _filters_in_kernel(bus)
+        if self.settings.kernel_filters and self._input_ids and self._error_classes:
             bus.set_filters([{"can_id": key & 0x1FFFFFFF,
                               "can_mask": 0x1FFFFFFF if key & CAN_EFF_FLAG else 0x7FF,
                               "extended": bool(key & CAN_EFF_FLAG)}
@@ -223,7 +234,8 @@ class Daemon:
                  s.period_s * 1e3, "set" if slack else "unavailable",
                  f"priority {s.realtime_priority}" if realtime else "not permitted (or off)")
         clock = DeadlineClock(s.period_s, late_threshold_s=s.late_threshold_s,
-                              max_catch_up=s.max_catch_up, spin_s=s.spin_s)
+                              max_catch_up=s.max_catch_up, spin_s=s.spin_s,
+                              slice_s=s.drain_slice_s)
         start = time.monotonic()
         self._connect(start, raise_errors=s.require_bus_at_start)
         next_summary = start + s.summary_interval_s
@@ -254,7 +266,7 @@ class Daemon:
         if self.bus is None and started_ns / 1e9 >= self._next_reconnect and self._connect(
                 started_ns / 1e9):
             m.reconnects += 1 if m.bus_losses else 0
-        now = self._drain()
+        now = self._drain(started_ns + round(self.settings.tick_drain_budget_s * 1e9))
         self._last_now = now
         faults = FaultReason.NONE
         if late or skipped:
@@ -299,9 +311,10 @@ class Daemon:
                 frame.timestamp = now + self._log_offset
                 self.recorder.write(frame)
         m.rejected = self.tick_rejected()
+        bits = int(estimate.faults) | (int(FaultReason.BUS_OFF) if self.bus is None else 0)
         m.record_tick(deadline_to_sent=(sent_ns - deadline_ns) / 1e9,
                       compute=(sent_ns - started_ns) / 1e9, late=late, skipped=skipped,
-                      status=status)
+                      status=status, faults=bits, sent_at=sent_ns / 1e9)
         if self.on_tick is not None:
             self.on_tick(result, status)
 
@@ -312,6 +325,8 @@ class Daemon:
         rejected = dict(decoder.rejected) if decoder is not None else {}
         if self.malformed:
             rejected[MALFORMED] = self.malformed
+        if self._unknown:
+            rejected["unknown_id"] = rejected.get("unknown_id", 0) + self._unknown
         return rejected
 
     def _receive_failed(self, exc: BaseException) -> bool:
@@ -332,17 +347,19 @@ class Daemon:
         self._lose_bus(exc, time.monotonic())
         return True
 
-    def _drain(self) -> float:
-        """Read every waiting frame, feed it with its timestamp in this tick's window.
+    def _drain(self, until_ns: int | None = None) -> float:
+        """Read the waiting frames, feed each with its timestamp in this tick's window.
 
-        Returns the time the drain ended. Called at each tick and, while the clock spins before
-        the deadline, repeatedly before it; every frame is placed in ``(previous tick + margin,
-        drain end]``, so replay puts it in the same tick.
+        Reads until the bus is empty, ``max_frames_per_tick`` frames, or ``until_ns``
+        (monotonic); returns the time the drain ended. Called at each tick and, while the clock
+        sleeps and spins before the deadline, repeatedly before it; every frame is placed in
+        ``(previous tick + margin, drain end]``, so replay puts it in the same tick.
         """
         bus = self.bus
         frames: list[can.Message] = []
         if bus is not None:
             budget = self.settings.max_frames_per_tick  # frames and unreadable ones alike
+            clock = time.monotonic_ns
             while budget:
                 try:
                     msg = bus.recv(0.0)
@@ -357,6 +374,8 @@ class Daemon:
                 self._unreadable_run = 0
                 frames.append(msg)
                 budget -= 1
+                if until_ns is not None and clock() >= until_ns:
+                    break
             else:
                 self.metrics.drain_capped += 1
         now = time.monotonic()
@@ -369,6 +388,7 @@ class Daemon:
         recorder = self.recorder
         offset = self._log_offset
         own_ids = self._own_ids
+        inputs = self._input_ids
         echoes = 0
         for msg in frames:
             if msg.arbitration_id in own_ids and self._is_own(msg):
@@ -377,8 +397,16 @@ class Daemon:
                 continue
             t = to_monotonic(msg.timestamp, now)
             msg.timestamp = low if t < low else now if t > now else t
-            if msg.is_error_frame and msg.arbitration_id & CAN_ERR_BUSOFF:
-                self._bus_off_seen = True
+            if msg.is_error_frame:
+                if self._error_classes and msg.arbitration_id & CAN_ERR_BUSOFF:
+                    self._bus_off_seen = True
+            elif (inputs is not None and not msg.is_remote_frame
+                  and (msg.arbitration_id | CAN_EFF_FLAG if msg.is_extended_id
+                       else msg.arbitration_id) not in inputs):
+                self._unknown += 1  # what the decoder would say, without decoding
+                if recorder is not None:
+                    msg.timestamp += offset
+                continue
             receive(msg)
             if recorder is not None:
                 msg.timestamp += offset

@@ -23,13 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from dls_can.core.status import EstimatorStatus
+from dls_can.core.status import EstimatorStatus, FaultReason
 from dls_can.errors import require_extra
 
 #: Upper bucket bounds [s] of both latency histograms (Prometheus ``le`` labels), plus +Inf.
 LATENCY_BUCKETS: tuple[float, ...] = (
     50e-6, 100e-6, 200e-6, 300e-6, 500e-6, 1e-3, 2e-3, 5e-3, 10e-3, 20e-3, 50e-3, 100e-3,
 )
+
+#: A sending period longer than this [s] (1.5 periods of 10 ms) is counted as a long one.
+LONG_PERIOD_S = 0.015
 
 
 class LatencyHistogram:
@@ -98,13 +101,35 @@ class DaemonMetrics:
         self.stop_latency_ms: float | None = None  # stop request to bus closed and logs flushed
         self.status = EstimatorStatus.INIT
         self.status_ticks: Counter[str] = Counter()
+        #: Ticks with each fault bit set in the estimate frame (BUS_OFF while the bus is gone).
+        self.fault_ticks: Counter[str] = Counter()
+        #: Sending periods (between consecutive estimate frames) over LONG_PERIOD_S, and the
+        #: longest; and the longest deadline-to-sent.
+        self.long_periods = 0
+        self.max_period_s = 0.0
+        self.max_deadline_to_sent_s = 0.0
+        self._last_sent: float | None = None
         self.rejected: Mapping[str, int] = {}
         self._server: Any = None
 
     def record_tick(self, *, deadline_to_sent: float, compute: float, late: bool, skipped: int,
-                    status: EstimatorStatus) -> None:
-        """Account for one finished tick."""
+                    status: EstimatorStatus, faults: int = 0,
+                    sent_at: float | None = None) -> None:
+        """Account for one finished tick (``sent_at``: when its frame was sent, monotonic s)."""
         self.ticks += 1
+        if faults:
+            for bit in FaultReason(faults):
+                self.fault_ticks[str(bit.name)] += 1
+        if deadline_to_sent > self.max_deadline_to_sent_s:
+            self.max_deadline_to_sent_s = deadline_to_sent
+        if sent_at is not None:
+            if self._last_sent is not None:
+                period = sent_at - self._last_sent
+                if period > LONG_PERIOD_S:
+                    self.long_periods += 1
+                if period > self.max_period_s:
+                    self.max_period_s = period
+            self._last_sent = sent_at
         if late:
             self.late_ticks += 1
         self.skipped_ticks += skipped
@@ -131,9 +156,13 @@ class DaemonMetrics:
             "nan_outputs": self.nan_outputs,
             "status": self.status.name,
             "status_ticks": dict(self.status_ticks),
+            "fault_ticks": dict(sorted(self.fault_ticks.items())),
+            "long_periods": self.long_periods,
+            "max_period_ms": 1e3 * self.max_period_s,
             "rejected": dict(sorted(self.rejected.items())),
             "deadline_to_sent_ms": {"median": 1e3 * d.percentile(50),
-                                    "p99": 1e3 * d.percentile(99)},
+                                    "p99": 1e3 * d.percentile(99),
+                                    "max": 1e3 * self.max_deadline_to_sent_s},
             "compute_ms": {"median": 1e3 * c.percentile(50), "p99": 1e3 * c.percentile(99)},
             "max_rss_mb": max_rss_mb(),
             "stop_latency_ms": self.stop_latency_ms,

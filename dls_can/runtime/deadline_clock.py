@@ -12,9 +12,16 @@ time, which on Python 3.11 is itself a ``clock_nanosleep`` with a relative delay
 The timer's own wake-up latency (~150 us median on a 2-core VM, even with SCHED_FIFO and 1 ns
 slack) would land after every deadline. With ``spin_s`` > 0 the clock sleeps until ``spin_s``
 before the deadline and then polls the clock until the deadline itself, calling the caller's
-``while_spinning`` (the daemon drains the bus there, so that work also moves before the
+``while_waiting`` (the daemon drains the bus there, so that work also moves before the
 deadline): the wake-up latency is spent early, at the cost of about ``spin_s - latency`` of CPU
 per period (~0.35 ms of 10 ms with the daemon's default 0.5 ms).
+
+With ``slice_s`` > 0 the sleep before the spin is cut into slices of that length, and the
+caller's callback runs after each: the daemon drains the bus there too, so a flood of frames is
+read as it arrives, spread over the period, instead of piling up for the spin and the tick
+(20,000 frames/s are ~200 a period, several ms of python-can parsing). The callback receives
+the monotonic time [ns] by which it should return (the end of the sleep, or the deadline while
+spinning), so its work stays bounded.
 
 A tick that wakes more than ``late_threshold`` after its deadline is *late*: it is counted and
 reported. Ticks whose deadline passed while the previous tick was still running are run back to
@@ -109,9 +116,13 @@ class DeadlineClock:
         late_threshold_s: float = 0.002,
         max_catch_up: int = 10,
         spin_s: float = 0.0,
+        slice_s: float = 0.0,
     ) -> None:
         if not 0.0 <= spin_s < period_s:
             raise ConfigError(f"Expected spin_s in [0, {period_s}) s, but got {spin_s}")
+        if not 0.0 <= slice_s <= period_s:
+            raise ConfigError(f"Expected slice_s in [0, {period_s}] s, but got {slice_s}")
+        self.slice_ns = round(slice_s * 1e9)
         self.period_ns = round(period_s * 1e9)
         self.late_threshold_ns = round(late_threshold_s * 1e9)
         self.max_catch_up = max_catch_up
@@ -132,13 +143,13 @@ class DeadlineClock:
             raise RuntimeError("DeadlineClock.start() was not called")
         return self._t0_ns + index * self.period_ns
 
-    def wait(self, while_spinning: Callable[[], object] | None = None) -> TickTiming | None:
+    def wait(self, while_waiting: Callable[[int], object] | None = None) -> TickTiming | None:
         """Sleep until the next deadline (not at all if it has passed) and describe the tick.
 
-        With ``spin_s`` the last stretch before the deadline is a busy wait that calls
-        ``while_spinning`` (if given) between clock reads. Returns None when a signal interrupted
-        the sleep, so the caller can look at its stop flag; calling again resumes the wait for the
-        same tick.
+        ``while_waiting(until_ns)`` (if given) is called after each sleep slice (``slice_s``)
+        and, with ``spin_s``, between clock reads of the busy wait before the deadline; it
+        should return by ``until_ns``. Returns None when a signal interrupted the sleep, so the
+        caller can look at its stop flag; calling again resumes the wait for the same tick.
         """
         if self._t0_ns is None:
             self.start()
@@ -146,14 +157,19 @@ class DeadlineClock:
         now = time.monotonic_ns()
         if now < deadline:
             wake = deadline - self.spin_ns
-            if now < wake:
-                sleep_until_ns(wake)
+            sliced = self.slice_ns > 0 and while_waiting is not None
+            while now < wake:
+                target = min(wake, now + self.slice_ns) if sliced else wake
+                sleep_until_ns(target)
                 now = time.monotonic_ns()
-                if now < wake:
+                if now < target:
                     return None
+                if sliced and now < wake and while_waiting is not None:
+                    while_waiting(wake)
+                    now = time.monotonic_ns()
             while now < deadline:
-                if while_spinning is not None:
-                    while_spinning()
+                if while_waiting is not None:
+                    while_waiting(deadline)
                 now = time.monotonic_ns()
         skipped = 0
         due = (now - deadline) // self.period_ns  # further ticks already due after this one

@@ -1,0 +1,174 @@
+"""The 10 ms daemon under a flood of foreign traffic: late ticks and fault bits (issue 12).
+
+Three processes on one host, as in ``benchmarks/bench_daemon.py``: ``dls-can daemon`` (the loop
+under test), ``dls-can bench SCENARIO --realtime`` (the simulated car sending the inputs and
+reading the estimate), and a flood sender in its own process: ``--rate`` frames/s (default
+20,000) of IDs no input map uses (11- and 29-bit, DLC 0-8, random payloads), of which
+``--error-share`` (2 %) are error frames. On ``udp_multicast`` an error frame's ID means nothing
+(random, as a faulty sender would make them); on ``socketcan`` it carries the kernel's error
+classes, so the flood uses the classes of a noisy bus (lost arbitration, controller, protocol,
+transceiver, no ACK), never bus-off.
+
+Each run is measured twice: without the flood (reference) and with it, so a fault bit the
+scenario itself causes (shifts, clamping) is not blamed on the flood. Figures: ticks, late
+ticks (> 2 ms after the deadline), deadline-to-sent median/p99/max, sending periods over 15 ms,
+ticks with each fault bit, the frames the flood really sent (its achieved rate), the bench's own
+late ticks (the traffic source is a CFS process on the same host: when it falls behind, the
+daemon's inputs time out, INPUT_TIMEOUT, which is the source's fault, not the daemon's) and the
+host's load average. Goal (issue 12): late ticks <= 0.1 % and no fault bit caused by the flood
+alone.
+
+Run: ``.venv/bin/python benchmarks/bench_flood.py [--seconds 60] [--repeat 2]``; inside the VM
+(one CPU) ``/work/shared/tools/run-in-vcan-vm.sh .venv/bin/python benchmarks/bench_flood.py
+--interface socketcan --channel vcan0``. Prints figures, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+GROUP = "239.74.163.8"  # not bench_daemon.py's group: the two can run side by side
+#: IDs the flood never uses: the default map's inputs, the estimate frame, the bench frames.
+KNOWN_IDS = frozenset({0x1A0, 0x1B0, 0x3A0, 0x2C0, 0x700, 0x701, 0x702})
+#: SocketCAN error classes of a noisy but working bus (linux/can/error.h); not BUSOFF (0x40).
+NOISY_CLASSES = (0x02, 0x04, 0x08, 0x10, 0x20)
+
+
+def flood(interface: str, channel: str, rate: float, error_share: float, seconds: float,
+          out: Path, seed: int = 12) -> None:
+    """Send ``rate`` foreign frames per second for ``seconds`` in 1 ms bursts; write the count."""
+    import can
+
+    rng = random.Random(seed)
+    bus = can.Bus(interface=interface, channel=channel)
+    per_ms = rate / 1000.0
+    sent = errors = failed = 0
+    start = time.monotonic()
+    due = 0.0
+    try:
+        k = 0
+        while (now := time.monotonic()) < start + seconds:
+            # A steady flood: a sender descheduled for a while does not catch up in one burst
+            # (at most 2 ms of frames at once); the achieved rate is reported.
+            due = min(due + per_ms, sent + failed + 2 * per_ms)
+            while sent + failed < due:
+                if rng.random() < error_share:
+                    fid = (rng.choice(NOISY_CLASSES) if interface == "socketcan"
+                           else rng.randrange(0x800))
+                    msg = can.Message(arbitration_id=fid, is_error_frame=True,
+                                      is_extended_id=False, data=bytes(8))
+                    errors += 1
+                else:
+                    extended = rng.random() < 0.5
+                    fid = rng.randrange(1 << 29 if extended else 0x800)
+                    while not extended and fid in KNOWN_IDS:
+                        fid = rng.randrange(0x800)
+                    dlc = rng.randrange(9)
+                    msg = can.Message(arbitration_id=fid, is_extended_id=extended,
+                                      data=rng.randbytes(dlc))
+                try:
+                    bus.send(msg)
+                    sent += 1
+                except can.CanError:  # a full transmit queue: count it, keep the pace
+                    failed += 1
+            k += 1
+            delay = start + k * 0.001 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        elapsed = now - start
+    finally:
+        bus.shutdown()
+    out.write_text(json.dumps({"sent": sent, "error_frames": errors, "send_failed": failed,
+                               "seconds": elapsed, "rate": sent / max(elapsed, 1e-9)}))
+
+
+def _run(args: argparse.Namespace, flooded: bool, workdir: Path, k: int) -> dict:
+    """One daemon run beside the bench traffic, with or without the flood."""
+    stats = workdir / f"daemon-{k}-{flooded}.json"
+    flood_out = workdir / f"flood-{k}.json"
+    load_before = os.getloadavg()[0]
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "dls_can", "daemon", "-i", args.interface, "-c", args.channel,
+         "--duration", str(args.seconds + 4), "--stats-json", str(stats),
+         "--summary-interval", "30"], stderr=subprocess.DEVNULL)
+    sender = None
+    try:
+        time.sleep(2.0)
+        if flooded:
+            sender = subprocess.Popen(
+                [sys.executable, __file__, "--flood-process", "--interface", args.interface,
+                 "--channel", args.channel, "--rate", str(args.rate), "--error-share",
+                 str(args.error_share), "--seconds", str(args.seconds), "--out", str(flood_out)])
+        subprocess.run(
+            [sys.executable, "-m", "dls_can", "bench", args.scenario, "--realtime", "-i",
+             args.interface, "-c", args.channel, "--quiet", "--json",
+             str(workdir / "bench.json")], capture_output=True, text=True,
+            timeout=args.seconds + 120)
+        if sender is not None:
+            sender.wait(args.seconds + 60)
+        daemon.wait(args.seconds + 60)
+    finally:
+        for proc in (sender, daemon):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    result = json.loads(stats.read_text())
+    result["flood"] = json.loads(flood_out.read_text()) if flooded else None
+    bench = json.loads((workdir / "bench.json").read_text())[0]
+    result["bench"] = {k: bench.get(k) for k in ("ticks", "late_ticks", "estimates_received")}
+    result["load"] = (load_before, os.getloadavg()[0])
+    return result
+
+
+def _line(name: str, r: dict) -> str:
+    d = r["deadline_to_sent_ms"]
+    faults = ", ".join(f"{k} {v}" for k, v in sorted(r.get("fault_ticks", {}).items())) or "none"
+    flood = r["flood"]
+    sent = (f" | flood {flood['sent']:,} frames ({flood['rate']:,.0f}/s, "
+            f"{flood['error_frames']:,} error frames)" if flood else "")
+    return (f"{name:12s} late {r['late_ticks']}/{r['ticks']} "
+            f"({100 * r['late_ticks'] / max(r['ticks'], 1):.3f} %) | latency median "
+            f"{d['median']:.3f} p99 {d['p99']:.3f} max {d.get('max', float('nan')):.2f} ms | "
+            f"periods > 15 ms {r.get('long_periods', '?')} | fault ticks: {faults} | received "
+            f"{r['frames_received']:,}{sent} | bench (traffic source) late "
+            f"{r['bench']['late_ticks']}/{r['bench']['ticks']}, estimates received "
+            f"{r['bench']['estimates_received']} | load {r['load'][0]:.2f} -> {r['load'][1]:.2f}")
+
+
+def main() -> None:
+    """Reference and flooded runs, ``--repeat`` times; print the figures."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--interface", default="udp_multicast")
+    parser.add_argument("--channel", default=GROUP)
+    parser.add_argument("--scenario", default="grade-step")
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of each run")
+    parser.add_argument("--rate", type=float, default=20000.0, help="flood frames per second")
+    parser.add_argument("--error-share", type=float, default=0.02)
+    parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--flood-process", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.flood_process:
+        flood(args.interface, args.channel, args.rate, args.error_share, args.seconds, args.out)
+        return
+    print(f"host: {os.cpu_count()} CPUs, load average {os.getloadavg()} at start; "
+          f"{args.interface} {args.channel}, {args.rate:,.0f} frames/s, "
+          f"{100 * args.error_share:g} % error frames, {args.seconds:g} s runs", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.repeat):
+            for flooded in (False, True):
+                result = _run(args, flooded, Path(tmp), k)
+                print(_line("flood" if flooded else "reference", result), flush=True)
+    print("goal: late <= 0.1 % and no fault bit beyond the reference's")
+
+
+if __name__ == "__main__":
+    main()
