@@ -107,11 +107,14 @@ def _run(args: argparse.Namespace, flooded: bool, workdir: Path, k: int) -> dict
                 [sys.executable, __file__, "--flood-process", "--interface", args.interface,
                  "--channel", args.channel, "--rate", str(args.rate), "--error-share",
                  str(args.error_share), "--seconds", str(args.seconds), "--out", str(flood_out)])
-        subprocess.run(
-            [sys.executable, "-m", "dls_can", "bench", args.scenario, "--realtime", "-i",
-             args.interface, "-c", args.channel, "--quiet", "--json",
-             str(workdir / "bench.json")], capture_output=True, text=True,
-            timeout=args.seconds + 120)
+        if args.no_bench:  # the daemon alone against the flood: its timing only
+            time.sleep(args.seconds)
+        else:
+            subprocess.run(
+                [sys.executable, "-m", "dls_can", "bench", args.scenario, "--realtime", "-i",
+                 args.interface, "-c", args.channel, "--quiet", "--json",
+                 str(workdir / "bench.json")], capture_output=True, text=True,
+                timeout=args.seconds + 120)
         if sender is not None:
             sender.wait(args.seconds + 60)
         daemon.wait(args.seconds + 60)
@@ -122,7 +125,7 @@ def _run(args: argparse.Namespace, flooded: bool, workdir: Path, k: int) -> dict
                 proc.wait()
     result = json.loads(stats.read_text())
     result["flood"] = json.loads(flood_out.read_text()) if flooded else None
-    bench = json.loads((workdir / "bench.json").read_text())[0]
+    bench = {} if args.no_bench else json.loads((workdir / "bench.json").read_text())[0]
     result["bench"] = {k: bench.get(k) for k in ("ticks", "late_ticks", "estimates_received")}
     result["load"] = (load_before, os.getloadavg()[0])
     return result
@@ -153,6 +156,9 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=20000.0, help="flood frames per second")
     parser.add_argument("--error-share", type=float, default=0.02)
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--no-bench", action="store_true",
+                        help="no bench traffic: the daemon's timing against the flood alone "
+                             "(its inputs then time out, INPUT_TIMEOUT on every tick)")
     parser.add_argument("--flood-process", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
