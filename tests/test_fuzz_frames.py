@@ -3,7 +3,9 @@
 Frames of random IDs (the inputs' own, the estimate frame's and any 11- or 29-bit one, each with
 a random extended flag), DLC 0-64, random payloads (half of the input-ID ones with a right CRC
 and a running alive counter, so they reach the signal checks), 2 % error and 2 % remote frames,
-and timestamps that are NaN, infinite or step backwards now and then.
+and timestamps that are NaN, infinite or step backwards now and then. The running estimator
+gets 1.5 s of clean driving before each 100,000 random frames, so it reaches OK and then meets
+the garbage from a converged state.
 
 Contract: nothing raises; every frame is counted once, accepted or under one reject reason;
 the batch decoder (replay's) gives every frame the per-frame decoder's verdict (a second
@@ -31,6 +33,7 @@ from dls_can.signals.batch.decoder import REASONS, BatchDecoder
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap
 from dls_can.torque.registry import make_torque_model
+from tests.helpers.signal_frames import PowertrainFrames
 
 pytestmark = pytest.mark.slow
 
@@ -112,7 +115,7 @@ def test_a_million_random_frames_through_both_decoders_and_the_estimator() -> No
     tick = EstimatorTick(MAP, Estimator(PARAMS, make_torque_model("lut", params=PARAMS)))
     db = MAP.database
     statuses: set[EstimatorStatus] = set()
-    fed = ticks = 0
+    fed = ticks = clean_fed = 0
     started = time.perf_counter()
     now = 0.0
     while fed < FRAMES:
@@ -127,8 +130,12 @@ def test_a_million_random_frames_through_both_decoders_and_the_estimator() -> No
         assert dict(single.decoder.rejected) == {REASONS[c]: int(k)
                                                  for c, k in enumerate(counts) if c and k}
         assert single.decoder.frames == len(frames)
-        # the running estimator: frames in arrival order, a tick every 10 ms of frame time
-        for m in frames:
+        # the running estimator: 1.5 s of clean driving (so it reaches OK and the observer's
+        # paths run), then the random frames in arrival order; a tick every 10 ms of frame time
+        clean = [can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False)
+                 for t, fid, data in PowertrainFrames(MAP).stream(1.5, start=now + 0.01)]
+        clean_fed += len(clean)
+        for m in [*clean, *frames]:
             tick.receive(m)
             if math.isfinite(m.timestamp) and m.timestamp >= now + 0.01:
                 now = m.timestamp
@@ -142,9 +149,10 @@ def test_a_million_random_frames_through_both_decoders_and_the_estimator() -> No
                 ticks += 1
         assert snapshot == [(m.arbitration_id, bytes(m.data), m.is_extended_id) for m in frames]
         fed += len(frames)
-    assert tick.decoder.frames == fed
-    assert ticks > 1000 and sum(tick.decoder.rejected.values()) > 0.5 * fed
-    assert tick.decoder.accepted > 10_000  # the signal checks were reached
+    assert tick.decoder.frames == fed + clean_fed
+    assert sum(tick.decoder.rejected.values()) > 0.5 * fed
+    assert ticks > 1000 and tick.decoder.accepted > 10_000  # the signal checks were reached
+    assert {EstimatorStatus.OK, EstimatorStatus.FAULT} <= statuses
     print(f"{fed:,} frames, {ticks:,} ticks, statuses {sorted(s.name for s in statuses)}, "
           f"rejected {dict(tick.decoder.rejected)}, {time.perf_counter() - started:.1f} s")
 
