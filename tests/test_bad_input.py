@@ -153,3 +153,35 @@ def test_log_columns_keep_nan_timestamps_for_the_decoders(tmp_path: Path) -> Non
     log = tmp_path / "n.log"
     _candump(log, 0.1, stamp={0: "nan"})
     assert math.isnan(read_log_columns(log).timestamps[0])
+
+
+_SCENARIO = """duration = 10.0
+[initial]
+speed_kph = 60.0
+gear = 3
+[driver]
+speed_kph = 60.0
+kp = 0.5
+[road]
+dyno_load_nm = 0.0
+"""
+
+
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ("duration = 10.0", "duration = inf", "duration"),
+    ("duration = 10.0", "duration = 1e12", "duration"),
+    ("dyno_load_nm = 0.0", "dyno_load_nm = nan", "road.dyno_load_nm"),
+    ("speed_kph = 60.0\ngear", "speed_kph = nan\ngear", "initial.speed_kph"),
+    ("kp = 0.5", "kp = nan", "driver.kp"),
+])
+def test_scenario_values_are_finite_and_bounded(tmp_path: Path, old: str, new: str,
+                                                key: str) -> None:
+    from virtual_bench.scenario import Scenario
+
+    good = tmp_path / "good.toml"
+    good.write_text(_SCENARIO)
+    Scenario.load(good)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(_SCENARIO.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=f'key "{re.escape(key)}"'):
+        Scenario.load(bad)

@@ -189,3 +189,21 @@ def test_replay_dump_vectors_then_export_c_agree_on_a_recorded_log(
     expected = (vectors / "powertrain_1s" / "outputs.csv").read_text("ascii")
     assert expected.count("\n") > 50
     assert run_harness(exe, inputs, tmp_path / "c.csv") == expected
+
+
+def test_replay_arith_fixed_defaults_to_the_table_export_c_ships(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --torque-model, --arith fixed replays the shipped LUT (as export-c generates C
+    for), not the static model: the dumped vectors equal those of an explicit --torque-model lut
+    (before: the static model's, which the generated C does not compute)."""
+    from dls_can.cli import main
+
+    log = Path(__file__).parent / "data" / "powertrain_1s.log"
+    for name, extra in (("default", []), ("lut", ["--torque-model", "lut"]),
+                        ("static", ["--torque-model", "static"])):
+        assert main(["replay", str(log), "--arith", "fixed", *extra,
+                     "--dump-vectors", str(tmp_path / name)]) == 0
+    capsys.readouterr()
+    outputs = {name: (tmp_path / name / "powertrain_1s" / "outputs.csv").read_text("ascii")
+               for name in ("default", "lut", "static")}
+    assert outputs["default"] == outputs["lut"] != outputs["static"]

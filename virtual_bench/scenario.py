@@ -10,6 +10,7 @@ are converted to SI here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -41,6 +42,11 @@ def builtin_names() -> list[str]:
     """Names of the built-in scenarios (file stems in virtual_bench/scenarios/)."""
     folder = resources.files("virtual_bench.scenarios")
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+#: Longest scenario [s]: one day. The plant runs at 1 kHz, so a day is 86.4 M simulator steps,
+#: hours of wall time already; a longer one (1e12 s) is a typo, not a test.
+MAX_DURATION_S = 86_400.0
 
 
 @dataclass
@@ -82,8 +88,9 @@ class Scenario:
                 f"{self.source}: Expected exactly one of [driver] throttle_pct or speed_kph/"
                 f"speed_mps, but got {'both' if self.throttle is not None else 'neither'}"
             )
-        if not self.duration > 0.0:
-            raise ConfigError(f'{self.source}: Expected "duration" > 0, but got {self.duration}')
+        if not 0.0 < self.duration <= MAX_DURATION_S:
+            raise ConfigError(f'{self.source}: Expected "duration" in (0, {MAX_DURATION_S:g}] s, '
+                              f"but got {self.duration}")
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> Scenario:
@@ -127,6 +134,8 @@ class _Parser:
     def number(self, key: str, value: Any, low: float | None = None) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(key, "a number", value)
+        if not math.isfinite(value):
+            raise self.fail(key, "a finite number", value)
         if low is not None and value < low:
             raise self.fail(key, f">= {low}", value)
         return float(value)
@@ -155,7 +164,7 @@ class _Parser:
     def profile(self, key: str, spec: Any, factor: float = 1.0) -> Profile:
         where = f'{self.path} key "{key}"'
         if isinstance(spec, int | float) and not isinstance(spec, bool):
-            return Profile.constant(float(spec) * factor, where)
+            return Profile.constant(self.number(key, spec) * factor, where)
         if not isinstance(spec, dict):
             raise self.fail(key, "a number or a profile table (table, steps, ramp or csv)", spec)
         self.only(key, spec, _PROFILE_KEYS)
@@ -215,6 +224,8 @@ class _Parser:
         if "duration" not in d:
             raise self.fail("duration", "the scenario length in seconds", "nothing")
         duration = self.number("duration", d["duration"], 0.001)
+        if duration > MAX_DURATION_S:
+            raise self.fail("duration", f"<= {MAX_DURATION_S:g} s (one day)", duration)
         seed = d.get("seed")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise self.fail("seed", "an integer", seed)

@@ -75,8 +75,9 @@ def add_tick_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="F", help="signal-map TOML (default: powertrain.dbc)")
     parser.add_argument("--params", metavar="F",
                         help="estimator-parameter TOML (default: the shipped parameters)")
-    parser.add_argument("--torque-model", default="static", choices=TORQUE_MODEL_NAMES,
-                        help="turbine-torque model (default: static, paper eq. 20)")
+    parser.add_argument("--torque-model", default=None, choices=TORQUE_MODEL_NAMES,
+                        help="turbine-torque model (default: static, paper eq. 20; with "
+                             "--arith fixed: lut, the table export-c puts in the C code)")
     parser.add_argument("--model", metavar="DIR",
                         help="torque-model folder for nn/lut (default: the shipped model)")
     parser.add_argument("--arith", default="float",
@@ -89,8 +90,15 @@ def add_tick_options(parser: argparse.ArgumentParser) -> None:
 
 def tick_spec(args: argparse.Namespace) -> TickSpec:
     """The :class:`TickSpec` the options describe."""
-    return TickSpec(config=args.config, params=args.params, torque_model=args.torque_model,
+    return TickSpec(config=args.config, params=args.params,
+                    torque_model=args.torque_model or default_torque_model(args.arith),
                     model_dir=args.model, arith=args.arith, adapt=args.adapt)
+
+
+def default_torque_model(arith: str) -> str:
+    """``lut`` for the fixed-point tick (what ``export-c`` generates, so replay's test vectors
+    match the C code), ``static`` otherwise."""
+    return "lut" if arith == "fixed" else "static"
 
 
 def _check_options(args: argparse.Namespace, period_s: float) -> None:
