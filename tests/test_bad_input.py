@@ -185,3 +185,23 @@ def test_scenario_values_are_finite_and_bounded(tmp_path: Path, old: str, new: s
     bad.write_text(_SCENARIO.replace(old, new, 1))
     with pytest.raises(ConfigError, match=f'key "{re.escape(key)}"'):
         Scenario.load(bad)
+
+
+@pytest.mark.parametrize(("toml", "key"), [
+    ("[driveline.gears.1]\nratio_input_over_output = 1e200\n",
+     "driveline.gears.1.ratio_input_over_output"),
+    ("[observer]\nload_torque_noise = 1e300\n", "observer.load_torque_noise"),
+    ("[vehicle]\nshaft_stiffness = 1e30\n", "vehicle.shaft_stiffness"),
+    ("[vehicle]\nmass = 1e9\n", "vehicle.mass"),
+    ("[observer]\nplacement_poles = [-15.0, -15.0, -40.0, -50.0]\n", "observer.placement_poles"),
+    ("[converter]\nmax_engine_speed = 1e12\n", "converter.max_engine_speed"),
+    ("[prefilter.wheel_speed]\nacceleration_noise = 1e40\n",
+     "prefilter.wheel_speed.acceleration_noise"),
+])
+def test_extreme_parameters_are_refused_by_name(tmp_path: Path, toml: str, key: str) -> None:
+    from dls_can.core.parameters import load_parameters
+
+    path = tmp_path / "p.toml"
+    path.write_text(toml)
+    with pytest.raises(ConfigError, match=re.escape(f'"{key}')):
+        load_parameters(path)

@@ -261,13 +261,27 @@ def _check_number(
     return x
 
 
+# Physical ranges (a motorcycle to a heavy truck, with margin), so a typo (1e200, 1e30) is
+# refused by name instead of overflowing the observer design.
+#: Largest gear or final-drive ratio (crawler gears reach ~15:1).
+MAX_RATIO = 20.0
+#: Largest rotational inertia of a driveline part [kg m^2].
+MAX_INERTIA = 100.0
+#: Largest engine speed [rad/s] (~19,000 rpm).
+MAX_ENGINE_SPEED = 2000.0
+#: Largest process-noise level of a torque [N m/sqrt(s), N m]: 1000 x the shipped ones.
+MAX_TORQUE_NOISE = 1e6
+#: Fastest observer pole [1/s]: 10 per tick at 10 ms, beyond any use.
+MAX_POLE = 1000.0
+
+
 def _vehicle(t: _Table) -> VehicleParameters:
     v = VehicleParameters(
-        mass=t.number("mass", low=0.0, low_open=True),
-        wheel_inertia=t.number("wheel_inertia", low=0.0, low_open=True),
-        shaft_stiffness=t.number("shaft_stiffness", low=0.0, low_open=True),
-        aero_drag_coefficient=t.number("aero_drag_coefficient", low=0.0),
-        tire_radius=t.number("tire_radius", low=0.0, low_open=True),
+        mass=t.number("mass", low=50.0, high=60_000.0, hint="kg, a motorcycle to a 60 t truck"),
+        wheel_inertia=t.number("wheel_inertia", low=0.0, high=1e5, low_open=True),
+        shaft_stiffness=t.number("shaft_stiffness", low=100.0, high=1e7, hint="N m/rad"),
+        aero_drag_coefficient=t.number("aero_drag_coefficient", low=0.0, high=10.0),
+        tire_radius=t.number("tire_radius", low=0.1, high=1.5, hint="m"),
     )
     t.finish()
     return v
@@ -281,11 +295,12 @@ def _gear(t: _Table, gear: int) -> GearParameters:
         ratio_input_over_output=t.number(
             "ratio_input_over_output",
             low=low,
+            high=MAX_RATIO,
             low_open=True,
             hint="input/output as on a data sheet, 2.921 for 2.921:1, not the speed ratio R_i",
         ),
-        turbine_speed_inertia=t.number("turbine_speed_inertia", low=0.0),
-        carrier_speed_inertia=t.number("carrier_speed_inertia", low=0.0),
+        turbine_speed_inertia=t.number("turbine_speed_inertia", low=0.0, high=MAX_INERTIA),
+        carrier_speed_inertia=t.number("carrier_speed_inertia", low=0.0, high=MAX_INERTIA),
     )
     t.finish()
     return g
@@ -323,11 +338,12 @@ def _gears(t: _Table) -> dict[int, GearParameters]:
 def _driveline(t: _Table) -> DrivelineParameters:
     fd = t.table("final_drive")
     d = DrivelineParameters(
-        carrier_inertia=t.number("carrier_inertia", low=0.0, low_open=True),
-        turbine_inertia=t.number("turbine_inertia", low=0.0),
+        carrier_inertia=t.number("carrier_inertia", low=0.0, high=MAX_INERTIA, low_open=True),
+        turbine_inertia=t.number("turbine_inertia", low=0.0, high=MAX_INERTIA),
         final_drive_ratio_input_over_output=fd.number(
             "ratio_input_over_output",
             low=1.0,
+            high=MAX_RATIO,
             low_open=True,
             hint="a reduction written input/output, 3.33 for 3.33:1, not the speed ratio R_d",
         ),
@@ -346,7 +362,8 @@ def _converter(t: _Table) -> ConverterParameters:
             f'{t.source}: Expected "{key}" to be a list of 3 numbers [c2, c1, c0], but got {raw!r}'
         )
     coeffs = tuple(
-        _check_number(c, f"{key}[{i}]", t.source, None, None, False, False, "")
+        _check_number(c, f"{key}[{i}]", t.source, -10.0, 10.0, False, False,
+                      "N m/(rad/s)^2, a car's are ~1e-3")
         for i, c in enumerate(raw)
     )
     c2, c1, c0 = coeffs
@@ -361,15 +378,17 @@ def _converter(t: _Table) -> ConverterParameters:
                 f'{t.source}: Expected C_p(r) from "{key}" > 0 for 0 <= r <= '
                 f'"coupling_blend_start" {blend}, but got {c2 * r * r + c1 * r + c0} at r = {r}'
             )
-    min_we = t.number("min_engine_speed", low=0.0, low_open=True)
+    min_we = t.number("min_engine_speed", low=0.0, high=MAX_ENGINE_SPEED, low_open=True)
     c = ConverterParameters(
         capacity_factor_coefficients=(c2, c1, c0),
-        torque_ratio_slope=t.number("torque_ratio_slope"),
-        torque_ratio_intercept=t.number("torque_ratio_intercept", low=0.0, low_open=True),
+        torque_ratio_slope=t.number("torque_ratio_slope", low=-10.0, high=0.0),
+        torque_ratio_intercept=t.number("torque_ratio_intercept", low=1.0, high=5.0,
+                                        hint="the stall torque ratio"),
         torque_ratio_coupling_point=coupling,
         coupling_blend_start=blend,
         min_engine_speed=min_we,
-        max_engine_speed=t.number("max_engine_speed", low=min_we, low_open=True),
+        max_engine_speed=t.number("max_engine_speed", low=min_we, high=MAX_ENGINE_SPEED,
+                                  low_open=True, hint="rad/s"),
     )
     t.finish()
     return c
@@ -377,8 +396,9 @@ def _converter(t: _Table) -> ConverterParameters:
 
 def _speed_filter(t: _Table) -> SpeedFilterParameters:
     s = SpeedFilterParameters(
-        measurement_noise_std=t.number("measurement_noise_std", low=0.0, low_open=True),
-        acceleration_noise=t.number("acceleration_noise", low=0.0, low_open=True),
+        measurement_noise_std=t.number("measurement_noise_std", low=0.0, high=100.0,
+                                       low_open=True, hint="rad/s"),
+        acceleration_noise=t.number("acceleration_noise", low=0.0, high=1e5, low_open=True),
     )
     t.finish()
     return s
@@ -409,24 +429,32 @@ def _observer(t: _Table) -> ObserverParameters:
             f'{t.source}: Expected "{key}" to be a list of 4 numbers, but got {raw!r}'
         )
     poles = tuple(
-        _check_number(p, f"{key}[{i}]", t.source, None, 0.0, False, True, "stable poles, 1/s")
+        _check_number(p, f"{key}[{i}]", t.source, -MAX_POLE, 0.0, False, True,
+                      "stable poles, 1/s")
         for i, p in enumerate(raw)
     )
+    if len(set(poles)) != len(poles):
+        raise ConfigError(f'{t.source}: Expected "{key}" to be 4 distinct poles (placement '
+                          f"cannot give one pole twice), but got {list(poles)}")
     dt = t.number("dt", low=0.0, high=0.1, low_open=True)
     o = ObserverParameters(
         dt=dt,
         gain_design=design,
-        load_torque_noise=t.number("load_torque_noise", low=0.0, low_open=True),
-        shaft_torque_noise=t.number("shaft_torque_noise", low=0.0),
-        shift_shaft_torque_noise=t.number("shift_shaft_torque_noise", low=0.0, low_open=True),
-        turbine_torque_noise=t.number("turbine_torque_noise", low=0.0),
-        output_speed_noise_std=t.number("output_speed_noise_std", low=0.0, low_open=True),
-        wheel_speed_noise_std=t.number("wheel_speed_noise_std", low=0.0, low_open=True),
+        load_torque_noise=t.number("load_torque_noise", low=0.0, high=MAX_TORQUE_NOISE,
+                                   low_open=True),
+        shaft_torque_noise=t.number("shaft_torque_noise", low=0.0, high=MAX_TORQUE_NOISE),
+        shift_shaft_torque_noise=t.number("shift_shaft_torque_noise", low=0.0,
+                                          high=MAX_TORQUE_NOISE, low_open=True),
+        turbine_torque_noise=t.number("turbine_torque_noise", low=0.0, high=MAX_TORQUE_NOISE),
+        output_speed_noise_std=t.number("output_speed_noise_std", low=0.0, high=100.0,
+                                        low_open=True),
+        wheel_speed_noise_std=t.number("wheel_speed_noise_std", low=0.0, high=100.0,
+                                       low_open=True),
         placement_poles=poles,
         convergence_tolerance=t.number(
             "convergence_tolerance", low=0.0, high=1.0, low_open=True, high_open=True
         ),
-        max_hold_time=t.number("max_hold_time", low=dt),
+        max_hold_time=t.number("max_hold_time", low=dt, high=60.0),
     )
     t.finish()
     return o
