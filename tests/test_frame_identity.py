@@ -131,3 +131,15 @@ def test_log_columns_keep_the_flag_on_every_reader(tmp_path: Path) -> None:
         assert read_log_columns(path).extended_frames.tolist() == [False, True, True, False], \
             suffix
         assert read_columns(path).extended_frames.tolist() == [False, True, True, False], suffix
+
+
+def test_the_daemons_tick_refuses_extended_frames_with_the_input_numbers() -> None:
+    """What the daemon feeds (EstimatorTick.receive, the message's own flag): before, 500 of
+    500 frames of extended-ID-only traffic on udp_multicast were accepted."""
+    tick = TickSpec().build()
+    frames = PowertrainFrames()
+    verdicts = [tick.receive(can.Message(timestamp=t, arbitration_id=fid, data=data,
+                                         is_extended_id=True))
+                for t, fid, data in frames.stream(1.0)]
+    assert not any(verdicts)
+    assert tick.decoder.rejected == {"unknown_id": len(verdicts)}
