@@ -112,3 +112,30 @@ def test_kotwicki_stall_and_continuity() -> None:
     below = conv.steady_torques(w_e, 0.8999 * w_e, 80.0)[0]
     above = conv.steady_torques(w_e, 0.9001 * w_e, 80.0)[0]
     assert below == pytest.approx(above, rel=2e-2)
+
+
+@pytest.mark.parametrize("model", ["eq20", "kotwicki"])
+@pytest.mark.parametrize("oil", [40.0, 80.0])
+def test_unit_spread_scales_capacity_and_stall_torque_ratio(model: str, oil: float) -> None:
+    """A unit with +5 % capacity and +3 % stall torque ratio: closed form against the nominal."""
+    nominal = make_converter(ConverterParameters(model=model))
+    unit = make_converter(
+        ConverterParameters(model=model, capacity_scale=1.05, torque_ratio_scale=1.03)
+    )
+    w_e = 2000 * RPM
+    stall_p, stall_t = nominal.steady_torques(w_e, 0.0, 80.0)
+    stall_ratio = stall_t / stall_p
+    for r in (0.0, 0.3, 0.6, 0.95, 0.99, 1.04):
+        p0, t0 = nominal.steady_torques(w_e, r * w_e, oil)
+        p1, t1 = unit.steady_torques(w_e, r * w_e, oil)
+        assert p1 == pytest.approx(1.05 * p0, rel=1e-12)
+        # The design torque ratio (80 degC: no drag); its multiplication T_r - 1 is scaled, by
+        # 3 % at stall and not at all in coupling (T_r = 1) or overrun.
+        p80, t80 = nominal.steady_torques(w_e, r * w_e, 80.0)
+        t_r = t80 / p80 if r < 1.0 else 1.0
+        spread = 1.0 + 0.03 * (t_r - 1.0) / (stall_ratio - 1.0)
+        assert t1 == pytest.approx(1.05 * t0 * spread, rel=1e-9)
+        if r >= 0.95:
+            assert spread == pytest.approx(1.0, abs=1e-6)
+    p1, t1 = unit.steady_torques(w_e, 0.0, 80.0)
+    assert (t1 / p1) / stall_ratio == pytest.approx(1.03, rel=1e-12)

@@ -68,6 +68,12 @@ class ConverterParameters:
     fluid_time_constant: float = 0.02
     #: Fraction of turbine torque lost in the converter (torque-loss scenarios), 0..0.9.
     torque_loss_factor: float = 0.0
+    #: This unit's capacity factor over the nominal design's (production spread, wear): scales
+    #: pump and turbine torque at every speed ratio, overrun included. Plant only.
+    capacity_scale: float = 1.0
+    #: This unit's stall torque ratio over the nominal's; the multiplication T_r - 1 is scaled
+    #: so that T_r(0) changes by this factor and T_r stays 1 in coupling. Plant only.
+    torque_ratio_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -260,6 +266,8 @@ class PlantParameters:
             ("engine.inertia", self.engine.inertia, 1e-3, 5.0),
             ("engine.torque_scale", self.engine.torque_scale, 0.05, 5.0),
             ("converter.torque_loss_factor", self.converter.torque_loss_factor, 0.0, 0.9),
+            ("converter.capacity_scale", self.converter.capacity_scale, 0.5, 1.5),
+            ("converter.torque_ratio_scale", self.converter.torque_ratio_scale, 0.5, 1.5),
             ("converter.fluid_time_constant", self.converter.fluid_time_constant, 1e-3, 1.0),
             ("converter.coupling_start", self.converter.coupling_start, 0.5, 0.98),
             ("transmission.final_drive", self.transmission.final_drive, 0.5, 10.0),

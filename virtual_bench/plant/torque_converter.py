@@ -16,6 +16,11 @@
 - **Torque loss.** ``torque_loss_factor`` removes that fraction of the driving turbine torque
   (the torque-loss scenarios, paper Fig. 7); the pump torque is unchanged, so the loss is in the
   converter, not the engine.
+- **Unit spread.** ``capacity_scale`` scales the capacity factor (pump and turbine torque, at
+  every ratio); ``torque_ratio_scale`` scales the torque multiplication so that the stall torque
+  ratio T_r(0) changes by that factor, ``T_r' = T_r (1 + (s - 1) (T_r - 1) / (T_r(0) - 1))``, and
+  T_r stays 1 in coupling, where a freewheeling stator transmits the pump torque unchanged.
+  A production unit differs from the one on the dyno this way (the unit-spread scenarios).
 
 The first-order fluid lag is a state of the simulator (``converter.fluid_time_constant``); these
 classes give the steady torques. :class:`KotwickiConverter` is Kotwicki 1982's quadratic model as
@@ -64,12 +69,19 @@ class _OilAndLoss:
         self._k_drag = params.drag_loss_per_degc
         self._drag_cap = params.drag_ratio_cap
         self._keep = 1.0 - params.torque_loss_factor
+        self._unit = params.capacity_scale
+        self._tr_spread = params.torque_ratio_scale - 1.0
+
+    def _spread_ratio(self, t_r: float, stall_ratio: float) -> float:
+        """The unit's torque ratio from the nominal ``t_r`` (see the module docstring)."""
+        return t_r * (1.0 + self._tr_spread * (t_r - 1.0) / (stall_ratio - 1.0))
 
     def _apply(self, t_p: float, t_t: float, r: float, t_oil: float) -> tuple[float, float]:
-        """Scale steady torques by the oil capacity factor, drag loss and torque-loss factor."""
+        """Scale steady torques by the unit's and the oil's capacity, drag and torque loss."""
         cold = self._t_ref - t_oil
         capacity = 1.0 - self._k_cap * cold
         capacity = 0.3 if capacity < 0.3 else (1.1 if capacity > 1.1 else capacity)
+        capacity *= self._unit
         rc = r if r < self._drag_cap else self._drag_cap
         rc = rc if rc > 0.0 else 0.0
         drag = self._k_drag * cold * rc * rc
@@ -100,6 +112,7 @@ class PaperConverter(_OilAndLoss):
         self._a = -params.coupling_slope
         self._c_max = params.overrun_capacity
         self._w_tr = params.torque_ratio_smoothing
+        self._stall_ratio = self.torque_ratio(0.0)
 
     def capacity(self, r: float) -> float:
         """Truth capacity factor C_p(r) for 0 <= r <= 1 at the reference oil temperature."""
@@ -125,6 +138,7 @@ class PaperConverter(_OilAndLoss):
         cold = self._t_ref - t_oil
         capacity = 1.0 - self._k_cap * cold
         capacity = 0.3 if capacity < 0.3 else (1.1 if capacity > 1.1 else capacity)
+        capacity *= self._unit
         if w_t <= w_e:
             if w_e <= 1e-9:
                 return 0.0, 0.0
@@ -144,7 +158,10 @@ class PaperConverter(_OilAndLoss):
             rc = r if r < self._drag_cap else self._drag_cap
             drag = self._k_drag * cold * rc * rc
             drag = -0.1 if drag < -0.1 else (0.6 if drag > 0.6 else drag)
-            t_t = (1.0 + _TR_SLOPE * w * soft) * t_p * (1.0 - drag)
+            t_r = 1.0 + _TR_SLOPE * w * soft
+            if self._tr_spread:
+                t_r = self._spread_ratio(t_r, self._stall_ratio)
+            t_t = t_r * t_p * (1.0 - drag)
             if t_t > 0.0:
                 t_t *= self._keep
             return t_p, t_t
@@ -169,6 +186,8 @@ class KotwickiConverter(_OilAndLoss):
         if r < self.COUPLING_RATIO:
             t_p = 3.4325e-3 * wp * wp + 2.2210e-3 * wp * w_t - 4.6041e-3 * w_t * w_t
             t_t = 5.7656e-3 * wp * wp + 0.3107e-3 * wp * w_t - 5.4323e-3 * w_t * w_t
+            if self._tr_spread and t_p > 0.0:
+                t_t = self._spread_ratio(t_t / t_p, 5.7656 / 3.4325) * t_p
         else:
             t_p = -6.65776e-3 * wp * wp + 32.0084e-3 * wp * w_t - 25.2441e-3 * w_t * w_t
             t_t = t_p
