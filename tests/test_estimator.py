@@ -81,10 +81,52 @@ def _converged(gear: int = 3) -> tuple[LinearPlant, float, Estimator, int]:
     return plant, load, est, 200
 
 
-def test_steady_state_std_is_the_design_covariance() -> None:
+def _measured_noise_covariance(gear: int, est: Estimator) -> float:
+    """P33 of the fixed gain under the prefiltered speeds' noise, by iterating the Joseph-form
+    recursion P <- (I - L C)(Ad P Ad')(I - L C)' + L R L' to its fixed point (a second
+    implementation of the Lyapunov solve the estimator uses)."""
+    d = est.designs[gear]
+    from dls_can.estimation.prefilter import SpeedFilterDesign
+
+    pf = PARAMS.prefilter
+    R = np.diag([SpeedFilterDesign(pf.output_speed, DT).speed_std ** 2,
+                 SpeedFilterDesign(pf.wheel_speed, DT).speed_std ** 2])
+    K = np.eye(4) - d.L @ d.C
+    P = np.zeros((4, 4))
+    for _ in range(20000):
+        P = K @ d.Ad @ P @ d.Ad.T @ K.T + d.L @ R @ d.L.T
+    return float(P[3, 3])
+
+
+def test_steady_state_std_is_the_observer_covariance_under_the_speed_noise() -> None:
     plant, _, est, k = _converged(3)
     e = est.step(plant_sample(k, plant))
-    assert e.load_torque_std == pytest.approx(math.sqrt(est.designs[3].covariance[3, 3]), rel=1e-6)
+    variance = _measured_noise_covariance(3, est)
+    # rel 1e-3: the lag term still holds ~0.07 N m of the start-up convergence.
+    assert e.load_torque_std == pytest.approx(math.sqrt(variance), rel=1e-3)
+    # The bench scatters by ~2 N m; the design's noise settings would say ~62 N m.
+    assert 1.5 < e.load_torque_std < 4.0 < math.sqrt(est.designs[3].covariance[3, 3]) / 10
+
+
+class BandedModel(ScaledModel):
+    """The static model with a constant 2 % floored-relative error band."""
+
+    def __init__(self) -> None:
+        super().__init__(1.0)
+        self.error_band = lambda we, wt, atf, torque: 0.02 * max(abs(torque), 10.0)
+
+
+@pytest.mark.parametrize("gear", [1, 3])
+def test_std_adds_the_torque_models_band_times_the_gears_reduction(gear: int) -> None:
+    plant, load = _cruise(gear)
+    plain, banded = Estimator(PARAMS, STATIC), Estimator(PARAMS, BandedModel())
+    for k in range(200):
+        a, b = plain.step(plant_sample(k, plant)), banded.step(plant_sample(k, plant))
+        plant.advance(U, load, DT)
+    g = PARAMS.driveline.gears[gear]
+    reduction = g.ratio_input_over_output * PARAMS.driveline.final_drive_ratio_input_over_output
+    spread = 0.02 * max(abs(b.turbine_torque), 10.0) * reduction
+    assert b.load_torque_std**2 - a.load_torque_std**2 == pytest.approx(spread**2, rel=1e-6)
 
 
 def test_shift_is_degraded_holds_load_and_inflates_std() -> None:
@@ -100,13 +142,13 @@ def test_shift_is_degraded_holds_load_and_inflates_std() -> None:
     stds = [e.load_torque_std for e in during]
     assert all(b > a for a, b in zip(stds, stds[1:], strict=False))
     expected = math.sqrt(base.load_torque_std**2 + 40 * PARAMS.observer.load_torque_noise**2 * DT)
-    assert stds[-1] == pytest.approx(expected, rel=1e-9)
+    assert stds[-1] == pytest.approx(expected, rel=1e-6)  # the lag term is ~0 in a hold
     after = []
     for k in range(k0 + 41, k0 + 141):
         plant.advance(U, load, DT)
         after.append(est.step(plant_sample(k, plant)))
     assert after[0].status is EstimatorStatus.OK and not after[0].faults
-    assert after[-1].load_torque_std == pytest.approx(base.load_torque_std, rel=1e-3)
+    assert after[-1].load_torque_std == pytest.approx(base.load_torque_std, rel=3e-2)
 
 
 def test_invalid_inputs_degrade_then_fault_then_recover() -> None:

@@ -87,3 +87,15 @@ def test_plain_python_equals_numpy(hidden: tuple[int, ...]) -> None:
     expected = mlp.predict(inputs)
     got = [plain(*map(float, row)) for row in inputs]
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-10)
+
+
+def test_plain_python_equals_numpy_in_the_slip_form() -> None:
+    base = _random_mlp((12, 4), seed=5)
+    mlp = Mlp(base.sizes, base.theta, Normalisation((80.0, 0.0, 30.0), (420.0, 1.1, 80.0),
+                                                    0.0, 3e-3), "slip")
+    plain = PlainMlp(mlp)
+    rng = np.random.default_rng(6)
+    inputs = rng.uniform([80, 0, 30], [420, 400, 80], (40, 3))
+    got = [plain(*map(float, row)) for row in inputs]
+    np.testing.assert_allclose(got, mlp.predict(inputs), rtol=1e-12, atol=1e-10)
+    assert plain(300.0, 300.0, 50.0) == 0.0

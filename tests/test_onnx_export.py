@@ -79,3 +79,29 @@ def test_unreadable_onnx_is_refused(tmp_path: Path) -> None:
         read_mlp(bad)
     with pytest.raises(ModelError, match="bad.onnx"):
         onnx_session(bad)
+
+
+def _slip_mlp(hidden: tuple[int, ...], seed: int = 0) -> Mlp:
+    rng = np.random.default_rng(seed)
+    sizes = layer_sizes(3, hidden)
+    norm = Normalisation((84.0, 0.0, 30.0), (420.0, 1.08, 80.0), 0.0, 3e-3)
+    return Mlp(sizes, rng.normal(0.0, 0.9, parameter_count(sizes)), norm, "slip")
+
+
+@pytest.mark.parametrize("hidden", [(12, 4), (6,)])
+def test_slip_form_graph_equals_its_closed_form(tmp_path: Path, hidden: tuple[int, ...]) -> None:
+    """The slip graph computes w_e (w_e - w_t) g(w_e, w_t / w_e, T) (g: the plain network)."""
+    mlp = _slip_mlp(hidden, seed=len(hidden))
+    path = save_onnx(mlp, tmp_path / "slip.onnx")
+    inputs = _inputs()
+    got = onnx_session(path).run(None, {INPUT_NAME: inputs})[0][:, 0]
+    w_e, w_t, oil = inputs.T
+    g = Mlp(mlp.sizes, mlp.theta, mlp.normalisation).predict(np.column_stack([w_e, w_t / w_e, oil]))
+    np.testing.assert_allclose(got, w_e * (w_e - w_t) * g, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(mlp.predict(inputs), got, rtol=1e-12, atol=1e-10)
+    back = read_mlp(path)
+    assert back.form == "slip"
+    np.testing.assert_allclose(back.predict(inputs), got, rtol=1e-12, atol=1e-10)
+    # Zero at the coupling point r = 1 by construction, whatever the weights.
+    at_one = np.column_stack([w_e, w_e, oil])
+    assert np.all(onnx_session(path).run(None, {INPUT_NAME: at_one})[0] == 0.0)

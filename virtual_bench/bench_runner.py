@@ -71,6 +71,8 @@ _TRUTH_COLUMNS = {
 _ESTIMATE_COLUMNS = ("tl_est", "ts_est", "tt_est", "status", "faults")
 #: Per-tick columns from the newest DLS_Adaptation frame (NaN before the first, or without).
 _ADAPTATION_COLUMNS = ("mass_est", "grade_est", "kappa_est", "braking_est")
+#: The estimate's T_L std: not in the CAN frame, so known only in process (NaN in real time).
+_STD_COLUMN = "tl_std"
 
 Progress = Callable[[float, float], None]
 
@@ -125,6 +127,8 @@ class BenchResult:
                 for s in acc.steps
             ],
             "settled_windows": acc.settled_windows,
+            "tl_within_2std_pct": _finite(acc.tl_within_2std_pct),
+            "tl_std_median_nm": _finite(acc.tl_std_median_nm),
             "ticks": self.ticks,
             "late_ticks": self.late_ticks,
             "rejected_frames": self.rejected_frames,
@@ -161,14 +165,16 @@ class _Columns:
 
     def __init__(self) -> None:
         self.rows: dict[str, list[float]] = {
-            name: [] for name in ("t", *_TRUTH_COLUMNS, *_ESTIMATE_COLUMNS, *_ADAPTATION_COLUMNS)
+            name: [] for name in ("t", *_TRUTH_COLUMNS, *_ESTIMATE_COLUMNS, *_ADAPTATION_COLUMNS,
+                                 _STD_COLUMN)
         }
 
     def add(self, sim: Simulator, estimate: DecodedEstimate | None,
-            adaptation: AdaptationValues | None = None) -> None:
+            adaptation: AdaptationValues | None = None, std: float = math.nan) -> None:
         truth = sim.truth
         rows = self.rows
         rows["t"].append(truth.t)
+        rows[_STD_COLUMN].append(std)
         for column, name in _TRUTH_COLUMNS.items():
             rows[column].append(float(getattr(truth, name)))
         if estimate is None:
@@ -205,6 +211,7 @@ class _BenchSide:
         self.columns = _Columns()
         self.frames_sent = 0
         self.estimates = 0
+        self.estimate_stds: list[float] = []
         self.latest: DecodedEstimate | None = None
         self.adaptation: AdaptationValues | None = None
         self.signal_map = signal_map
@@ -221,11 +228,13 @@ class _BenchSide:
             if self.recorder:
                 self.recorder.write(msg)
 
-    def collect(self, *, stamp: float | None = None, until_ns: int | None = None) -> None:
+    def collect(self, *, stamp: float | None = None, until_ns: int | None = None,
+                std: float = math.nan) -> None:
         """Record every frame received and keep the newest estimate; then log one row.
 
         ``stamp`` replaces the frames' timestamps (wall-clock arrivals on simulated time);
-        ``until_ns`` (monotonic) ends the reading early, the rest waits for the next call.
+        ``until_ns`` (monotonic) ends the reading early, the rest waits for the next call;
+        ``std`` is the estimate's T_L std where the estimator runs in this process.
         """
         for msg in _drain(self.bus, until_ns):
             msg.channel = None  # a private bus's random name would differ run to run
@@ -238,10 +247,11 @@ class _BenchSide:
             if decoded is not None:
                 self.latest = decoded
                 self.estimates += 1
+                self.estimate_stds.append(std)
             adapted = self.bridge.decode_adaptation(msg)
             if adapted is not None:
                 self.adaptation = adapted
-        self.columns.add(self.sim, self.latest, self.adaptation)
+        self.columns.add(self.sim, self.latest, self.adaptation, std)
 
     def close(self) -> None:
         """Flush and close the recording."""
@@ -260,10 +270,13 @@ class _BenchSide:
         rows = np.flatnonzero((frames.ids == out.frame_id)
                               & (frames.extended_frames == out.is_extended)
                               & ~frames.error_frames & ~frames.remote_frames)
+        # The std is not in the frame: in process, each estimate frame's, in arrival order.
+        stds = np.asarray(self.estimate_stds, dtype=np.float64)
         found = log_accuracy(frames, frames.timestamps[rows],
                              frame_load_torque(frames.payloads[rows], self.signal_map),
                              self.signal_map, settings=settings,
-                             sources=[("bench", BenchTruth())])
+                             sources=[("bench", BenchTruth())],
+                             load_torque_std=stds if stds.size == rows.size else None)
         if found is None:  # no estimate frame received at all
             return accuracy_metrics(np.zeros(0), np.zeros(0), np.zeros(0),
                                     np.zeros(0, dtype=bool), settings or MetricSettings())
@@ -333,7 +346,7 @@ def run_in_process(
                            if frame_key(m.arbitration_id, m.is_extended_id) in input_ids], now)
             for msg in result.messages(now):
                 dut_bus.send(msg)
-            bench.collect()
+            bench.collect(std=result.estimate.load_torque_std)
             if progress is not None and n % 1000 == TICK_PHASE:
                 progress(now, scenario.duration)
     finally:

@@ -15,7 +15,7 @@ from typing import Any
 
 from dls_can.errors import ConfigError
 from dls_can.training.dyno_data import write_dyno_csv
-from virtual_bench.dyno_rig import SweepRanges, dyno_sweep
+from virtual_bench.dyno_rig import DenseRegion, SweepRanges, dyno_sweep
 
 
 def register(subparsers: Any) -> None:
@@ -40,6 +40,14 @@ def register(subparsers: Any) -> None:
                         help="turbine/engine speed ratio range, dimensionless (default 0,1.08)")
     parser.add_argument("--atf-temperature-degc", type=_range, metavar="LO,HI",
                         help="ATF temperature range in degC (default 25,95)")
+    parser.add_argument("--dense-fraction", type=float, metavar="F",
+                        help="share of the points drawn from the dense region (default: none; "
+                        "with any --dense-* option 0.5)")
+    parser.add_argument("--dense-engine-speed-rpm", type=_range, metavar="LO,HI",
+                        help="dense region's engine speed range in rpm (default 600,3000)")
+    parser.add_argument("--dense-speed-ratio", type=_range, metavar="LO,HI",
+                        help="dense region's speed ratio (default 0.8,1.0: coupling, light-load "
+                        "cruise)")
     parser.set_defaults(func=run)
 
 
@@ -72,14 +80,23 @@ def run(args: argparse.Namespace) -> int:
         speed_ratio=args.speed_ratio or defaults.speed_ratio,
         atf_temperature_degc=args.atf_temperature_degc or defaults.atf_temperature_degc,
     )
+    dense = None
+    if args.dense_fraction or args.dense_engine_speed_rpm or args.dense_speed_ratio:
+        base = DenseRegion()
+        dense = DenseRegion(
+            engine_speed_rpm=args.dense_engine_speed_rpm or base.engine_speed_rpm,
+            speed_ratio=args.dense_speed_ratio or base.speed_ratio,
+            fraction=base.fraction if args.dense_fraction is None else args.dense_fraction,
+        )
     result = dyno_sweep(args.points, seed=args.seed, ranges=ranges,
-                        overrides=_overrides(args.set))
+                        overrides=_overrides(args.set), dense=dense)
     command = "dls-can dyno-sweep " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     path = write_dyno_csv(
         args.out, result.engine_speed, result.turbine_speed, result.atf_temperature,
         result.turbine_torque,
         comments=[f"virtual bench torque-converter rig: {command}",
-                  f"points={args.points} seed={args.seed} overrides={_overrides(args.set)}"],
+                  f"points={args.points} seed={args.seed} overrides={_overrides(args.set)}"
+                  + (f" dense={dense}" if dense else "")],
     )
     print(f"wrote {args.points} operating points to {path}")
     return 0

@@ -14,6 +14,11 @@ a few hundred points. Points whose pump torque the engine could not deliver (abo
 curve) or absorb (below its closed-throttle drag) are dropped, as the car can never run there
 and a rig's drive motor, sized like the engine, cannot hold them: the network's few weights
 then go where the car operates, not to a 900 N m stall corner at 4500 rpm.
+
+A :class:`DenseRegion` draws a share of the points from a second hypercube inside the ranges
+(by default the coupling region r 0.8-1.0 below 3000 rpm, over the whole ATF range): where a car
+cruises at light load, 10-40 N m of turbine torque, and a small absolute error of the model is a
+large relative error of the load estimate after the gear's reduction.
 """
 
 from __future__ import annotations
@@ -60,6 +65,27 @@ class SweepRanges:
 
 
 @dataclass(frozen=True, slots=True)
+class DenseRegion:
+    """A sub-box of the sweep drawn more densely: ``fraction`` of the points fall inside it."""
+
+    engine_speed_rpm: tuple[float, float] = (600.0, 3000.0)
+    speed_ratio: tuple[float, float] = (0.8, 1.0)
+    fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("engine_speed_rpm", "speed_ratio"):
+            low, high = getattr(self, name)
+            if not low < high:
+                raise ConfigError(
+                    f'Expected dense region "{name}" low < high, but got {low}, {high}'
+                )
+        if not 0.0 < self.fraction < 1.0:
+            raise ConfigError(
+                f"Expected the dense region's fraction in (0, 1), but got {self.fraction}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
 class TransducerSettings:
     """The torque transducer: white noise per sample, sample rate, averaging window."""
 
@@ -87,8 +113,13 @@ def dyno_sweep(
     ranges: SweepRanges | None = None,
     overrides: Mapping[str, Any] | None = None,
     transducer: TransducerSettings | None = None,
+    dense: DenseRegion | None = None,
 ) -> SweepResult:
-    """Measure the plant's converter at ``points`` operating points (see the module docstring)."""
+    """Measure the plant's converter at ``points`` operating points (see the module docstring).
+
+    With ``dense``, ``round(dense.fraction * points)`` of them come from the dense region
+    (clipped to ``ranges``), drawn after the others from their own seeded hypercube.
+    """
     if points < 10:
         raise ConfigError(f"Expected at least 10 sweep points, but got {points}")
     ranges = ranges or SweepRanges()
@@ -96,9 +127,51 @@ def dyno_sweep(
     params = PlantParameters().with_overrides(dict(overrides or {}), source="dyno-sweep --set")
     converter = make_converter(params.converter)
     engine = EngineMap(params.engine)
-    lows = [ranges.engine_speed_rpm[0], ranges.speed_ratio[0], ranges.atf_temperature_degc[0]]
-    highs = [ranges.engine_speed_rpm[1], ranges.speed_ratio[1], ranges.atf_temperature_degc[1]]
-    sampler = qmc.LatinHypercube(d=3, seed=seed)
+    boxes = [(ranges.engine_speed_rpm, ranges.speed_ratio, points)]
+    if dense is not None:
+        inside = round(dense.fraction * points)
+        clip = [
+            (max(lo, dense_lo), min(hi, dense_hi))
+            for (lo, hi), (dense_lo, dense_hi) in (
+                (ranges.engine_speed_rpm, dense.engine_speed_rpm),
+                (ranges.speed_ratio, dense.speed_ratio),
+            )
+        ]
+        if any(not lo < hi for lo, hi in clip):
+            raise ConfigError(
+                f"Expected the dense region to overlap the sweep ranges, but got {dense} "
+                f"outside {ranges}"
+            )
+        boxes = [(ranges.engine_speed_rpm, ranges.speed_ratio, points - inside),
+                 (clip[0], clip[1], inside)]
+    rows: list[tuple[float, float, float, float]] = []
+    for number, (speed_range, ratio_range, count) in enumerate(boxes):
+        rows += _draw(converter, engine, speed_range, ratio_range, ranges.atf_temperature_degc,
+                      count, [seed, number] if number else seed)
+    w_e_col, w_t_col, oil_col, true_tt = (np.array(c) for c in zip(*rows, strict=True))
+    rng = np.random.default_rng(seed)
+    samples = max(1, round(transducer.average_s * transducer.sample_rate_hz))
+    sigma = transducer.noise_nm + transducer.noise_fraction * np.abs(true_tt)
+    measured = true_tt + rng.standard_normal((samples, points)).mean(axis=0) * sigma
+    return SweepResult(w_e_col, w_t_col, oil_col, measured, true_tt)
+
+
+def _draw(
+    converter: Any,
+    engine: EngineMap,
+    speed_range: tuple[float, float],
+    ratio_range: tuple[float, float],
+    oil_range: tuple[float, float],
+    points: int,
+    seed: int | list[int],
+) -> list[tuple[float, float, float, float]]:
+    """``points`` rows (w_e, w_t, T_oil, true T_t) from a seeded hypercube, drivable only."""
+    if points <= 0:
+        return []
+    lows = [speed_range[0], ratio_range[0], oil_range[0]]
+    highs = [speed_range[1], ratio_range[1], oil_range[1]]
+    sampler = qmc.LatinHypercube(d=3, seed=np.random.default_rng(seed) if isinstance(seed, list)
+                                 else seed)
     rows: list[tuple[float, float, float, float]] = []
     for _ in range(100):
         for rpm, ratio, oil in qmc.scale(sampler.random(points), lows, highs):
@@ -107,15 +180,8 @@ def dyno_sweep(
             if engine.torque(w_e, 0.0) <= t_p <= engine.torque(w_e, 100.0):
                 rows.append((w_e, w_t, oil, t_t))
         if len(rows) >= points:
-            break
-    else:
-        raise ConfigError(
-            f"Expected the sweep ranges to hold operating points the engine can drive, but "
-            f"only {len(rows)} of {100 * points} drawn were within its torque range"
-        )
-    w_e_col, w_t_col, oil_col, true_tt = (np.array(c) for c in zip(*rows[:points], strict=True))
-    rng = np.random.default_rng(seed)
-    samples = max(1, round(transducer.average_s * transducer.sample_rate_hz))
-    sigma = transducer.noise_nm + transducer.noise_fraction * np.abs(true_tt)
-    measured = true_tt + rng.standard_normal((samples, points)).mean(axis=0) * sigma
-    return SweepResult(w_e_col, w_t_col, oil_col, measured, true_tt)
+            return rows[:points]
+    raise ConfigError(
+        f"Expected the sweep ranges to hold operating points the engine can drive, but "
+        f"only {len(rows)} of {100 * points} drawn were within its torque range"
+    )

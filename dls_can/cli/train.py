@@ -12,8 +12,9 @@ import argparse
 import math
 from pathlib import Path
 
+from dls_can.torque.mlp import FORMS
 from dls_can.torque.table import DEFAULT_SHAPE
-from dls_can.training.mlp_fit import FitMetrics, TrainingConfig
+from dls_can.training.mlp_fit import WEIGHTINGS, FitMetrics, TrainingConfig
 from dls_can.training.model_builder import build_model
 
 RAD_S_TO_RPM = 30.0 / math.pi
@@ -86,6 +87,26 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="L2 weight on the parameters (default %(default)g)",
     )
     parser.add_argument(
+        "--form",
+        choices=FORMS,
+        default="direct",
+        help="direct: the network outputs T_t (the paper's); slip: T_t = w_e (w_e - w_t) g, "
+        "the network learns g (physics-informed, zero at r = 1; docs/torque-model.md)",
+    )
+    parser.add_argument(
+        "--weighting",
+        choices=WEIGHTINGS,
+        default="absolute",
+        help="error weighting of the fit: absolute N m, or relative to max(|T_t|, --floor)",
+    )
+    parser.add_argument(
+        "--floor",
+        type=float,
+        default=TrainingConfig.floor_nm,
+        metavar="NM",
+        help="floor of the relative weighting [N m] (default %(default)g)",
+    )
+    parser.add_argument(
         "--params",
         type=Path,
         default=None,
@@ -115,6 +136,9 @@ def run(args: argparse.Namespace) -> int:
         restarts=args.restarts,
         heldout_fraction=args.heldout,
         l2=args.l2,
+        form=args.form,
+        weighting=args.weighting,
+        floor_nm=args.floor,
     )
     params = None
     if args.params is not None:

@@ -13,18 +13,40 @@ status rules (see ``docs/estimator.md``), worst first:
 * OK otherwise.
 
 The estimator never reads a clock or a bus; it assumes it is called every ``observer.dt``.
+
+``load_torque_std`` is the estimate's uncertainty, three independent parts added as variances
+(``docs/estimator.md``):
+
+* the observer's: the steady-state error covariance of its gain under the noise of the speeds
+  it is given, the prefilters' own posterior speed std (not the design's inflated noise
+  settings, which are tuning knobs: they give ~62 N m where the bench scatters by ~2 N m),
+  plus the growth while holding through a shift or invalid inputs;
+* the torque model's: its held-out error band at this operating point
+  (:mod:`dls_can.torque.error_band`) times the gear's reduction 1 / (R_i R_d), since a steady
+  T_t error dT_t biases T_L by dT_t / (R_i R_d); zero for a model without a band;
+* the tracking lag: after a change of load the estimate trails the truth for the observer's
+  time constant tau; ``|T_L,est - mean_tau(T_L,est)|`` (an exponential mean with that time
+  constant) is the lag of a first-order tracker on the same course, zero when the estimate is
+  steady.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from dls_can.core.parameters import EstimatorParameters
 from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import EstimatorStatus, FaultReason, fault_reason, status_of
 from dls_can.estimation.adaptation import Adaptation
 from dls_can.estimation.observer import GearScheduledObserver
-from dls_can.estimation.observer_design import GearDesign, design_observer, design_shift_observer
+from dls_can.estimation.observer_design import (
+    GearDesign,
+    design_observer,
+    design_shift_observer,
+    steady_state_covariance,
+)
 from dls_can.estimation.prefilter import EstimatorPrefilters, SpeedFilterDesign
 from dls_can.torque.protocol import TorqueModel
 
@@ -59,14 +81,30 @@ class Estimator:
         self.designs: dict[int, GearDesign] = design_observer(params)
         self._observer = GearScheduledObserver(self.designs, design_shift_observer(params))
         pf = params.prefilter
+        output_filter = SpeedFilterDesign(pf.output_speed, dt)
+        wheel_filter = SpeedFilterDesign(pf.wheel_speed, dt)
         self._filters = EstimatorPrefilters(
             SpeedFilterDesign(pf.engine_speed, dt),
             SpeedFilterDesign(pf.turbine_speed, dt),
-            SpeedFilterDesign(pf.output_speed, dt),
-            SpeedFilterDesign(pf.wheel_speed, dt),
+            output_filter,
+            wheel_filter,
         )
-        self._load_var = {g: float(d.covariance[3, 3]) for g, d in self.designs.items()}
+        speed_noise = np.diag([output_filter.speed_std**2, wheel_filter.speed_std**2])
+        #: Per gear: the observer's T_L variance under the prefiltered speeds' noise [N m^2].
+        self.load_variance = {
+            g: float(steady_state_covariance(d.Ad, d.C, d.L, np.zeros_like(d.Q), speed_noise)[3, 3])
+            for g, d in self.designs.items()
+        }
+        self._load_var = self.load_variance
         self._decay = {g: d.spectral_radius**2 for g, d in self.designs.items()}
+        self._lag_gain = {g: 1.0 - d.spectral_radius for g, d in self.designs.items()}
+        driveline = params.driveline
+        #: Per gear: T_L per N m of T_t, 1 / (R_i R_d).
+        self.reduction = {
+            g: 1.0 / (driveline.gears[g].speed_ratio * driveline.final_drive_speed_ratio)
+            for g in self.designs
+        }
+        self._band = getattr(torque_model, "error_band", None)
         rho = max(d.spectral_radius for d in self.designs.values())
         #: Fixed-gear valid ticks needed before the status leaves INIT.
         self.convergence_ticks = math.ceil(
@@ -89,6 +127,7 @@ class Estimator:
         self._atf = 80.0
         self._last_gear = self._first_gear
         self._lost = False
+        self._lag_mean = math.nan
         if self.adaptation is not None:
             self.adaptation.reset()
             models = self.adaptation.observer_models()
@@ -188,6 +227,18 @@ class Estimator:
             status = _DEGRADED
         else:
             status = _OK
-        return (obs.load_torque, obs.shaft_torque, torque, wcr, ww,
-                math.sqrt(self._load_var[self._last_gear] + self._excess_var), status, faults)
+        load = obs.load_torque
+        gear_now = self._last_gear
+        var = self._load_var[gear_now] + self._excess_var
+        if self._lag_mean == self._lag_mean:  # not NaN
+            self._lag_mean += self._lag_gain[gear_now] * (load - self._lag_mean)
+            lag = load - self._lag_mean
+            var += lag * lag
+        elif math.isfinite(load):
+            self._lag_mean = load
+        band = self._band
+        if band is not None and torque == torque:
+            spread = band(we, wt, self._atf, torque) * self.reduction[gear_now]
+            var += spread * spread
+        return (load, obs.shaft_torque, torque, wcr, ww, math.sqrt(var), status, faults)
 

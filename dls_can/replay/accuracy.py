@@ -24,6 +24,10 @@ Definitions (also in ``docs/bench.md``):
   ``settling_smoothing_s`` (0.1 s): sensor noise above ~10 Hz (cf. the 10 Hz low-pass of the
   paper's Table 3) is not a failure to settle, while the transient of the step is untouched.
   A step whose error never settles before the next event counts as the whole interval.
+- ``tl_within_2std_pct``: the share of evaluated ticks with |error| <= 2 ``load_torque_std``
+  (for a Gaussian error with a true std, 95 %), and ``tl_std_median_nm`` the median std over
+  them: whether the estimate's stated uncertainty is honest, and how wide it is. None where
+  the std is not known (the fixed-point tick, a real-time run).
 """
 
 from __future__ import annotations
@@ -72,6 +76,8 @@ class AccuracyMetrics:
     steps: tuple[LoadStep, ...]
     settled_windows: int
     evaluated_ticks: int
+    tl_within_2std_pct: float | None = None
+    tl_std_median_nm: float | None = None
 
 
 def find_steps(
@@ -112,8 +118,12 @@ def accuracy_metrics(
     shift_active: BoolArray,
     settings: MetricSettings | None = None,
     excluded: BoolArray | None = None,
+    tl_std: FloatArray | None = None,
 ) -> AccuracyMetrics:
-    """Compute the accuracy metrics from per-tick columns (see the module docstring)."""
+    """Compute the accuracy metrics from per-tick columns (see the module docstring).
+
+    ``tl_std``: the estimate's ``load_torque_std`` per tick, if known.
+    """
     settings = settings or MetricSettings()
     t = np.asarray(t, dtype=np.float64)
     tl_true = np.asarray(tl_true, dtype=np.float64)
@@ -139,6 +149,13 @@ def accuracy_metrics(
 
     steps = _settling(t, tl_true, error, evaluated, step_ranges, shift_active, settings)
     worst = max((s.settling_time_s for s in steps), default=None)
+    within = std_median = None
+    if tl_std is not None:
+        std = np.asarray(tl_std, dtype=np.float64)
+        known = evaluated & np.isfinite(std)
+        if known.any():
+            within = 100.0 * float(np.mean(np.abs(error[known]) <= 2.0 * std[known]))
+            std_median = float(np.median(std[known]))
     return AccuracyMetrics(
         tl_rms_error_nm=rms,
         tl_max_abs_error_nm=max_abs,
@@ -148,6 +165,8 @@ def accuracy_metrics(
         steps=tuple(steps),
         settled_windows=windows,
         evaluated_ticks=int(evaluated.sum()),
+        tl_within_2std_pct=within,
+        tl_std_median_nm=std_median,
     )
 
 

@@ -75,6 +75,7 @@ def log_accuracy(frames: FrameColumns, tick_times: np.ndarray, load_torque: np.n
                  signal_map: SignalMap, *, settings: MetricSettings | None = None,
                  wheel_speed: np.ndarray | None = None, shift_active: np.ndarray | None = None,
                  sources: list[tuple[str, TruthSource]] | None = None,
+                 load_torque_std: np.ndarray | None = None,
                  ) -> tuple[AccuracyMetrics, str] | None:
     """The metrics of the estimates ``load_torque`` [N m] sent at ``tick_times`` (see the module
     docstring) and the truth source's note; None when no truth source knows the frames.
@@ -82,6 +83,8 @@ def log_accuracy(frames: FrameColumns, tick_times: np.ndarray, load_torque: np.n
     ``wheel_speed`` [rad/s] and ``shift_active`` per tick: the estimator's own samples when the
     caller has them (replay), else taken from the input frames with the same sampler.
     ``sources``: the truth sources to ask (default: every installed one).
+    ``load_torque_std`` [N m] per tick, where known (the estimator's; not in the frame), for
+    ``tl_within_2std_pct`` and ``tl_std_median_nm``.
     """
     settings = settings or MetricSettings()
     if tick_times.size == 0:
@@ -102,7 +105,9 @@ def log_accuracy(frames: FrameColumns, tick_times: np.ndarray, load_torque: np.n
     times = np.round(tick_times[usable] - tick_times[0], 6)
     metrics = accuracy_metrics(times, truth.load_torque[usable],
                                load_torque[usable], shift_active[usable], settings,
-                               excluded=excluded[usable])
+                               excluded=excluded[usable],
+                               tl_std=None if load_torque_std is None
+                               else np.asarray(load_torque_std, dtype=np.float64)[usable])
     return metrics, truth.note
 
 

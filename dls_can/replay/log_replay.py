@@ -315,7 +315,8 @@ def _accuracy(result: ReplayResult, signal_map: SignalMap, frames: FrameColumns,
     computes it for the run the log recorded."""
     cols = result.columns
     found = log_accuracy(frames, cols["t"], frame_load_torque(sent, signal_map), signal_map,
-                         wheel_speed=cols["wheel_speed"], shift_active=cols["shift_active"])
+                         wheel_speed=cols["wheel_speed"], shift_active=cols["shift_active"],
+                         load_torque_std=cols["load_torque_std"])
     if found is not None:
         result.accuracy = asdict(found[0])
         result.accuracy_note = found[1]

@@ -127,6 +127,7 @@ def write_bundle(
         "range_units": RANGE_UNITS,
         "network": {
             "hidden": list(mlp.hidden),
+            "form": mlp.form,
             "activation": "tanh",
             "output_activation": "linear",
             "parameters": int(mlp.theta.size),

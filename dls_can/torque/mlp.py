@@ -6,6 +6,17 @@ mapped back to N m. :func:`forward` and :func:`jacobian` work on the flattened p
 (the Jacobian is analytic, by back-propagation, for the Gauss-Newton fit); :class:`Mlp` is the
 trained network; :class:`PlainMlp` evaluates it one sample at a time in plain Python, the
 reference for the runtime benchmark and for what an ECU would run without a table.
+
+Two forms (:data:`FORMS`):
+
+- ``direct``: the network's output is T_t, its inputs (w_e, w_t, T_oil): the paper's.
+- ``slip``: physics-informed. A converter's torque follows the similarity law of hydrodynamic
+  machines, T ~ w_e^2 times a function of the speed ratio r, and a fluid coupling transmits
+  nothing at zero slip. So ``T_t = w_e (w_e - w_t) g(w_e, r, T_oil)`` = w_e^2 (1 - r) g: the
+  network learns g, a smooth correction of eq. 20's C_p(r) T_r(r) / (1 - r) and of its oil
+  dependence, from inputs (w_e, r, T_oil). T_t = 0 at r = 1 by construction, it changes sign
+  there (overrun) with no kink of its own, and a relative error of g is the same relative error
+  of T_t at every load, so light-load cruise (r 0.9-0.97, 10-40 N m) is fitted as well as stall.
 """
 
 from __future__ import annotations
@@ -26,6 +37,30 @@ INPUT_NAMES: tuple[str, ...] = ("engine_speed", "turbine_speed", "atf_temperatur
 INPUT_UNITS: tuple[str, ...] = ("rad/s", "rad/s", "degC")
 #: The paper's hidden layer sizes.
 PAPER_HIDDEN: tuple[int, ...] = (8, 2)
+#: Network forms (module docstring): what the network's output and inputs are.
+FORMS: tuple[str, ...] = ("direct", "slip")
+
+
+def check_form(form: str) -> str:
+    """``form`` if it is one of :data:`FORMS`, else a ModelError."""
+    if form not in FORMS:
+        raise ModelError(f"Expected a network form in {list(FORMS)}, but got {form!r}")
+    return form
+
+
+def features(inputs: FloatArray, form: str) -> tuple[FloatArray, FloatArray]:
+    """(network inputs [N, 3], output multiplier [N]) of SI inputs (w_e, w_t, T_oil) [N, 3].
+
+    ``direct``: the inputs themselves and 1. ``slip``: (w_e, w_t / w_e, T_oil) and
+    w_e (w_e - w_t); a non-positive engine speed gives ratio 0.
+    """
+    inputs = np.asarray(inputs, float)
+    if form == "direct":
+        return inputs, np.ones(inputs.shape[0])
+    w_e, w_t = inputs[:, 0], inputs[:, 1]
+    safe = np.where(w_e > 0.0, w_e, 1.0)
+    ratio = np.where(w_e > 0.0, w_t / safe, 0.0)
+    return np.column_stack([w_e, ratio, inputs[:, 2]]), w_e * (w_e - w_t)
 
 
 def layer_sizes(n_inputs: int, hidden: Sequence[int]) -> tuple[int, ...]:
@@ -287,7 +322,9 @@ class Mlp:
 
     sizes: tuple[int, ...]
     theta: FloatArray
+    #: Of the network's inputs (w_e, w_t or r, T_oil) and output (T_t or g; see :data:`FORMS`).
     normalisation: Normalisation
+    form: str = "direct"
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -312,8 +349,9 @@ class Mlp:
             Turbine torque T_t [N m].
         """
         norm = self.normalisation
-        y_norm = forward(self.theta, norm.normalise_inputs(np.asarray(inputs, float)), self.sizes)
-        return y_norm * norm.output_scale + norm.output_offset
+        x, multiplier = features(inputs, self.form)
+        y_norm = forward(self.theta, norm.normalise_inputs(x), self.sizes)
+        return (y_norm * norm.output_scale + norm.output_offset) * multiplier
 
 
 class PlainMlp:
@@ -354,10 +392,15 @@ class PlainMlp:
         ]
         self._out_bias = float(out_b[0])
         self._out_weights = [float(v) for v in out_w[:, 0]]
+        self._slip = mlp.form == "slip"
 
     def __call__(self, engine_speed: float, turbine_speed: float, atf_temperature: float) -> float:
         """Turbine torque [N m] for one sample; no clamping."""
         tanh = math.tanh
+        multiplier = 1.0
+        if self._slip:
+            multiplier = engine_speed * (engine_speed - turbine_speed)
+            turbine_speed = turbine_speed / engine_speed if engine_speed > 0.0 else 0.0
         activation = [
             tanh(bias + w_e * engine_speed + w_t * turbine_speed + w_o * atf_temperature)
             for bias, w_e, w_t, w_o in self._first
@@ -367,6 +410,6 @@ class PlainMlp:
                 tanh(bias + sum([w * a for w, a in zip(weights, activation)]))  # noqa: B905
                 for bias, weights in layer
             ]
-        return self._out_bias + sum(
+        return multiplier * (self._out_bias + sum(
             [w * a for w, a in zip(self._out_weights, activation)]  # noqa: B905
-        )
+        ))

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from dls_can.torque.bundle import ModelBundle, load_bundle
+from dls_can.torque.error_band import band_from_manifest
 from dls_can.torque.onnx_io import INPUT_NAME, OUTPUT_NAME, onnx_session
 
 FloatArray = npt.NDArray[np.float64]
@@ -40,6 +41,10 @@ class OnnxTorqueModel:
         self._feed = {INPUT_NAME: self._buffer}
         self._outputs = [OUTPUT_NAME]
         self._clamp = self.domain.clamp
+        #: The network's held-out error by region (feeds the estimator's T_L std).
+        self.error_band = band_from_manifest(
+            self.bundle.manifest, "nn", str(self.bundle.directory / "manifest.json")
+        )
 
     def turbine_torque(
         self, engine_speed: float, turbine_speed: float, atf_temperature: float

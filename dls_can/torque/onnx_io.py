@@ -8,6 +8,9 @@ Tanh on the hidden layers, the output de-normalisation as Mul/Add.
   ATF temperature [degC] (float64 so the exported network equals the training-time one to
   rounding, and torques of several hundred N m keep their last digits);
 - one output ``turbine_torque``, float64 ``[N, 1]`` [N m];
+- the ``slip`` form (:data:`dls_can.torque.mlp.FORMS`) computes its features in the graph:
+  the columns by Slice, r = w_t / w_e by Div, Concat, and multiplies the network's output by
+  w_e (w_e - w_t) (Sub, Mul); the model property ``form`` says which form a file holds;
 - opset :data:`OPSET` (17, ai.onnx), IR version :data:`IR_VERSION` (8), so onnxruntime >= 1.11
   and other runtimes of that age load it. Range clamping is not in the graph: the runtime model
   clamps and reports it.
@@ -26,7 +29,7 @@ import numpy as np
 import onnxruntime as ort
 
 from dls_can.errors import ModelError, require_extra
-from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp, Normalisation, pack
+from dls_can.torque.mlp import INPUT_NAMES, INPUT_UNITS, Mlp, Normalisation, check_form, pack
 from dls_can.version import __version__
 
 if TYPE_CHECKING:
@@ -53,8 +56,22 @@ def build_onnx(mlp: Mlp) -> onnx.ModelProto:
         numpy_helper.from_array(np.array([[norm.output_scale]]), "output_scale"),
         numpy_helper.from_array(np.array([[norm.output_offset]]), "output_offset"),
     ]
-    nodes = [
-        helper.make_node("Mul", [INPUT_NAME, "input_scale"], ["x_scaled"], name="normalise_scale"),
+    nodes = []
+    network_input = INPUT_NAME
+    if mlp.form == "slip":
+        for name, value in (("c0", 0), ("c1", 1), ("c2", 2), ("c3", 3), ("axis1", 1)):
+            initializers.append(numpy_helper.from_array(np.array([value], np.int64), name))
+        for column, (start, stop) in enumerate((("c0", "c1"), ("c1", "c2"), ("c2", "c3"))):
+            nodes.append(helper.make_node(
+                "Slice", [INPUT_NAME, start, stop, "axis1"], [f"col{column}"]))
+        nodes.append(helper.make_node("Div", ["col1", "col0"], ["ratio"], name="speed_ratio"))
+        nodes.append(helper.make_node("Concat", ["col0", "ratio", "col2"], ["features"], axis=1))
+        nodes.append(helper.make_node("Sub", ["col0", "col1"], ["slip_speed"]))
+        nodes.append(helper.make_node("Mul", ["col0", "slip_speed"], ["slip_multiplier"]))
+        network_input = "features"
+    nodes += [
+        helper.make_node("Mul", [network_input, "input_scale"], ["x_scaled"],
+                         name="normalise_scale"),
         helper.make_node("Add", ["x_scaled", "input_offset"], ["a0"], name="normalise_offset"),
     ]
     layers = mlp.layers()
@@ -72,7 +89,11 @@ def build_onnx(mlp: Mlp) -> onnx.ModelProto:
         else:
             previous = f"z{index}"
     nodes.append(helper.make_node("Mul", [previous, "output_scale"], ["y_scaled"]))
-    nodes.append(helper.make_node("Add", ["y_scaled", "output_offset"], [OUTPUT_NAME]))
+    if mlp.form == "slip":
+        nodes.append(helper.make_node("Add", ["y_scaled", "output_offset"], ["g"]))
+        nodes.append(helper.make_node("Mul", ["g", "slip_multiplier"], [OUTPUT_NAME]))
+    else:
+        nodes.append(helper.make_node("Add", ["y_scaled", "output_offset"], [OUTPUT_NAME]))
     columns = ", ".join(f"{n} [{u}]" for n, u in zip(INPUT_NAMES, INPUT_UNITS, strict=True))
     graph = helper.make_graph(
         nodes,
@@ -103,6 +124,7 @@ def build_onnx(mlp: Mlp) -> onnx.ModelProto:
             "input_order": ",".join(INPUT_NAMES),
             "input_units": ",".join(INPUT_UNITS),
             "hidden": ",".join(str(s) for s in mlp.hidden),
+            "form": mlp.form,
         },
     )
     onnx.checker.check_model(model, full_check=True)
@@ -153,7 +175,9 @@ def read_mlp(path: Path) -> Mlp:
         out_offset - out_scale,
         out_offset + out_scale,
     )
-    return Mlp(tuple(int(s) for s in sizes), pack(layers), normalisation)
+    props = {p.key: p.value for p in model.metadata_props}
+    form = check_form(props.get("form", "direct"))
+    return Mlp(tuple(int(s) for s in sizes), pack(layers), normalisation, form)
 
 
 def onnx_session(path: Path) -> ort.InferenceSession:

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from dls_can.torque.bundle import ModelBundle, check_lut_matches, load_bundle
+from dls_can.torque.error_band import ErrorBand, band_from_manifest
 from dls_can.torque.table import TorqueLut, load_lut
 
 FloatArray = npt.NDArray[np.float64]
@@ -28,9 +29,11 @@ class TableTorqueModel:
 
     name = "lut"
 
-    def __init__(self, lut: TorqueLut) -> None:
+    def __init__(self, lut: TorqueLut, error_band: ErrorBand | None = None) -> None:
         self.lut = lut
         self.domain = lut.domain
+        #: The table's held-out error by region, if known (feeds the estimator's T_L std).
+        self.error_band = error_band
 
     def turbine_torque(
         self, engine_speed: float, turbine_speed: float, atf_temperature: float
@@ -53,4 +56,5 @@ class LutTorqueModel(TableTorqueModel):
         self.bundle = bundle if isinstance(bundle, ModelBundle) else load_bundle(bundle)
         lut = load_lut(self.bundle.lut_path)
         check_lut_matches(self.bundle, lut)
-        super().__init__(lut)
+        manifest = self.bundle.directory / "manifest.json"
+        super().__init__(lut, band_from_manifest(self.bundle.manifest, "lut", str(manifest)))

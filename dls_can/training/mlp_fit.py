@@ -10,6 +10,12 @@ Overfitting is held off by L2 (Tikhonov) regularisation, added as extra residual
 ``sqrt(l2 * N) * theta`` so the minimised cost is ``mean(e_n^2) + l2 |theta|^2`` in the normalised
 output space: it works with LM (no callback needed, unlike early stopping) and keeps the weights
 small so the network stays smooth between dyno points, which matters for the lookup table.
+The error can be weighted (``weighting``): ``absolute`` fits torque in N m (normalised), so the
+high-torque stall corner dominates; ``relative`` divides each error by max(|T_t|, ``floor_nm``),
+so 2 N m at 20 N m counts as much as 20 N m at 200 and light-load cruise, where a T_t error of a
+few N m is tens of N m of load error after the gear, is fitted as well as stall; the floor keeps
+points near zero torque (coupling, overrun) from dominating through their transducer noise.
+
 Several restarts from seeded random initial weights guard against poor local minima; the best
 restart is chosen by its regularised *training* cost, so the held-out split, drawn once from the
 seed, stays an honest estimate of the error on unseen operating points.
@@ -27,7 +33,16 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from dls_can.errors import ModelError
-from dls_can.torque.mlp import PAPER_HIDDEN, Mlp, Normalisation, forward, jacobian, layer_sizes
+from dls_can.torque.mlp import (
+    PAPER_HIDDEN,
+    Mlp,
+    Normalisation,
+    check_form,
+    features,
+    forward,
+    jacobian,
+    layer_sizes,
+)
 from dls_can.torque.protocol import TorqueModel
 from dls_can.training.dyno_data import DynoData
 
@@ -46,6 +61,14 @@ def stderr_progress(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+#: Error weightings of the fit (module docstring).
+WEIGHTINGS: tuple[str, ...] = ("absolute", "relative")
+
+#: In the ``slip`` form, the output normalisation is taken from samples at least this far from
+#: r = 1, where g = T_t / (w_e (w_e - w_t)) is measured torque over a small slip (noise).
+_SLIP_NORMALISATION_MARGIN = 0.05
+
+
 @dataclass(frozen=True)
 class TrainingConfig:
     """Settings of one training run; the run is reproducible for equal settings and data."""
@@ -59,6 +82,12 @@ class TrainingConfig:
     l2: float = 1e-5
     #: Residual evaluations allowed per restart.
     max_nfev: int = 3000
+    #: Network form, ``direct`` or ``slip`` (:data:`dls_can.torque.mlp.FORMS`).
+    form: str = "direct"
+    #: ``absolute`` (N m) or ``relative`` (error / max(|T_t|, floor_nm)); module docstring.
+    weighting: str = "absolute"
+    #: Floor of the relative weighting [N m].
+    floor_nm: float = 10.0
 
     def __post_init__(self) -> None:
         """Refuse settings that cannot train."""
@@ -72,6 +101,13 @@ class TrainingConfig:
             )
         if self.l2 < 0.0:
             raise ModelError(f"Expected l2 >= 0, but got {self.l2}")
+        check_form(self.form)
+        if self.weighting not in WEIGHTINGS:
+            raise ModelError(
+                f"Expected weighting in {list(WEIGHTINGS)}, but got {self.weighting!r}"
+            )
+        if not self.floor_nm > 0.0:
+            raise ModelError(f"Expected floor_nm > 0, but got {self.floor_nm}")
 
 
 @dataclass(frozen=True)
@@ -285,18 +321,31 @@ def train_mlp(
     train_index, heldout_index = split_heldout(len(data), config.heldout_fraction, config.seed)
     train = data.subset(train_index)
     inputs = train.inputs()
-    normalisation = Normalisation.from_data(inputs, train.turbine_torque)
-    x_norm = normalisation.normalise_inputs(inputs)
-    y_norm = normalisation.normalise_output(train.turbine_torque)
+    x, multiplier = features(inputs, config.form)
+    target = train.turbine_torque
+    if config.form == "slip":
+        away = np.abs(1.0 - x[:, 1]) >= _SLIP_NORMALISATION_MARGIN
+        normalisation = Normalisation.from_data(x, target[away] / multiplier[away])
+    else:
+        normalisation = Normalisation.from_data(x, target)
+    x_norm = normalisation.normalise_inputs(x)
+    # Residual e_n = (T_pred - T) * weight_n in the fit's units: normalised N m (absolute) or
+    # relative to max(|T|, floor); T_pred = (y_norm * scale + offset) * multiplier.
+    if config.weighting == "relative":
+        weight = 1.0 / np.maximum(np.abs(target), config.floor_nm)
+    else:
+        weight = np.full(target.shape, 1.0 / normalisation.output_scale)
+    gain = normalisation.output_scale * multiplier * weight
+    shift = (normalisation.output_offset * multiplier - target) * weight
     n = x_norm.shape[0]
     reg = np.sqrt(config.l2 * n)
     n_params = int(sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True)))
 
     def residuals(theta: FloatArray) -> FloatArray:
-        return np.concatenate([forward(theta, x_norm, sizes) - y_norm, reg * theta])
+        return np.concatenate([gain * forward(theta, x_norm, sizes) + shift, reg * theta])
 
     def residual_jacobian(theta: FloatArray) -> FloatArray:
-        return np.vstack([jacobian(theta, x_norm, sizes), reg * np.eye(n_params)])
+        return np.vstack([gain[:, None] * jacobian(theta, x_norm, sizes), reg * np.eye(n_params)])
 
     records: list[RestartRecord] = []
     best: tuple[float, FloatArray] | None = None
@@ -308,7 +357,7 @@ def train_mlp(
         )
         theta = np.asarray(solution.x, float)
         cost = float(np.sum(solution.fun**2) / n)
-        candidate = Mlp(sizes, theta, normalisation)
+        candidate = Mlp(sizes, theta, normalisation, config.form)
         metrics = fit_metrics(candidate.predict(inputs), train.turbine_torque)
         record = RestartRecord(
             index,
@@ -330,7 +379,7 @@ def train_mlp(
     if best is None:
         raise ModelError("Expected at least one restart to converge to a finite cost, but none did")
     best_index = next(r.index for r in records if r.cost == best[0])
-    mlp = Mlp(sizes, best[1], normalisation)
+    mlp = Mlp(sizes, best[1], normalisation, config.form)
     heldout = data.subset(heldout_index)
     return TrainingResult(
         mlp=mlp,

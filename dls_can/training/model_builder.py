@@ -13,13 +13,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from dls_can.errors import require_extra
 from dls_can.torque.bundle import ModelBundle, write_bundle
 from dls_can.torque.domain import ModelDomain
+from dls_can.torque.error_band import ErrorBand, region_report
 from dls_can.torque.protocol import TorqueModel
 from dls_can.torque.registry import make_torque_model
-from dls_can.torque.table import DEFAULT_SHAPE, build_lut
+from dls_can.torque.table import DEFAULT_SHAPE, TorqueLut, build_lut
 from dls_can.training.dyno_data import DynoData, read_dyno_csv
 from dls_can.training.mlp_fit import (
     FitMetrics,
@@ -30,6 +32,8 @@ from dls_can.training.mlp_fit import (
     stderr_progress,
     train_mlp,
 )
+
+FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,34 @@ def heldout_bands(
     ]
 
 
+def _heldout_regions(
+    heldout: DynoData, result: TrainingResult, lut: TorqueLut, static: TorqueModel | None
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
+    """Held-out error by region of network, table and eq. 20; the network's and table's bands.
+
+    The table is scored on the held-out samples itself (its interpolation adds to the network's
+    error), so ``lut`` gets a band of its own.
+    """
+    cols = (heldout.engine_speed, heldout.turbine_speed, heldout.atf_temperature)
+    floor = result.config.floor_nm
+    predictions: dict[str, FloatArray] = {
+        "nn": result.mlp.predict(heldout.inputs()),
+        "lut": lut.lookup_batch(*cols)[0],
+    }
+    if static is not None:
+        predictions["static"] = static.turbine_torque_batch(*cols)[0]
+    by_region = {
+        name: region_report(*cols, heldout.turbine_torque, predicted, floor)
+        for name, predicted in predictions.items()
+    }
+    bands = {
+        name: ErrorBand.from_heldout(*cols, heldout.turbine_torque, predictions[name], floor)
+        .as_dict()
+        for name in ("nn", "lut")
+    }
+    return by_region, bands
+
+
 def reproduce_command(
     data_path: Path, out: Path, config: TrainingConfig, lut_shape: tuple[int, ...]
 ) -> str:
@@ -89,6 +121,9 @@ def reproduce_command(
         f"--hidden {','.join(str(h) for h in config.hidden)} --seed {config.seed} "
         f"--restarts {config.restarts} --lut-shape {','.join(str(n) for n in lut_shape)} "
         f"--heldout {config.heldout_fraction:g} --l2 {config.l2:g}"
+        + (f" --form {config.form}" if config.form != "direct" else "")
+        + (f" --weighting relative --floor {config.floor_nm:g}"
+           if config.weighting == "relative" else "")
     )
 
 
@@ -117,11 +152,15 @@ def build_model(
     static = evaluate_model(static_torque_model, heldout)
     bands = heldout_bands(heldout, result, static_torque_model)
     lut = build_lut(result.mlp, domain, lut_shape)
+    by_region, bands_by_model = _heldout_regions(heldout, result, lut, static_torque_model)
     training: dict[str, Any] = {
         "method": "Levenberg-Marquardt, scipy.optimize.least_squares(method='lm'), "
         "analytic Jacobian",
         "regularisation": "L2 on all parameters, cost = mean(e_n^2) + l2 |theta|^2",
         "l2": config.l2,
+        "form": config.form,
+        "weighting": config.weighting,
+        "floor_nm": config.floor_nm,
         "seed": config.seed,
         "restarts": config.restarts,
         "best_restart": result.best_restart,
@@ -135,6 +174,7 @@ def build_model(
     comparison = {
         "static_eq20_heldout": static.as_dict(),
         "heldout_by_atf_band": bands,
+        "heldout_by_region": by_region,
     }
     bundle = write_bundle(
         out,
@@ -142,6 +182,6 @@ def build_model(
         lut,
         training=training,
         data={"file": data_path.name, "sha256": data.sha256, "samples": len(data)},
-        extra={"comparison": comparison},
+        extra={"comparison": comparison, "error_band": bands_by_model},
     )
     return BuiltModel(bundle, data, result, static, bands)
