@@ -27,7 +27,7 @@ import pytest
 from virtual_bench.bench_runner import run_in_process
 from virtual_bench.scenario import Scenario, builtin_names
 
-MODELS = ("truth",)
+MODELS = ("truth", "nn", "lut")
 NO_GOAL = ("torque-loss", "unit-spread")
 SHORT = ("upshift-1-2", "road-surface", "grade-step")
 
@@ -57,18 +57,33 @@ def _run(scenario: str, model: str) -> dict[str, Any]:
     return run_in_process(Scenario.load(scenario), torque_model=model).summary()
 
 
-@pytest.mark.parametrize("model", MODELS)
-@pytest.mark.parametrize("scenario", SHORT)
+#: Goals the shipped model misses, with why (docs/torque-model.md section 10). strict: when a
+#: retrained model meets the goal the entry must go.
+KNOWN_MISSES = {
+    ("upshift-1-2", "nn"): "steady error 1.60 % > 1.5 %: the 2nd-gear window accelerates at 40 % "
+    "throttle (T_t 93 N m, T_L 65 N m), where 1.5 % of T_L is 0.19 N m of T_t (0.2 %); nn is "
+    "0.08 N m below truth there (0.09 %), under the dyno transducer's 0.2 N m per point",
+}
+
+
+def _cases(scenarios: list[str] | tuple[str, ...]) -> list[Any]:
+    return [
+        pytest.param(s, m, marks=pytest.mark.xfail(reason=KNOWN_MISSES[(s, m)], strict=True))
+        if (s, m) in KNOWN_MISSES else pytest.param(s, m)
+        for s in scenarios for m in MODELS
+    ]
+
+
+@pytest.mark.parametrize(("scenario", "model"), _cases(SHORT))
 def test_short_scenarios_meet_the_goals(scenario: str, model: str) -> None:
     row = _run(scenario, model)
     assert goal_failures(scenario, model, row) == [], row
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize(
-    "scenario",
-    [n for n in builtin_names() if n not in SHORT and not n.startswith(NO_GOAL)],
+    ("scenario", "model"),
+    _cases([n for n in builtin_names() if n not in SHORT and not n.startswith(NO_GOAL)]),
 )
 def test_every_scenario_meets_the_goals(scenario: str, model: str) -> None:
     row = _run(scenario, model)

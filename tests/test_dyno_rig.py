@@ -94,12 +94,14 @@ def test_shipped_model_loads_and_matches_its_manifest() -> None:
 def test_shipped_model_is_reproduced_by_its_documented_command(tmp_path: Path) -> None:
     """docs/torque-model.md: the two commands that made dls_can/data/."""
     sweep = tmp_path / "dyno_sweep.csv"
-    assert main(["dyno-sweep", "--out", str(sweep), "--points", "1000", "--seed", "1"]) == 0
+    assert main(["dyno-sweep", "--out", str(sweep), "--points", "4000", "--seed", "1",
+                 "--speed-ratio", "0,1.2", "--dense-fraction", "0.5"]) == 0
     shipped = default_model_dir()
     assert sweep.read_bytes().splitlines()[2:] == (
         shipped / "dyno_sweep.csv").read_bytes().splitlines()[2:]
     assert main(["train", "--data", str(sweep), "--out", str(tmp_path), "--seed", "1",
-                 "--hidden", "12,4", "--restarts", "10"]) == 0
+                 "--hidden", "12,4", "--restarts", "2", "--form", "slip",
+                 "--weighting", "relative", "--lut-shape", "25,49,11"]) == 0
     for name in ("turbine_torque.onnx", "turbine_torque_lut.npz"):
         assert (tmp_path / name).read_bytes() == (shipped / name).read_bytes(), name
 
