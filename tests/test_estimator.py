@@ -118,7 +118,7 @@ class BandedModel(ScaledModel):
 
 @pytest.mark.parametrize("gear", [1, 3])
 def test_std_adds_the_torque_models_band_times_the_gears_reduction(gear: int) -> None:
-    plant, load = _cruise(gear)
+    plant, load = estimator_cruise(gear)
     plain, banded = Estimator(PARAMS, STATIC), Estimator(PARAMS, BandedModel())
     for k in range(200):
         a, b = plain.step(plant_sample(k, plant)), banded.step(plant_sample(k, plant))
