@@ -63,6 +63,12 @@ KNOWN_MISSES = {
     ("upshift-1-2", "nn"): "steady error 1.60 % > 1.5 %: the 2nd-gear window accelerates at 40 % "
     "throttle (T_t 93 N m, T_L 65 N m), where 1.5 % of T_L is 0.19 N m of T_t (0.2 %); nn is "
     "0.08 N m below truth there (0.09 %), under the dyno transducer's 0.2 N m per point",
+    **{
+        ("dyno-step-load", model): "settling 8.4-9.3 s: its 6 N m band (5 % of the 120 N m step) "
+        "is left late in the window by T_L noise peaks (10 Hz 3-pole sensor low-pass); truth "
+        "too, so the observer's tuning (docs/estimator.md section 2), not the torque model"
+        for model in MODELS
+    },
 }
 
 
