@@ -42,17 +42,38 @@ FORMS: tuple[str, ...] = ("direct", "slip")
 
 
 def check_form(form: str) -> str:
-    """``form`` if it is one of :data:`FORMS`, else a ModelError."""
+    """Check a network form's name.
+
+    Parameters
+    ----------
+    form : str
+        ``direct`` or ``slip`` (:data:`FORMS`).
+
+    Returns
+    -------
+    str
+        ``form``, if it is one of :data:`FORMS` (else a ModelError naming both).
+    """
     if form not in FORMS:
         raise ModelError(f"Expected a network form in {list(FORMS)}, but got {form!r}")
     return form
 
 
 def features(inputs: FloatArray, form: str) -> tuple[FloatArray, FloatArray]:
-    """(network inputs [N, 3], output multiplier [N]) of SI inputs (w_e, w_t, T_oil) [N, 3].
+    """The network's inputs and output multiplier for a form (module docstring).
 
-    ``direct``: the inputs themselves and 1. ``slip``: (w_e, w_t / w_e, T_oil) and
-    w_e (w_e - w_t); a non-positive engine speed gives ratio 0.
+    Parameters
+    ----------
+    inputs : ndarray, shape (N, 3)
+        SI inputs (w_e [rad/s], w_t [rad/s], T_oil [degC]).
+    form : str
+        ``direct``: the inputs themselves, multiplier 1. ``slip``: (w_e, w_t / w_e, T_oil),
+        multiplier w_e (w_e - w_t); a non-positive engine speed gives ratio 0.
+
+    Returns
+    -------
+    tuple of ndarray, shapes (N, 3) and (N,)
+        The network's inputs and the factor its output is multiplied by to give T_t [N m].
     """
     inputs = np.asarray(inputs, float)
     if form == "direct":
