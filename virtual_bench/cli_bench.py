@@ -57,8 +57,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--json", type=Path, metavar="F", help="write the metrics as JSON")
     parser.add_argument("--report", type=Path, metavar="DIR", help="write PNG plots + index.html")
     parser.add_argument("--record", type=Path, action="append", default=[], metavar="F",
-                        help="record every bus frame (.blf, .log, .asc; repeatable); with several "
-                             "runs the scenario and model are added to the file name")
+                        help="record every bus frame (.blf, .log, .asc, .mf4; repeatable); with "
+                             "several runs the scenario and model are added to the file name")
     parser.add_argument("--arith", default="float", metavar="A",
                         help="estimator arithmetic: float, or fixed (the firmware model's "
                              "bit-true integer tick; not with the truth torque model)")

@@ -27,9 +27,10 @@ from types import TracebackType
 import can
 
 from dls_can.errors import ConfigError
+from dls_can.logs.mf4 import MF4_SUFFIX, require_asammdf
 
 #: Log formats a recorder may write, by suffix.
-RECORDABLE_SUFFIXES = (".blf", ".log", ".asc", ".csv", ".trc")
+RECORDABLE_SUFFIXES = (".blf", ".log", ".asc", ".csv", ".trc", MF4_SUFFIX)
 
 
 class FrameRecorder:
@@ -56,6 +57,8 @@ class FrameRecorder:
             if path.exists() and not atomic:
                 raise ConfigError(f'Expected log file "{path}" to be new, but it exists; '
                                   "refusing to overwrite a recording")
+            if path.suffix.lower() == MF4_SUFFIX:
+                require_asammdf(path, "writing")
             path.parent.mkdir(parents=True, exist_ok=True)
         if atomic and max_bytes:
             raise ConfigError("Expected either atomic recording or rotation, but got both")

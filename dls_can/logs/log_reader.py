@@ -1,4 +1,4 @@
-"""Read recorded CAN logs (BLF, ASC, candump .log, CSV, TRC) through python-can.
+"""Read recorded CAN logs (BLF, ASC, candump .log, CSV, TRC, MF4) through python-can.
 
 :func:`read_log` is an iterator of :class:`can.Message`; :func:`read_log_columns` collects the same
 frames into numpy columns for :class:`~dls_can.signals.batch.decoder.BatchDecoder`. python-can's
@@ -19,11 +19,12 @@ from pathlib import Path
 import can
 import numpy as np
 
-from dls_can.errors import LogFormatError
+from dls_can.errors import DlsCanError, LogFormatError
+from dls_can.logs.mf4 import MF4_SUFFIX, open_mf4_reader
 
 #: File suffixes read, and the python-can reader behind each.
 SUPPORTED_SUFFIXES = {".blf": "BLF", ".asc": "ASC", ".log": "candump", ".csv": "CSV",
-                      ".trc": "TRC"}
+                      ".trc": "TRC", MF4_SUFFIX: "MF4"}
 _READERS: dict[str, type] = {".blf": can.BLFReader, ".asc": can.ASCReader,
                              ".log": can.CanutilsLogReader, ".csv": can.CSVReader,
                              ".trc": can.TRCReader}
@@ -71,6 +72,8 @@ def _open_reader(
     """The python-can reader for ``file`` (and the tracked text file behind a text reader)."""
     if suffix == ".blf":
         return can.BLFReader(str(file)), None
+    if suffix == MF4_SUFFIX:
+        return open_mf4_reader(file), None
     text = _TrackedText(file)
     try:
         return _READERS[suffix](text), text
@@ -139,7 +142,7 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
         raise LogFormatError(
             f"{file}: Expected a readable log, but got: {exc.strerror or exc}"
         ) from exc
-    except LogFormatError:
+    except DlsCanError:
         raise
     except Exception as exc:  # python-can raises struct.error, BLFParseError ... on bad headers
         kind = SUPPORTED_SUFFIXES[suffix]
@@ -193,6 +196,8 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
 def _check_complete(file: Path, suffix: str, size: int, reader: object, count: int,
                     last_t: float | None) -> None:
     where = f"end of file after {count} frames" + (f" (t={last_t:.6f} s)" if last_t else "")
+    if suffix == MF4_SUFFIX:
+        return  # asammdf reads the blocks the file declares; a cut file fails to open
     if suffix == ".blf":
         declared = int(getattr(reader, "file_size", 0) or 0)
         if declared and size < declared:

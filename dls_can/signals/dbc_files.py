@@ -29,7 +29,8 @@ BENCH_DBC = "bench.dbc"
 def shipped_dbc_names() -> list[str]:
     """Names of every DBC file shipped with dls-can, sorted."""
     root = resources.files(DBC_PACKAGE)
-    return sorted(entry.name for entry in root.iterdir() if entry.name.endswith(".dbc"))
+    return sorted(entry.name for entry in root.iterdir()
+                  if entry.name.endswith((".dbc", ".arxml")))
 
 
 def shipped_dbc_text(name: str) -> str:
@@ -42,6 +43,10 @@ def shipped_dbc_text(name: str) -> str:
 
 def load_shipped_dbc(name: str = POWERTRAIN_DBC) -> Database:
     """Load a shipped DBC by file name; the default is the powertrain DBC."""
+    if name.endswith(".arxml"):
+        db = cantools.database.load_string(shipped_dbc_text(name), database_format="arxml")
+        assert isinstance(db, Database)
+        return db
     return load_dbc_string(shipped_dbc_text(name), source=f"{DBC_PACKAGE}/{name}")
 
 

@@ -72,6 +72,11 @@ class E2eSettings:
     counter_length: int
     length: int  # payload length the CRC covers
 
+    @property
+    def counter_modulus(self) -> int:
+        """Modulus of the alive counter (16 for a 4-bit counter)."""
+        return 1 << self.counter_length
+
     def frame_crc(self, data: bytes | bytearray) -> int:
         """The CRC this frame should carry: over data ID (low, high) and all bytes but the CRC."""
         table = CRC8_TABLE
@@ -182,13 +187,14 @@ class CounterCheck:
     The first frame seen is accepted.
     """
 
-    __slots__ = ("last", "max_skips", "max_step")
+    __slots__ = ("last", "max_skips", "max_step", "modulus")
 
-    def __init__(self, max_skips: int = 2) -> None:
+    def __init__(self, max_skips: int = 2, modulus: int = COUNTER_MODULUS) -> None:
         if not 0 <= max_skips <= COUNTER_MODULUS - 2:
             raise ConfigError(f"Expected max_skips in 0..14, but got {max_skips}")
         self.max_skips = max_skips
         self.max_step = 1 + max_skips  # the largest accepted step (the batch decoder's too)
+        self.modulus = modulus
         self.last: int | None = None
 
     def check(self, counter: int) -> str | None:
@@ -197,7 +203,7 @@ class CounterCheck:
         self.last = counter
         if last is None:
             return None
-        delta = (counter - last) % COUNTER_MODULUS
+        delta = (counter - last) % self.modulus
         if delta == 0:
             return "counter_stale"
         if delta <= self.max_step:

@@ -124,7 +124,7 @@ class InputDecoder:
             return "dlc"
         e2e = message.e2e
         if e2e is not None:
-            if data[e2e.crc_byte] != e2e.frame_crc(data):
+            if not e2e.crc_ok(data):
                 return "crc"
             last = message.last_e2e_t
             message.last_e2e_t = timestamp

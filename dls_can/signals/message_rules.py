@@ -95,7 +95,8 @@ class MessageRules:
 
     def new_counter_check(self) -> CounterCheck:
         """A fresh alive-counter check with this message's tolerance."""
-        return CounterCheck(self.max_counter_skips)
+        return CounterCheck(self.max_counter_skips,
+                            self.e2e.counter_modulus if self.e2e is not None else 16)
 
 
 def message_rules(spec: MessageSpec, settings: DecoderSettings, *,

@@ -23,6 +23,7 @@ from cantools.database.can import Database, Message
 
 from dls_can.core.toml_files import load_toml
 from dls_can.errors import ConfigError, DbcError
+from dls_can.signals.arxml import e2e_settings_from_arxml
 from dls_can.signals.dbc_catalogue import DbcCatalogue
 from dls_can.signals.dbc_files import POWERTRAIN_DBC
 from dls_can.signals.e2e import E2eSettings, e2e_settings_from_dbc
@@ -465,6 +466,8 @@ def _message_spec(message: Message, bindings: tuple[SignalBinding, ...],
                 crc_signal=overrides.get("crc_signal"),
                 counter_signal=overrides.get("counter_signal"),
             )
+            if e2e is None and overrides.get("crc_signal") is None:
+                e2e = e2e_settings_from_arxml(message)
         except DbcError as exc:
             raise ConfigError(str(exc)) from exc
     return MessageSpec(message.name, message.frame_id, message.length,

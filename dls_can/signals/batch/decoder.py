@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dls_can.errors import DecodeError
-from dls_can.signals.e2e import COUNTER_MODULUS, CRC8_TABLE_NP, E2eSettings
+from dls_can.signals.arxml import AutosarE2e
+from dls_can.signals.e2e import CRC8_TABLE_NP, E2eSettings
 from dls_can.signals.message_rules import REJECT_REASONS, CompiledField, message_rules
 from dls_can.signals.signal_map import CAN_EFF_FLAG, SignalMap
 
@@ -120,7 +121,8 @@ class BatchDecoder:
                                        optional_signals=True))
         for rule in rules:
             spec, fields = rule.spec, rule.fields
-            crc = _crc_plan(spec.e2e) if spec.e2e is not None else None
+            crc = (None if spec.e2e is None else (0, []) if isinstance(spec.e2e, AutosarE2e)
+                   else _crc_plan(spec.e2e))
             self._plans.append((spec, fields, [self._field_plan(f, spec.length) for f in fields],
                                 rule.timeout_s, crc, rule.max_counter_step))
 
@@ -232,13 +234,16 @@ class BatchDecoder:
     def _check_e2e(self, e2e: E2eSettings, crc_plan: tuple[int, list[tuple[int, np.ndarray]]],
                    word: np.ndarray, t: np.ndarray, timeout: float, max_step: int,
                    status: np.ndarray) -> None:
-        constant, pairs = crc_plan
-        pair_words = word.view(np.uint8).reshape(-1, 8).view(">u2")
-        crc = np.full(word.shape[0], constant, dtype=np.uint8)
-        for pair, table in pairs:
-            crc ^= table[pair_words[:, pair]]
-        carried = (word >> np.uint64(8 * e2e.crc_byte)).astype(np.uint8)
-        crc_bad = crc != carried
+        if isinstance(e2e, AutosarE2e):  # profile 2 or 5: its own CRC, row by row
+            crc_bad = ~e2e.crc_ok_many(word.view(np.uint8).reshape(-1, 8))
+        else:
+            constant, pairs = crc_plan
+            pair_words = word.view(np.uint8).reshape(-1, 8).view(">u2")
+            crc = np.full(word.shape[0], constant, dtype=np.uint8)
+            for pair, table in pairs:
+                crc ^= table[pair_words[:, pair]]
+            carried = (word >> np.uint64(8 * e2e.crc_byte)).astype(np.uint8)
+            crc_bad = crc != carried
         checked = np.flatnonzero(~crc_bad) if crc_bad.any() else None
         if checked is not None:
             status[crc_bad] = _CODE["crc"]
@@ -247,8 +252,8 @@ class BatchDecoder:
             return
         kept = word if checked is None else word[checked]
         counter = ((kept >> np.uint64(e2e.counter_start))
-                   & np.uint64((1 << e2e.counter_length) - 1)).astype(np.int8)
-        delta = (counter[1:] - counter[:-1]) % COUNTER_MODULUS
+                   & np.uint64((1 << e2e.counter_length) - 1)).astype(np.int16)
+        delta = (counter[1:] - counter[:-1]) % e2e.counter_modulus
         times = t if checked is None else t[checked]
         fresh = (times[1:] - times[:-1]) > timeout
         bad = (delta == 0) | (delta > max_step)
