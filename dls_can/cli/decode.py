@@ -1,4 +1,4 @@
-"""``dls-can decode``: decode recorded CAN logs through the signal layer into CSV.
+"""``dls-can decode``: decode recorded CAN logs through the signal layer into CSV or Parquet.
 
 One row per accepted frame (the input messages and the estimate frame): timestamp [s], frame
 ID, message, and the logical signals that frame carries, in SI units (empty where the frame does
@@ -9,24 +9,31 @@ decoded in time order, as replay takes them (a log out of order gets a warning);
 NaN or infinite timestamp is rejected (``bad_timestamp``). A damaged log is decoded up to the
 damage, the CSV and stats are still written, and the command fails naming the file and
 position.
+
+``-`` reads standard input (``candump -L can0 | dls-can decode - | grep DLS_Estimate``): text
+logs are decoded as they arrive, in chunks, with the same verdicts as decoding the whole log.
+Without ``--out`` the CSV goes to standard output; ``--out F.parquet`` writes Parquet (pyarrow,
+``pip install dls-can[parquet]``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import sys
 from collections import Counter
-from pathlib import Path
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
 
 from dls_can.cli.signals import load_signal_map
-from dls_can.core.output_files import atomic_open, check_outputs, write_json
-from dls_can.errors import LogFormatError
-from dls_can.logs.log_reader import read_log_columns, time_order
-from dls_can.signals.batch.decoder import BatchDecoder, BatchResult
+from dls_can.core.output_files import atomic_open, atomic_path, check_outputs, write_json
+from dls_can.errors import ConfigError, LogFormatError
+from dls_can.logs.log_reader import LogColumns, read_log_columns, time_order
+from dls_can.logs.stream import FORMATS, STDIN, stdin_chunks
+from dls_can.signals.batch.decoder import REASONS, BatchDecoder, BatchResult
 from dls_can.signals.cycle_times import with_measured_cycle_times
 from dls_can.signals.signal_map import SignalMap, format_frame_id
 
@@ -37,9 +44,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "decode", help="decode CAN logs to CSV", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("logs", nargs="+", metavar="LOG",
-                        help="python-can log files (.blf, .asc, .log, .csv, .trc)")
+                        help="python-can log files (.blf, .asc, .log, .csv, .trc, .mf4), or - "
+                             "for standard input (candump -L can0 | dls-can decode -)")
+    parser.add_argument("--format", choices=FORMATS, default=None,
+                        help="format of the log on standard input (default candump)")
     parser.add_argument("--config", metavar="F", help="signal-map TOML (default: powertrain.dbc)")
-    parser.add_argument("--out", metavar="F.csv", required=True, help="CSV file to write")
+    parser.add_argument("--out", metavar="F.csv|F.parquet",
+                        help="CSV (or Parquet, with pyarrow) file to write; default: CSV on "
+                             "standard output, row by row")
     parser.add_argument("--stats-json", metavar="F", help="write frame/accept/reject counts here")
     parser.set_defaults(func=run)
 
@@ -76,15 +88,124 @@ def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
     return int(accepted.size)
 
 
+class _Rows:
+    """Rows kept for a Parquet file (written at the end; CSV rows are written as they come)."""
+
+    def __init__(self, out: str | None) -> None:
+        self.parquet = out is not None and out.lower().endswith(".parquet")
+        self.rows: list[list[Any]] = []
+        if self.parquet:
+            require_pyarrow(out)
+
+    def writerow(self, row: list[Any]) -> None:  # the Parquet path collects the CSV's cells
+        self.rows.append(row)
+
+
+def require_pyarrow(out: str | None) -> None:
+    """ConfigError naming ``--out`` and the extra when pyarrow is missing."""
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        raise ConfigError(f"--out {out}: Expected pyarrow for a Parquet file, but it is not "
+                          "installed (pip install dls-can[parquet]), or use a .csv file or "
+                          "stdout") from None
+
+
+def write_parquet(path: str, header: list[str], rows: list[list[Any]]) -> None:
+    """The CSV's table as Parquet: timestamp float64, frame ID int64, message, SI floats."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    columns: dict[str, Any] = {
+        header[0]: pa.array([float(r[0]) for r in rows], pa.float64()),
+        header[1]: pa.array([int(r[1], 16) for r in rows], pa.int64()),
+        header[2]: pa.array([r[2] for r in rows], pa.string()),
+    }
+    for k, name in enumerate(header[3:], start=3):
+        columns[name] = pa.array([None if r[k] == "" else float(r[k]) for r in rows],
+                                 pa.float64())
+    with atomic_path(path) as temporary:
+        pq.write_table(pa.table(columns), temporary)
+
+
+def _drop_head(result: BatchResult, count: int) -> BatchResult:
+    """``result`` without its first ``count`` frames (the carried-over context)."""
+    if count == 0:
+        return result
+    index, values = {}, {}
+    for name, rows in result.index.items():
+        keep = rows >= count
+        index[name] = rows[keep] - count
+        values[name] = result.values[name][keep]
+    extended = None if result.extended is None else result.extended[count:]
+    return BatchResult(result.timestamps[count:], result.ids[count:], result.reason[count:],
+                       index, values, extended)
+
+
+_NO_REFERENCE = {"crc", "dlc", "error_frame", "remote_frame", "unknown_id"}
+
+
+def decode_chunks(make_decoder: Callable[[LogColumns], BatchDecoder],
+                  chunks: Iterator[LogColumns]) -> Iterator[tuple[LogColumns, BatchResult]]:
+    """Decode a log chunk by chunk with the verdicts of decoding it whole.
+
+    A frame's verdict depends on its own content and on the previous CRC-good frame of its
+    message (the counter reference and the gap for the timeout), so the last such frame of
+    each ID is carried into the next chunk ahead of it, and its row dropped again. The decoder
+    is made from the first chunk (cycle times measured from it where the DBC has none).
+    """
+    carry: dict[int, tuple[float, np.ndarray, int]] = {}  # frame key -> t, payload, DLC
+    decoder: BatchDecoder | None = None
+    for chunk in chunks:
+        if decoder is None:
+            decoder = make_decoder(chunk)
+        keys = sorted(carry)
+        head = len(keys)
+        t = np.concatenate([[carry[k][0] for k in keys], chunk.timestamps])
+        ids = np.concatenate([np.array(keys, dtype=np.int64) & 0x1FFFFFFF, chunk.ids])
+        extended = np.concatenate([np.array(keys, dtype=np.int64) >= 0x80000000,
+                                   chunk.extended_frames])
+        payloads = np.concatenate([np.array([carry[k][1] for k in keys], dtype=np.uint8)
+                                   .reshape(head, 8), chunk.payloads])
+        dlcs = np.concatenate([np.array([carry[k][2] for k in keys], dtype=np.int64),
+                               chunk.dlcs])
+        errors = np.concatenate([np.zeros(head, dtype=bool), chunk.error_frames])
+        remotes = np.concatenate([np.zeros(head, dtype=bool), chunk.remote_frames])
+        result = decoder.decode(t, ids, payloads, dlcs, error_frames=errors,
+                                remote_frames=remotes, extended_frames=extended)
+        frame_keys = result.keys
+        codes = {REASONS.index(r) for r in _NO_REFERENCE}
+        for row in range(head, t.shape[0]):
+            if int(result.reason[row]) not in codes:
+                carry[int(frame_keys[row])] = (float(t[row]), payloads[row].copy(),
+                                               int(dlcs[row]))
+        yield chunk, _drop_head(result, head)
+
+
+def _log_chunks(log: str, fmt: str | None) -> Iterator[LogColumns]:
+    """A file whole, in time order (as replay takes it); stdin as it comes, chunk by chunk."""
+    if log == STDIN:
+        yield from stdin_chunks(fmt or "candump")
+        return
+    columns = read_log_columns(log)
+    order, problem = time_order(columns.path, columns.timestamps)
+    if order is not None:
+        columns = columns.take(order)
+    if problem is not None:
+        print(f"warning: {problem}", file=sys.stderr)
+    yield columns
+
+
 def run(args: argparse.Namespace) -> int:
-    """Decode every log, write the CSV (and stats), then report the first damaged log."""
-    inputs = [*args.logs, *([args.config] if args.config else [])]
+    """Decode every log, write the rows (and stats), then report the first damaged log."""
+    if args.logs.count(STDIN) > 1:
+        raise ConfigError("Expected standard input (-) at most once, but got it twice")
+    files_in = [log for log in args.logs if log != STDIN]
+    inputs = [*files_in, *([args.config] if args.config else [])]
     check_outputs({"--out": args.out, "--stats-json": args.stats_json}, inputs)
     signal_map = load_signal_map(args.config)
     for note in signal_map.notes:
         print(f"note: {note}", file=sys.stderr)
-    decoder = BatchDecoder(signal_map, include_outputs=True)
-    out = Path(args.out)
     totals: Counter[str] = Counter()
     frames = accepted = 0
     files: list[dict[str, Any]] = []
@@ -92,36 +213,46 @@ def run(args: argparse.Namespace) -> int:
     header = ["timestamp[s]", "frame_id", "message"] + [
         f"{name}[{_unit(signal_map, name)}]" if _unit(signal_map, name) else name
         for name in _columns(signal_map)]
-    with atomic_open(out, "w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
+    sink = _Rows(args.out)
+    with contextlib.ExitStack() as stack:
+        if sink.parquet:
+            writer: Any = sink
+        else:
+            handle = sys.stdout if args.out is None else stack.enter_context(
+                atomic_open(args.out, "w", newline="", encoding="utf-8"))
+            writer = csv.writer(handle)
+            writer.writerow(header)
         for log in args.logs:
-            columns = read_log_columns(log)
-            order, problem = time_order(columns.path, columns.timestamps)
-            if order is not None:  # as replay: frames in time order, the decoders' premise
-                columns = columns.take(order)
-            if problem is not None:
-                print(f"warning: {problem}", file=sys.stderr)
-            log_map, measured = with_measured_cycle_times(
-                signal_map, columns.timestamps, columns.keys, where=str(log), required=False)
-            for note in measured:
-                print(f"note: {note}", file=sys.stderr)
-            log_decoder = (decoder if log_map is signal_map
-                           else BatchDecoder(log_map, include_outputs=True))
-            result = log_decoder.decode(columns.timestamps, columns.ids, columns.payloads,
-                                        columns.dlcs, error_frames=columns.error_frames,
-                                        remote_frames=columns.remote_frames,
-                                        extended_frames=columns.extended_frames)
-            count = write_rows(writer, result, signal_map)
-            rejected = result.rejected_counts()
-            frames += len(columns)
-            accepted += count
+            log_frames = log_accepted = 0
+            rejected: Counter[str] = Counter()
+            error: LogFormatError | None = None
+
+            def make(first: LogColumns, log: str = log) -> BatchDecoder:
+                log_map, measured = with_measured_cycle_times(
+                    signal_map, first.timestamps, first.keys, where=str(log), required=False)
+                for note in measured:
+                    print(f"note: {note}", file=sys.stderr)
+                return BatchDecoder(log_map, include_outputs=True)
+
+            for columns, result in decode_chunks(make, _log_chunks(log, args.format)):
+                count = write_rows(writer, result, signal_map)
+                if args.out is None:
+                    sys.stdout.flush()
+                rejected.update(result.rejected_counts())
+                log_frames += len(columns)
+                log_accepted += count
+                error = columns.error or error
+            frames += log_frames
+            accepted += log_accepted
             totals.update(rejected)
-            files.append({"path": str(log), "frames": len(columns), "accepted": count,
+            files.append({"path": str(log), "frames": log_frames, "accepted": log_accepted,
                           "rejected": dict(sorted(rejected.items())),
-                          "error": None if columns.error is None else str(columns.error)})
-            if columns.error is not None:
-                failures.append(columns.error)
+                          "error": None if error is None else str(error)})
+            if error is not None:
+                failures.append(error)
+    if sink.parquet:
+        assert args.out is not None
+        write_parquet(args.out, header, sink.rows)
     if args.stats_json:
         stats = {"frames": frames, "accepted": accepted, "rejected": dict(sorted(totals.items())),
                  "files": files}
