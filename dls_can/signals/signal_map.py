@@ -23,7 +23,7 @@ from cantools.database.can import Database, Message
 
 from dls_can.core.toml_files import load_toml
 from dls_can.errors import ConfigError, DbcError
-from dls_can.signals.arxml import e2e_settings_from_arxml
+from dls_can.signals.arxml import AutosarE2e, e2e_settings_from_arxml
 from dls_can.signals.dbc_catalogue import DbcCatalogue
 from dls_can.signals.dbc_files import POWERTRAIN_DBC
 from dls_can.signals.e2e import E2eSettings, e2e_settings_from_dbc
@@ -567,6 +567,11 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None, source
         raise ConfigError(f'message "{out_spec_message.name}" is both an input and the output')
     output_spec = _message_spec(out_spec_message, tuple(outputs.values()),
                                 message_cfg.get(out_spec_message.name, {}))
+    if isinstance(output_spec.e2e, AutosarE2e):
+        raise ConfigError(
+            f'message "{output_spec.name}": Expected the estimate frame under dls-can\'s CRC-8 '
+            f"E2E (the encoders write no AUTOSAR profile yet), but the ARXML declares profile "
+            f"{output_spec.e2e.profile} (set [messages.{output_spec.name}] e2e = false)")
     sources = tuple(entry.source for entry in db.loaded)
     return SignalMap(inputs, outputs, input_messages, output_spec, vehicle, decoder, merged,
                      sources or (source,), tuple(notes))
