@@ -8,6 +8,7 @@ import dataclasses
 from datetime import UTC, datetime
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
@@ -75,6 +76,29 @@ def test_asammdf_written_log_replays_like_its_blf(bench_logs, tmp_path: Path) ->
     assert (again.payloads == columns.payloads).all()
     assert np.allclose(again.timestamps - again.timestamps[0],
                        columns.timestamps - columns.timestamps[0], atol=1e-6)
+
+
+def test_mf4_columns_equal_python_cans_reader(bench_logs, tmp_path: Path) -> None:
+    """The asammdf column path against python-can's MF4Reader, frame by frame."""
+    _, recorded, _ = bench_logs
+    path = tmp_path / "with_errors.mf4"
+    frames = [can.Message(timestamp=1.0 + k * 0.001, arbitration_id=0x100 + k % 3,
+                          data=bytes(range(k % 9)), is_extended_id=k % 5 == 0)
+              for k in range(50)]
+    frames.insert(10, can.Message(timestamp=1.0095, is_error_frame=True, arbitration_id=0))
+    frames.insert(20, can.Message(timestamp=1.0195, arbitration_id=0x7FF, is_remote_frame=True,
+                                  dlc=4))
+    writer = can.MF4Writer(str(path))
+    for frame in frames:
+        writer.on_message_received(frame)
+    writer.stop()
+    for log in (recorded, path):
+        fast = mf4.read_mf4_columns(log)
+        slow = read_log_columns(log)  # python-can's MF4Reader, one Message at a time
+        assert slow.error is None and len(fast) == len(slow) > 0
+        assert np.array_equal(fast.timestamps, slow.timestamps)
+        for name in ("ids", "payloads", "dlcs", "error_frames", "remote_frames"):
+            assert np.array_equal(getattr(fast, name), getattr(slow, name)), (log.name, name)
 
 
 def test_bench_records_mf4_that_replays_to_its_frames(bench_logs) -> None:

@@ -27,6 +27,7 @@ import numpy as np
 
 from dls_can.errors import LogFormatError
 from dls_can.logs.log_reader import LogColumns, read_log_columns
+from dls_can.logs.mf4 import MF4_SUFFIX, read_mf4_columns
 from dls_can.logs.python_can_blf import HeaderReader, fast_blf_header
 
 _BASE = struct.Struct("<4sHHLL")  # signature, header size, header version, object size, type
@@ -53,6 +54,8 @@ class _NotUniform(Exception):
 def read_columns(path: str | Path) -> LogColumns:
     """A log as columns: the fast path for plain BLF CAN frames, python-can's reader otherwise."""
     file = Path(path)
+    if file.suffix.lower() == MF4_SUFFIX:
+        return read_mf4_columns(file)
     if file.suffix.lower() != ".blf":
         return read_log_columns(file)
     header = fast_blf_header()
