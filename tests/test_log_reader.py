@@ -43,7 +43,8 @@ def test_committed_logs_read(recorded_logs: Path, name: str) -> None:
     assert sorted(columns.dlcs.tolist())[:2] == [2, 5]
 
 
-@pytest.mark.parametrize("suffix", sorted(SUPPORTED_SUFFIXES))
+# An MF4 is read whole (asammdf needs its blocks): a cut one is refused, see test_mf4.py.
+@pytest.mark.parametrize("suffix", sorted(set(SUPPORTED_SUFFIXES) - {".mf4"}))
 def test_truncated_log_yields_what_it_can_then_names_file_and_position(
         logs: dict[str, Path], suffix: str, tmp_path: Path) -> None:
     content = logs[suffix].read_bytes()

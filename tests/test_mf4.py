@@ -129,6 +129,16 @@ def test_a_damaged_mf4_is_named(tmp_path: Path) -> None:
         list(read_log(bad))
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_cut_mf4_is_refused_naming_the_file(bench_logs, tmp_path: Path) -> None:
+    _, recorded, _ = bench_logs
+    cut = tmp_path / "cut.mf4"
+    cut.write_bytes(recorded.read_bytes()[: recorded.stat().st_size // 2])
+    for read in (lambda p: list(read_log(p)), mf4.read_mf4_columns):
+        with pytest.raises(LogFormatError, match=r"cut.mf4: Expected a complete, valid MF4"):
+            read(cut)
+
+
 def test_missing_asammdf_names_the_extra(monkeypatch: pytest.MonkeyPatch,
                                          tmp_path: Path) -> None:
     monkeypatch.setattr(mf4, "asammdf_available", lambda: False)

@@ -22,7 +22,7 @@ PACKAGES = ("dls_can", "firmware_model", "virtual_bench")
 def test_dbcs_found_through_importlib_resources() -> None:
     names = {entry.name for entry in resources.files(DBC_PACKAGE).iterdir()}
     assert {"powertrain.dbc", "bench.dbc"} <= names
-    assert set(shipped_dbc_names()) == {n for n in names if n.endswith(".dbc")}
+    assert set(shipped_dbc_names()) == {n for n in names if n.endswith((".dbc", ".arxml"))}
 
 
 def test_editable_install_maps_package_to_the_dbc_folder() -> None:

@@ -33,6 +33,10 @@ MF4_SUFFIX = ".mf4"
 MDF_EXTRA = "pip install dls-can[mdf]"
 
 
+_INCOMPLETE = ("Expected a complete, valid MF4 log (read whole, so a cut one yields no frames), "
+               "but asammdf says: ")
+
+
 def asammdf_available() -> bool:
     """Whether asammdf (and so python-can's MF4 reader and writer) can be imported."""
     try:
@@ -59,7 +63,7 @@ def open_mf4_reader(path: Path) -> can.io.generic.MessageReader:
     # asammdf leaves a half-built MDF4 whose __del__ raises; with the traceback gone it is
     # collected here, not in the middle of whatever runs next (seen to break a compile())
     gc.collect()
-    raise LogFormatError(f"{path}: Expected a valid MF4 log, but asammdf says: {reason}")
+    raise LogFormatError(f"{path}: {_INCOMPLETE}{reason}")
 
 
 def mf4_writer(path: Path) -> can.Listener:
@@ -91,7 +95,7 @@ def read_mf4_columns(path: str | Path) -> LogColumns:
         reason = ""
     if reason:
         gc.collect()  # the half-built MDF4's __del__ raises: run it here (see open_mf4_reader)
-        raise LogFormatError(f"{file}: Expected a valid MF4 log, but asammdf says: {reason}")
+        raise LogFormatError(f"{file}: {_INCOMPLETE}{reason}")
     parts: list[tuple[np.ndarray, ...]] = []
     try:
         start = mdf.header.start_time.timestamp()
