@@ -63,6 +63,8 @@ EXTRAS: dict[str, tuple[tuple[str, ...], str]] = {
     "multicast": (("msgpack",), "python-can's udp_multicast bus (-i udp_multicast)"),
     "fleet": (("distributed", "pyarrow"),
               "fleet replay on a Dask cluster into a Parquet dataset (dls-can replay --dask)"),
+    "mdf": (("asammdf",), "ASAM MDF 4 (.mf4) logs (decode, replay, bench --record)"),
+    "parquet": (("pyarrow",), "Parquet output (decode --out F.parquet)"),
 }
 
 

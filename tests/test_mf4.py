@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from dls_can.cli import main
-from dls_can.errors import ConfigError, LogFormatError
+from dls_can.errors import LogFormatError, MissingDependencyError
 from dls_can.logs import mf4
 from dls_can.logs.log_reader import read_log, read_log_columns
 from dls_can.replay.log_replay import replay_file
@@ -144,5 +144,6 @@ def test_missing_asammdf_names_the_extra(monkeypatch: pytest.MonkeyPatch,
     monkeypatch.setattr(mf4, "asammdf_available", lambda: False)
     path = tmp_path / "x.mf4"
     path.write_bytes(b"")
-    with pytest.raises(ConfigError, match=r"x.mf4: Expected asammdf .*pip install dls-can\[mdf\]"):
+    with pytest.raises(MissingDependencyError,
+                       match=r"x.mf4: Expected asammdf .*pip install 'dls-can\[mdf\]'"):
         list(read_log(path))

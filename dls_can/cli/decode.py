@@ -30,7 +30,7 @@ import numpy as np
 
 from dls_can.cli.signals import load_signal_map
 from dls_can.core.output_files import atomic_open, atomic_path, check_outputs, write_json
-from dls_can.errors import ConfigError, LogFormatError
+from dls_can.errors import ConfigError, LogFormatError, MissingDependencyError, require_extra
 from dls_can.logs.log_reader import LogColumns, read_log_columns, time_order
 from dls_can.logs.stream import FORMATS, STDIN, stdin_chunks
 from dls_can.signals.batch.decoder import REASONS, BatchDecoder, BatchResult
@@ -102,13 +102,12 @@ class _Rows:
 
 
 def require_pyarrow(out: str | None) -> None:
-    """ConfigError naming ``--out`` and the extra when pyarrow is missing."""
+    """MissingDependencyError naming ``--out`` and the extra when pyarrow is missing."""
     try:
-        import pyarrow  # noqa: F401
-    except ImportError:
-        raise ConfigError(f"--out {out}: Expected pyarrow for a Parquet file, but it is not "
-                          "installed (pip install dls-can[parquet]), or use a .csv file or "
-                          "stdout") from None
+        require_extra("parquet")
+    except MissingDependencyError as exc:
+        raise MissingDependencyError(f"--out {out}: {exc} (or write a .csv file, or to "
+                                     "stdout)") from None
 
 
 def write_parquet(path: str, header: list[str], rows: list[list[Any]]) -> None:

@@ -3,7 +3,7 @@
 Read with python-can's :class:`can.MF4Reader` and written with its :class:`can.MF4Writer`, both
 built on asammdf, which is an extra (``pip install dls-can[mdf]``): its dependencies (pandas,
 lxml, numexpr, canmatrix ...) are more than a CAN daemon needs. Without it, a ``.mf4`` path is
-a named ConfigError saying what to install, never an ImportError.
+a MissingDependencyError saying what to install, never a bare ImportError.
 
 python-can reads the ASAM bus-logging layout (channel groups flagged as bus events with a CAN
 acquisition source, channels ``CAN_DataFrame.ID``, ``.IDE``, ``.DataLength``, ``.DataBytes``
@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import can
 import numpy as np
 
-from dls_can.errors import ConfigError, LogFormatError
+from dls_can.errors import LogFormatError, MissingDependencyError
 
 if TYPE_CHECKING:  # log_reader imports this module
     from dls_can.logs.log_reader import LogColumns
@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # log_reader imports this module
 #: File suffix of ASAM MDF 4 logs.
 MF4_SUFFIX = ".mf4"
 #: What to install for MF4 support.
-MDF_EXTRA = "pip install dls-can[mdf]"
+MDF_EXTRA = "pip install 'dls-can[mdf]'"
 
 
 _INCOMPLETE = ("Expected a complete, valid MF4 log (read whole, so a cut one yields no frames), "
@@ -47,14 +47,14 @@ def asammdf_available() -> bool:
 
 
 def require_asammdf(path: str | Path, doing: str) -> None:
-    """ConfigError naming ``path`` and the extra to install when asammdf is missing."""
+    """MissingDependencyError naming ``path`` and the extra when asammdf is missing."""
     if not asammdf_available():
-        raise ConfigError(f"{path}: Expected asammdf for {doing} an ASAM MDF 4 (.mf4) log, but "
-                          f"it is not installed ({MDF_EXTRA})")
+        raise MissingDependencyError(f"{path}: Expected asammdf for {doing} an ASAM MDF 4 (.mf4) "
+                                     f"log, but it is not installed: {MDF_EXTRA}")
 
 
 def open_mf4_reader(path: Path) -> can.io.generic.MessageReader:
-    """python-can's MF4 reader on ``path`` (ConfigError if asammdf is missing)."""
+    """python-can's MF4 reader on ``path`` (MissingDependencyError without asammdf)."""
     require_asammdf(path, "reading")
     try:
         return can.MF4Reader(str(path))
@@ -67,7 +67,7 @@ def open_mf4_reader(path: Path) -> can.io.generic.MessageReader:
 
 
 def mf4_writer(path: Path) -> can.Listener:
-    """python-can's MF4 writer to ``path`` (ConfigError if asammdf is missing)."""
+    """python-can's MF4 writer to ``path`` (MissingDependencyError without asammdf)."""
     require_asammdf(path, "writing")
     return can.MF4Writer(str(path))
 
@@ -119,12 +119,12 @@ def read_mf4_columns(path: str | Path) -> LogColumns:
         empty = np.zeros(0)
         return LogColumns(file, empty.astype(np.float64), empty.astype(np.int64),
                           np.zeros((0, 8), dtype=np.uint8), empty.astype(np.int64),
-                          empty.astype(bool), empty.astype(bool))
-    t, ids, payloads, dlcs, errors, remotes = (np.concatenate(c) for c in zip(*parts,
-                                                                             strict=True))
+                          empty.astype(bool), empty.astype(bool), empty.astype(bool))
+    t, ids, payloads, dlcs, errors, remotes, extended = (
+        np.concatenate(c) for c in zip(*parts, strict=True))
     order = np.argsort(t, kind="stable")
     return LogColumns(file, t[order], ids[order], payloads[order], dlcs[order], errors[order],
-                      remotes[order])
+                      remotes[order], extended[order])
 
 
 _KINDS = ("CAN_DataFrame", "CAN_ErrorFrame", "CAN_RemoteFrame")
@@ -157,4 +157,4 @@ def _group_columns(signal: object, kind: str, start: float) -> tuple[np.ndarray,
             lengths = np.zeros(count, dtype=np.int64)
         dlcs = lengths
     return (t, ids, payloads, dlcs, np.full(count, kind == "CAN_ErrorFrame"),
-            np.full(count, kind == "CAN_RemoteFrame"))
+            np.full(count, kind == "CAN_RemoteFrame"), column("IDE") != 0)
