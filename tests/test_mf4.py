@@ -16,6 +16,7 @@ from dls_can.cli import main
 from dls_can.errors import LogFormatError, MissingDependencyError
 from dls_can.logs import mf4
 from dls_can.logs.log_reader import read_log, read_log_columns
+from dls_can.logs.mf4_columns import read_mf4_columns
 from dls_can.replay.log_replay import replay_file
 
 asammdf = pytest.importorskip("asammdf", reason="asammdf (pip install dls-can[mdf]) is absent")
@@ -93,7 +94,7 @@ def test_mf4_columns_equal_python_cans_reader(bench_logs, tmp_path: Path) -> Non
         writer.on_message_received(frame)
     writer.stop()
     for log in (recorded, path):
-        fast = mf4.read_mf4_columns(log)
+        fast = read_mf4_columns(log)
         slow = read_log_columns(log)  # python-can's MF4Reader, one Message at a time
         assert slow.error is None and len(fast) == len(slow) > 0
         assert np.array_equal(fast.timestamps, slow.timestamps)
@@ -134,7 +135,7 @@ def test_a_cut_mf4_is_refused_naming_the_file(bench_logs, tmp_path: Path) -> Non
     _, recorded, _ = bench_logs
     cut = tmp_path / "cut.mf4"
     cut.write_bytes(recorded.read_bytes()[: recorded.stat().st_size // 2])
-    for read in (lambda p: list(read_log(p)), mf4.read_mf4_columns):
+    for read in (lambda p: list(read_log(p)), read_mf4_columns):
         with pytest.raises(LogFormatError, match=r"cut.mf4: Expected a complete, valid MF4"):
             read(cut)
 

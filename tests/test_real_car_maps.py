@@ -128,3 +128,18 @@ def test_decode_measures_cycle_times_and_says_so(tmp_path: Path,
     rows = (tmp_path / "out.csv").read_text().splitlines()
     assert len(rows) == 21
     assert float(rows[1].split(",")[3]) == pytest.approx(1500 * 2 * math.pi / 60)
+
+
+def test_daemon_names_the_messages_without_cycle_time(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    (tmp_path / "car.dbc").write_text(CAR_DBC)
+    (tmp_path / "map.toml").write_text(
+        'dbc = "car.dbc"\n[decoder]\nrequired = ["engine_speed"]\n'
+        '[inputs.engine_speed]\nmessage = "ECU_Data"\nsignal = "RPM"\n')
+    assert main(["daemon", "--config", str(tmp_path / "map.toml"), "--check-config"]) == 1
+    err = capsys.readouterr().err
+    assert 'daemon (on a live bus the timeouts need them): Expected a cycle time' in err
+    assert '"ECU_Data" (0x1A0)' in err and "[messages.ECU_Data] cycle_time_ms" in err
+    (tmp_path / "map.toml").write_text((tmp_path / "map.toml").read_text()
+                                       + "[messages.ECU_Data]\ncycle_time_ms = 20\n")
+    assert main(["daemon", "--config", str(tmp_path / "map.toml"), "--check-config"]) == 0

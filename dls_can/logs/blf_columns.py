@@ -27,7 +27,8 @@ import numpy as np
 
 from dls_can.errors import LogFormatError
 from dls_can.logs.log_reader import LogColumns, read_log_columns
-from dls_can.logs.mf4 import MF4_SUFFIX, read_mf4_columns
+from dls_can.logs.mf4 import MF4_SUFFIX
+from dls_can.logs.mf4_columns import read_mf4_columns
 from dls_can.logs.python_can_blf import HeaderReader, fast_blf_header
 
 _BASE = struct.Struct("<4sHHLL")  # signature, header size, header version, object size, type
