@@ -47,7 +47,11 @@ def _maps(path: Path, messages: list[Any]) -> list[dict[str, Any]]:
         for slot, message in zip(_SLOTS, chunk, strict=False):
             inputs[slot] = {"message": message.name, "signal": _usable_signal(message),
                             "unit": _UNIT[INPUT_KINDS[slot]]}
-        configs.append({"dbc": str(path), "inputs": inputs,
+        # a GenMsgCycleTime outside 1..10,000 ms is refused (e.g. 100,000 ms in one Ford
+        # DBC); as a user would, set it to 0 (none: decode and replay measure it)
+        overrides = {m.name: {"cycle_time_ms": 0} for m in chunk
+                     if m.cycle_time and not 1 <= m.cycle_time <= 10_000}
+        configs.append({"dbc": str(path), "inputs": inputs, "messages": overrides,
                         "decoder": {"required": list(inputs)}})
     return configs
 
