@@ -30,8 +30,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("dbc", metavar="CAR.dbc", help="the car's DBC or ARXML file")
     parser.add_argument("--out", metavar="F.toml", help="write the map here (default: stdout)")
-    parser.add_argument("--tire-radius", type=float, default=0.30, metavar="M",
-                        help="dynamic tire radius [m] for km/h wheel speeds (default 0.30)")
+    parser.add_argument("--tire-radius", type=float, default=0.287, metavar="M",
+                        help="dynamic tire radius [m] for the km/h conversions shown (default "
+                             "0.287, the parameters' default; the map itself takes it from "
+                             "--params)")
     parser.add_argument("--json", action="store_true",
                         help="print the scored choices as JSON instead of TOML")
     parser.set_defaults(func=run)

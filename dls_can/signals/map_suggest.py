@@ -187,7 +187,7 @@ def _shape_score(logical: str, kind: SignalKind, signal: Signal, conv: UnitConve
 
 
 def score(logical: str, message: Message, signal: Signal, *,
-          tire_radius_m: float = 0.3) -> Candidate | None:
+          tire_radius_m: float = 0.287) -> Candidate | None:
     """Score ``signal`` of ``message`` as ``logical``; None if its unit rules it out."""
     kind = INPUT_KINDS[logical]
     conv = _unit_for(kind, signal, tire_radius_m)
@@ -222,7 +222,7 @@ def score(logical: str, message: Message, signal: Signal, *,
                      round(max(0.0, min(1.0, total)), 3), conv, why)
 
 
-def suggest(loaded: LoadedDatabase, *, tire_radius_m: float = 0.3) -> Suggestion:
+def suggest(loaded: LoadedDatabase, *, tire_radius_m: float = 0.287) -> Suggestion:
     """The proposed map for one loaded DBC or ARXML."""
     result = Suggestion(loaded.source, skipped=dict(loaded.strict_failures))
     candidates: list[Candidate] = []
@@ -256,7 +256,7 @@ def suggest(loaded: LoadedDatabase, *, tire_radius_m: float = 0.3) -> Suggestion
     return result
 
 
-def suggest_file(path: str | Path, *, tire_radius_m: float = 0.3) -> Suggestion:
+def suggest_file(path: str | Path, *, tire_radius_m: float = 0.287) -> Suggestion:
     """Load ``path`` leniently and propose its map."""
     return suggest(load_lenient(path), tire_radius_m=tire_radius_m)
 
@@ -276,8 +276,9 @@ def to_toml(suggestion: Suggestion, dbc_name: str) -> str:
     lines = [f"# Signal map proposed by `dls-can map-dbc {dbc_name}`: check every choice.",
              "# score 0..1 (names, unit, field shape); conversion is CAN unit -> SI.",
              f'dbc = "{dbc_name}"', ""]
-    lines += ["[vehicle]", "tire_radius_m = 0.30  # measure yours: turns km/h into rad/s",
-              'driven_axle = "front"', ""]
+    lines += ["# The tire radius (km/h -> rad/s) is vehicle.tire_radius of the estimator",
+              "# parameters (--params), one source for both; measure yours.",
+              "[vehicle]", 'driven_axle = "front"  # or "rear": the two wheels averaged', ""]
     mapped = [n for n in INPUT_KINDS if n in suggestion.chosen]
     driven = [n for n in ("engine_speed", "turbine_speed", "output_speed", "wheel_speed_fl",
                           "wheel_speed_fr", "atf_temperature", "gear", "shift_active")
