@@ -19,7 +19,7 @@ import pytest
 
 from dls_can.errors import ConfigError
 from dls_can.signals.dbc_catalogue import strict_failures
-from dls_can.signals.signal_map import INPUT_KINDS, build_signal_map
+from dls_can.signals.signal_map import CYCLE_TIME_MS, INPUT_KINDS, build_signal_map
 from dls_can.signals.units import SignalKind
 
 opendbc = pytest.importorskip("opendbc", reason="opendbc (pip install opendbc) is not installed")
@@ -47,10 +47,12 @@ def _maps(path: Path, messages: list[Any]) -> list[dict[str, Any]]:
         for slot, message in zip(_SLOTS, chunk, strict=False):
             inputs[slot] = {"message": message.name, "signal": _usable_signal(message),
                             "unit": _UNIT[INPUT_KINDS[slot]]}
-        # a GenMsgCycleTime outside 1..10,000 ms is refused (e.g. 100,000 ms in one Ford
-        # DBC); as a user would, set it to 0 (none: decode and replay measure it)
+        # a GenMsgCycleTime outside the accepted range is refused; as a user would, set it to
+        # 0 (none: decode and replay measure it). None in opendbc 0.3.1 since the range is
+        # 1 ms..10 min (a Ford DBC has 100 s status messages).
+        low, high = CYCLE_TIME_MS
         overrides = {m.name: {"cycle_time_ms": 0} for m in chunk
-                     if m.cycle_time and not 1 <= m.cycle_time <= 10_000}
+                     if m.cycle_time and not low <= m.cycle_time <= high}
         configs.append({"dbc": str(path), "inputs": inputs, "messages": overrides,
                         "decoder": {"required": list(inputs)}})
     return configs
