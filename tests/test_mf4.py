@@ -128,6 +128,10 @@ def test_a_damaged_mf4_is_named(tmp_path: Path) -> None:
     bad.write_bytes(b"MDF     4.10    " + b"\x00" * 200)
     with pytest.raises(LogFormatError, match="bad.mf4"):
         list(read_log(bad))
+    text = tmp_path / "text.mf4"
+    text.write_text("(0.0) can0 1A0#00\n")
+    with pytest.raises(LogFormatError, match=r"text.mf4: Expected an MF4 log \(signature MDF\)"):
+        list(read_log(text))
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
@@ -144,7 +148,7 @@ def test_missing_asammdf_names_the_extra(monkeypatch: pytest.MonkeyPatch,
                                          tmp_path: Path) -> None:
     monkeypatch.setattr(mf4, "asammdf_available", lambda: False)
     path = tmp_path / "x.mf4"
-    path.write_bytes(b"")
+    path.write_bytes(b"MDF     4.10    " + bytes(48))
     with pytest.raises(MissingDependencyError,
                        match=r"x.mf4: Expected asammdf .*pip install 'dls-can\[mdf\]'"):
         list(read_log(path))

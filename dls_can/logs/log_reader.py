@@ -118,6 +118,11 @@ def _sniff(file: Path, suffix: str, size: int) -> None:
             raise LogFormatError(f"{file}: Expected a BLF log (signature LOGG), but got "
                                  f"{head[:4]!r}")
         return
+    if suffix == MF4_SUFFIX:  # ASAM MDF: the identification block opens with "MDF     "
+        if not head.startswith(b"MDF "):
+            raise LogFormatError(f"{file}: Expected an MF4 log (signature MDF), but got "
+                                 f"{head[:8]!r}")
+        return
     nul = head.find(b"\x00")
     if nul >= 0:
         raise LogFormatError(f"{file}: Expected {kind} text, but got a NUL byte at byte "
