@@ -35,7 +35,12 @@ import tempfile
 import time
 from pathlib import Path
 
-GROUP = "239.74.163.8"  # not bench_daemon.py's group: the two can run side by side
+GROUP = "239.74.163.8"
+#: A UDP port of its own per run: Linux hands a socket bound to a port the datagrams of every
+#: group any socket on the host joined (IP_MULTICAST_ALL), so on a shared host another
+#: session's bench on python-can's default port would send its inputs into this run (seen:
+#: E2E counter errors from two interleaved cars) and this flood into theirs.
+PORT = random.randrange(40000, 60000)
 #: IDs the flood never uses: the default map's inputs, the estimate frame, the bench frames.
 KNOWN_IDS = frozenset({0x1A0, 0x1B0, 0x3A0, 0x2C0, 0x700, 0x701, 0x702})
 #: SocketCAN error classes of a noisy but working bus (linux/can/error.h); not BUSOFF (0x40).
@@ -43,12 +48,13 @@ NOISY_CLASSES = (0x02, 0x04, 0x08, 0x10, 0x20)
 
 
 def flood(interface: str, channel: str, rate: float, error_share: float, seconds: float,
-          out: Path, seed: int = 12) -> None:
+          out: Path, port: int, seed: int = 12) -> None:
     """Send ``rate`` foreign frames per second for ``seconds`` in 1 ms bursts; write the count."""
     import can
 
     rng = random.Random(seed)
-    bus = can.Bus(interface=interface, channel=channel)
+    extra = {"port": port} if interface == "udp_multicast" else {}
+    bus = can.Bus(interface=interface, channel=channel, **extra)
     per_ms = rate / 1000.0
     sent = errors = failed = 0
     start = time.monotonic()
@@ -95,10 +101,11 @@ def _run(args: argparse.Namespace, flooded: bool, workdir: Path, k: int) -> dict
     stats = workdir / f"daemon-{k}-{flooded}.json"
     flood_out = workdir / f"flood-{k}.json"
     load_before = os.getloadavg()[0]
+    port = ["--bus-kwargs", f"port={args.port}"] if args.interface == "udp_multicast" else []
     daemon = subprocess.Popen(
         [sys.executable, "-m", "dls_can", "daemon", "-i", args.interface, "-c", args.channel,
          "--duration", str(args.seconds + 4), "--stats-json", str(stats),
-         "--summary-interval", "30"], stderr=subprocess.DEVNULL)
+         "--summary-interval", "30", *port], stderr=subprocess.DEVNULL)
     sender = None
     try:
         time.sleep(2.0)
@@ -106,14 +113,15 @@ def _run(args: argparse.Namespace, flooded: bool, workdir: Path, k: int) -> dict
             sender = subprocess.Popen(
                 [sys.executable, __file__, "--flood-process", "--interface", args.interface,
                  "--channel", args.channel, "--rate", str(args.rate), "--error-share",
-                 str(args.error_share), "--seconds", str(args.seconds), "--out", str(flood_out)])
+                 str(args.error_share), "--seconds", str(args.seconds), "--out", str(flood_out),
+                 "--port", str(args.port)])
         if args.no_bench:  # the daemon alone against the flood: its timing only
             time.sleep(args.seconds)
         else:
             subprocess.run(
                 [sys.executable, "-m", "dls_can", "bench", args.scenario, "--realtime", "-i",
                  args.interface, "-c", args.channel, "--quiet", "--json",
-                 str(workdir / "bench.json")], capture_output=True, text=True,
+                 str(workdir / "bench.json"), *port], capture_output=True, text=True,
                 timeout=args.seconds + 120)
         if sender is not None:
             sender.wait(args.seconds + 60)
@@ -156,6 +164,7 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=20000.0, help="flood frames per second")
     parser.add_argument("--error-share", type=float, default=0.02)
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--port", type=int, default=PORT, help="udp_multicast port")
     parser.add_argument("--no-bench", action="store_true",
                         help="no bench traffic: the daemon's timing against the flood alone "
                              "(its inputs then time out, INPUT_TIMEOUT on every tick)")
@@ -163,7 +172,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.flood_process:
-        flood(args.interface, args.channel, args.rate, args.error_share, args.seconds, args.out)
+        flood(args.interface, args.channel, args.rate, args.error_share, args.seconds, args.out,
+              args.port)
         return
     print(f"host: {os.cpu_count()} CPUs, load average {os.getloadavg()} at start; "
           f"{args.interface} {args.channel}, {args.rate:,.0f} frames/s, "
