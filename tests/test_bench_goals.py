@@ -60,7 +60,7 @@ def _run(scenario: str, model: str) -> dict[str, Any]:
 #: Goals the shipped model misses, with why (docs/torque-model.md section 10). strict: when a
 #: retrained model meets the goal the entry must go.
 KNOWN_MISSES = {
-    ("upshift-1-2", "nn"): "steady error 1.60 % > 1.5 %: the 2nd-gear window accelerates at 40 % "
+    ("upshift-1-2", "nn"): "steady error 1.57 % > 1.5 %: the 2nd-gear window accelerates at 40 % "
     "throttle (T_t 93 N m, T_L 65 N m), where 1.5 % of T_L is 0.19 N m of T_t (0.2 %); nn is "
     "0.08 N m below truth there (0.09 %), under the dyno transducer's 0.2 N m per point",
     **{
