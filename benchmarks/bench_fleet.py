@@ -17,9 +17,9 @@ per pass, checked equal), the cluster started before and closed after the timing
 2. Dask, a LocalCluster of 1 single-threaded worker process;
 3. Dask, a LocalCluster of 2.
 
-Run: ``.venv/bin/python benchmarks/bench_fleet.py [--fleet /work/scratch/fleet/logs]``. Prints
-figures and the load average (the machine may be shared: say so with the figures); asserts
-nothing.
+Run: ``.venv/bin/python benchmarks/bench_fleet.py [--fleet DIR]`` (default: a folder in the
+system's temporary directory). Prints figures and the load average (the machine may be shared:
+say so with the figures); asserts nothing.
 """
 
 from __future__ import annotations
@@ -125,7 +125,9 @@ def _same_dataset(a: Path, b: Path) -> bool:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fleet", type=Path, default=Path("/work/scratch/fleet/logs"))
+    parser.add_argument("--fleet", type=Path,
+                        default=Path(tempfile.gettempdir()) / "dls-can-bench-fleet",
+                        help="folder of the generated fleet (made when absent, then reused)")
     parser.add_argument("--logs", type=int, default=40)
     parser.add_argument("--minutes", type=float, default=15.0)
     parser.add_argument("--base-s", type=float, default=120.0)
