@@ -357,7 +357,7 @@ def test_stage_takes_the_grade_from_the_accelerometer_and_learns_its_bias() -> N
                 errors[imu].append(stage.grade_pct - 100 * gr)
     rms = {imu: float(np.sqrt(np.mean(np.square(e)))) for imu, e in errors.items()}
     assert rms[True] < 0.5 * rms[False], rms
-    assert rms[True] < 0.15, rms  # measured 0.100 (0.239 without)
+    assert rms[True] < 0.15, rms  # measured 0.073 with the kinematic grade (0.239 without)
     assert stages[True].filter.x[3] == pytest.approx(0.08, abs=0.02)
     assert stages[True].mass == pytest.approx(1450.0, rel=0.02)
 

@@ -21,6 +21,7 @@ import math
 from dls_can.core.parameters import EstimatorParameters
 from dls_can.estimation.adaptation_filter import GRAVITY, AdaptationFilter
 from dls_can.estimation.excitation import ExcitationMonitor
+from dls_can.estimation.kinematic_grade import KinematicGrade
 from dls_can.estimation.mass_schedule import MassSchedule, Models, wheels_inertia
 
 #: The mass estimate must move by this much [kg] before the observer's matrices are re-interpolated.
@@ -55,12 +56,11 @@ class Adaptation:
                       for g, gp in d.gears.items()}
         self._rel2 = a.torque_error**2
         self._floor2 = a.torque_noise**2
-        # the raw sensor's white noise, as the information of the ``every`` samples since the
-        # last update: the filtered value's variance is ~100 times smaller, but its 10 Hz
-        # samples are correlated over the filter's memory, so treating them as independent
-        # would count each raw sample several times
-        self._acc_var = a.accelerometer_noise_std**2 / self._every
-        self._al_imu = 1.0 - math.exp(-dt / a.accelerometer_filter_time_constant)
+        #: The grade from the accelerometer and the wheel speed (docs/adaptation.md).
+        self.kinematic = KinematicGrade(
+            dt=dt, speed_noise_std=params.prefilter.wheel_speed.measurement_noise_std * self._r,
+            accelerometer_noise_std=a.accelerometer_noise_std,
+            curvature_change=a.grade_curvature_change, slip_acceleration=a.slip_acceleration)
         self._brake_torque = a.brake_detection_torque
         self._min_speed = a.min_speed
         self._traction = 2.0 * a.torque_noise
@@ -86,7 +86,8 @@ class Adaptation:
         """Back to the prior (mass nominal, grade 0); kappa kept (it changes over months)."""
         self.filter = self._new_filter(self.filter.kappa)
         self.monitor.reset()
-        # two stages each of u, d, r w_w', V and a_x - r w_w'
+        self.kinematic.reset()
+        # two stages each of u, d, r w_w', V and the kinematic grade q
         self._lp: list[float] = [0.0] * 8 + [math.nan] * 2
         self._filled = False
         self._count = 0
@@ -113,9 +114,19 @@ class Adaptation:
         return self.filter.mass
 
     @property
+    def grade_sine(self) -> float:
+        """sin(theta) of the road grade now, clamped to +-0.5: with an accelerometer the
+        kinematic grade less the EKF's bias (at the tick, no regression filter's lag), else the
+        EKF's grade."""
+        kin = self.kinematic
+        if not kin.running:
+            return self.filter.grade_sine
+        return min(max(kin.q - self.filter.x[3] / GRAVITY, -0.5), 0.5)
+
+    @property
     def grade_pct(self) -> float:
         """Estimated road grade [%] = 100 tan(theta)."""
-        s = self.filter.grade_sine
+        s = self.grade_sine
         return 100.0 * s / math.sqrt(1.0 - s * s)
 
     @property
@@ -131,7 +142,11 @@ class Adaptation:
     @property
     def grade_std_pct(self) -> float:
         """Std of the grade estimate [%-points]."""
-        return 100.0 * self.filter.std(2)
+        kin = self.kinematic
+        if not kin.running:
+            return 100.0 * self.filter.std(2)
+        bias = self.filter.std(3) / GRAVITY
+        return 100.0 * math.sqrt(kin.grade_variance + bias * bias)
 
     @property
     def grade_ready(self) -> bool:
@@ -150,7 +165,7 @@ class Adaptation:
     def road_load(self, wheel_speed: float) -> float:
         """T_L [N m] from the estimates: M g r_t (sin + mu_r) + r_t C_a V|V| (eq. 12)."""
         v = self._r * wheel_speed
-        s = self.filter.grade_sine
+        s = self.grade_sine
         return self.filter.mass * self._r * (GRAVITY * s + self._mu_g) + self._aero * v * abs(v)
 
     def observer_models(self) -> tuple[Models, Models] | None:
@@ -162,15 +177,21 @@ class Adaptation:
         return self.schedule.at(mass)
 
     def tick(self, torque: float, gear: int, fixed: bool, clean: bool, wheel_speed: float,
-             wheel_acc: float, output_acc: float, accel: float, braking: bool | None) -> None:
+             wheel_acc: float, output_acc: float, accel: float, braking: bool | None,
+             measured_speed: float | None = None) -> None:
         """One 10 ms tick. ``torque`` the model's T_t (before kappa) [N m]; ``fixed`` a designed
         gear and no shift; ``clean`` inputs valid and model in range; speeds [rad/s] and
         accelerations [rad/s^2] prefiltered; ``accel`` the longitudinal accelerometer [m/s^2]
-        (NaN: none); ``braking`` from the brake signal (None: no signal mapped)."""
+        (NaN: none); ``braking`` from the brake signal (None: no signal mapped);
+        ``measured_speed`` the wheel speed as measured [rad/s] (NaN: invalid; None: take the
+        prefiltered ``wheel_speed``), for the kinematic grade."""
         r = self._r
         lp = self._lp
         al = self._alpha
         acc = r * wheel_acc
+        kin = self.kinematic
+        kin.tick(accel, r * (wheel_speed if measured_speed is None else measured_speed))
+        q = kin.q if kin.running else math.nan
         if fixed and clean:
             # The drive equation is linear in the signals, so feeding all of its channels the
             # same samples keeps it exact: ticks where the carrier equation does not hold
@@ -180,7 +201,7 @@ class Adaptation:
             x0 = torque * ratio
             x1 = carrier * output_acc + self._wheels * wheel_acc + self._aero * v * abs(v)
             if not self._filled:
-                lp[0:8] = [x0, x0, x1, x1, acc, acc, v, v]
+                lp[0:10] = [x0, x0, x1, x1, acc, acc, v, v, q, q]
                 self._filled = True
             else:  # two first-order stages per channel, unrolled (the tick's hot path)
                 a0, a1, b0, b1, c0, c1, d0, d1 = lp[0:8]
@@ -193,17 +214,13 @@ class Adaptation:
                 d0 += al * (v - d0)
                 d1 += al * (d0 - d1)
                 lp[0:8] = [a0, a1, b0, b1, c0, c1, d0, d1]
-        if accel != accel:  # no accelerometer (NaN)
-            lp[8] = lp[9] = math.nan
-        else:
-            specific = accel - acc
-            if not math.isfinite(specific):
-                lp[8] = lp[9] = math.nan
-            elif lp[8] != lp[8]:  # NaN: (re)start the accelerometer channel
-                lp[8] = lp[9] = specific
-            else:
-                lp[8] += self._al_imu * (specific - lp[8])
-                lp[9] += self._al_imu * (lp[8] - lp[9])
+                # the kinematic grade through the same stages: the EKF's grade is the one the
+                # filtered drive channels see (a grade change reaches them with their lag)
+                if q != q or lp[8] != lp[8]:  # none (NaN), or it starts after the others
+                    lp[8] = lp[9] = q
+                else:
+                    lp[8] += al * (q - lp[8])
+                    lp[9] += al * (lp[8] - lp[9])
         u, d, a_w, speed, imu = lp[1], lp[3], lp[5], lp[7], lp[9]
         flt = self.filter
         x = flt.x
@@ -256,5 +273,7 @@ class Adaptation:
             flt.update_drive(u, d, a, torque_var, excited, hold_on_load=coasting)
             if excited:
                 self.excited_time += self._update_dt
-        if math.isfinite(imu) and clean:
-            flt.update_accelerometer(imu, self._acc_var)
+        if math.isfinite(imu) and clean and kin.running:
+            # g q measures g s + b; its error is at most the kinematic filter's own (a unit-gain
+            # low-pass does not amplify a slow error), counted once per update
+            flt.update_accelerometer(GRAVITY * imu, GRAVITY * GRAVITY * kin.grade_variance)

@@ -187,11 +187,13 @@ class Estimator:
                         status=status_of(status), faults=fault_reason(faults))
 
     def _adapt(self, adapt: Adaptation, torque: float, gear: int, fixed: bool, clean: bool,
-               wheel_speed: float, accel: float, braking: bool | None) -> None:
+               wheel_speed: float, accel: float, braking: bool | None,
+               measured_speed: float) -> None:
         """The hook of the second stage (docs/adaptation.md): one tick of it, and the observer's
         matrices re-interpolated when the mass estimate has moved."""
         output_acc, wheel_acc = self._filters.accelerations
-        adapt.tick(torque, gear, fixed, clean, wheel_speed, wheel_acc, output_acc, accel, braking)
+        adapt.tick(torque, gear, fixed, clean, wheel_speed, wheel_acc, output_acc, accel, braking,
+                   measured_speed)
         models = adapt.observer_models()
         if models is not None:
             self._observer.schedule(*models)
@@ -265,7 +267,8 @@ class Estimator:
             faults |= _CLAMPED
         if adapt is not None:
             fixed = ok and not shift_active and gear in decay
-            self._adapt(adapt, model_torque, gear, fixed, ok and not clamped, ww, accel, braking)
+            self._adapt(adapt, model_torque, gear, fixed, ok and not clamped, ww, accel, braking,
+                        wheel_speed if ok else math.nan)
         if not (math.isfinite(obs.load_torque) and math.isfinite(obs.shaft_torque)):
             obs.reset()
             self._good_ticks = 0
