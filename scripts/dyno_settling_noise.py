@@ -1,6 +1,6 @@
 """Why dyno-step-load does not settle into its 5 % band: the figures of docs/estimator.md section 3.
 
-    python scripts/dyno_settling_noise.py [--part sensors|pickups|seeds|gapless|all]
+    python scripts/dyno_settling_noise.py [--part sensors|pickups|seeds|windows|all]
 
 Runs the built-in scenario on the bench (simulated time, in process) and prints markdown tables:
 
@@ -13,12 +13,13 @@ Runs the built-in scenario on the bench (simulated time, in process) and prints 
   pattern stays the one of the seed);
 * ``seeds``: truth, nn and lut on seeds 6 and 11-15: the bench's settling time and, for
   comparison, an "in the band for a dwell of 1 s" definition on the same smoothed error;
-* ``gapless``: an ECU that measures each speed from the last edge at or before the previous
-  sample (gapless windows) instead of the first edge inside the 10 ms window: truth on
-  dyno-step-load and grade-step, seeds 6, 11, 14.
+* ``windows``: the ECU's two speed measurements (``[sensors] contiguous_windows``): the M/T
+  method (each speed from the previous sample's last edge, the default) against the earlier
+  model (from the first edge inside the 10 ms window): truth, nn and lut on dyno-step-load and
+  grade-step, seeds 6 and 11-15.
 
-The per-pickup and gapless variants patch ``virtual_bench.sensors.ToothWheel`` inside this
-process only; nothing shipped changes.
+The per-pickup variant patches ``virtual_bench.sensors.ToothWheel`` inside this process only;
+nothing shipped changes.
 """
 
 from __future__ import annotations
@@ -106,25 +107,6 @@ def pitch_error_only_on(keep: tuple[int, ...]) -> Iterator[None]:
         yield
 
 
-def gapless_speed(self: sensors.ToothWheel, t: float) -> float:
-    """ToothWheel.speed, but from the last edge at or before the previous sample."""
-    edges = self.edges
-    n = len(edges)
-    if n < 2 or t - edges[-1] > self._timeout:
-        return 0.0
-    previous = getattr(self, "_previous_sample", None)
-    self._previous_sample = t  # type: ignore[attr-defined]
-    start = t - self._window if previous is None else previous
-    i = n - 1
-    while i > 0 and edges[i - 1] > start:
-        i -= 1
-    i = max(i - 1, 0)
-    if i == n - 1:
-        i = n - 2
-    duration = edges[-1] - edges[i]
-    return 0.0 if duration <= 0.0 else (n - 1 - i) * self.pitch / duration
-
-
 def part_sensors(base: Scenario) -> None:
     print("| sensors (truth, seed 6) | settling per step [s] | T_L error std between steps |")
     print("|---|---|---|")
@@ -162,18 +144,23 @@ def part_seeds(base: Scenario) -> None:
                   f"{steps_text(result)} | {dwell} |")
 
 
-def part_gapless(base: Scenario) -> None:
-    print("| scenario (truth, gapless speed windows) | seed | settling per step [s] |")
-    print("|---|---|---|")
-    with mock.patch.object(sensors.ToothWheel, "speed", gapless_speed):
-        for name in (SCENARIO, "grade-step"):
-            for seed in (6, 11, 14):
-                print(f"| {name} | {seed} | {steps_text(run(Scenario.load(name), seed=seed))} |")
+def part_windows(base: Scenario) -> None:
+    print("| scenario | model | speed windows | settling, worst step, seeds 6, 11-15 [s] |")
+    print("|---|---|---|---|")
+    for name in (SCENARIO, "grade-step"):
+        for model in ("truth", "nn", "lut"):
+            for contiguous in (True, False):
+                scenario = Scenario.load(name)
+                scenario = dataclasses.replace(scenario, sensors=scenario.sensors.with_overrides(
+                    {"contiguous_windows": contiguous}))
+                worst = [run(scenario, model, seed).accuracy.settling_time_s for seed in SEEDS]
+                label = "M/T (joined)" if contiguous else "first edge in window"
+                print(f"| {name} | {model} | {label} | {', '.join(f'{w:.2f}' for w in worst)} |")
 
 
 PARTS: dict[str, Callable[[Scenario], None]] = {
     "sensors": part_sensors, "pickups": part_pickups, "seeds": part_seeds,
-    "gapless": part_gapless,
+    "windows": part_windows,
 }
 
 

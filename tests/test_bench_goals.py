@@ -60,18 +60,20 @@ def _run(scenario: str, model: str) -> dict[str, Any]:
 #: Goals the shipped model misses, with why (docs/torque-model.md section 10). strict: when a
 #: retrained model meets the goal the entry must go.
 KNOWN_MISSES = {
-    ("upshift-1-2", "nn"): "steady error 1.57 % > 1.5 %: the one settled window (2nd gear, "
-    "4.8-8.0 s, accelerating at 40 % throttle) has T_L 64.3 N m against T_t 95.9 N m; truth "
-    "leaves -0.32 N m, nn -1.01 N m: 0.05 N m of T_L over the 0.96 N m allowed, 0.009 N m of T_t "
-    "at the gear's reduction 5.22, far under the model's held-out error and the dyno "
-    "transducer's 0.2 N m per point (docs/torque-model.md section 10)",
-    **{
-        ("dyno-step-load", model): "settling 8.4-9.3 s: its 6 N m band (5 % of the 120 N m "
-        "step) is 2.2-3.3 sigma of a 1-4 Hz T_L noise from the driven wheels' tooth-ring pitch "
-        "error, in the observer's own bandwidth; noiseless truth settles in 0.43 s, and on "
-        "seeds 11-15 truth takes 0.65-8.42 s (docs/estimator.md section 3)"
-        for model in MODELS
-    },
+    ("upshift-1-2", "nn"): "steady error 1.66 % > 1.5 %: the one settled window (2nd gear, "
+    "4.8-8.0 s, accelerating at 40 % throttle) has T_L 64.2 N m against 478 N m at the axle; "
+    "truth leaves -0.39 N m, nn -1.07 N m: 0.13 N m of T_t at the gear's reduction 5.22, inside "
+    "the model's held-out error and the dyno transducer's 0.2 N m per point "
+    "(docs/torque-model.md section 10)",
+    ("upshift-1-2", "truth"): "steady error 0.61 % > 0.6 %: a systematic -0.39 N m in the same "
+    "window (-0.25 to -0.60 N m on seeds 11-16): -0.22 N m of plant/observer model difference "
+    "with ideal sensors (0.05 % of the 414 N m accelerating the car), -0.16 N m more with "
+    "noiseless tooth wheels (mechanism not found), then the noise (docs/torque-model.md "
+    "section 10)",
+    ("dyno-step-load", "truth"): "settling 0.61 s > 0.5 s: the gain design's transient "
+    "overshoots by 4.7 N m (3.9 % of the 120 N m step) at 0.7 s with ideal sensors, inside the "
+    "6 N m band by 1.3 N m, and the speeds' white noise (1.5 N m std) takes it out; without "
+    "white noise 0.44 s (docs/estimator.md section 3)",
 }
 
 

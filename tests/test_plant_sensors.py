@@ -112,3 +112,46 @@ def test_default_resolutions_equal_powertrain_dbc() -> None:
     assert c.atf_temperature_resolution_degc == scale["TCU_AtfTemperature"]
     assert c.line_pressure_resolution_bar == scale["TCU_LinePressure"]
     assert c.throttle_resolution_pct == scale["TCU_Throttle"]
+
+
+def _edge_times(wheel: ToothWheel, speed: float, count: int) -> list[float]:
+    """Closed form at constant speed: edge j fires when the angle reaches pitch (j + 1 + e_j+1)."""
+    start, pitch, err = wheel._angle, wheel.pitch, wheel._err
+    return [(pitch * (j + 1 + err[(j + 1) % wheel.teeth]) - start) / speed for j in range(count)]
+
+
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_tooth_wheel_speed_against_the_closed_form_of_its_edges(contiguous: bool) -> None:
+    """Each 10 ms reading is n pitch / (t_last - t_start) over edge times written out again:
+    M/T (contiguous) from the previous sample's last edge, else from the window's first edge."""
+    config = SensorConfig(tooth_pitch_error=0.003, timer_resolution=1e-10,
+                          contiguous_windows=contiguous)
+    speed, teeth = 40.0, 48
+    wheel = ToothWheel(teeth, config, random.Random(3))
+    times = _edge_times(wheel, speed, 2000)
+    expected, measured, previous_last = [], [], None
+    for n in range(2000):
+        wheel.advance(n * 1e-3, 1e-3, speed, speed)
+        if n % 10 != 9:
+            continue
+        t = (n + 1) * 1e-3
+        last = max(j for j, te in enumerate(times) if te <= t)
+        if contiguous and previous_last is not None:
+            first = previous_last
+        else:
+            first = min(j for j, te in enumerate(times) if te > t - config.window)
+        previous_last = last
+        expected.append((last - first) * wheel.pitch / (times[last] - times[first]))
+        measured.append(wheel.speed(t))
+    assert measured == pytest.approx(expected, rel=1e-7)
+
+
+def test_contiguous_windows_cancel_the_tooth_errors() -> None:
+    """With joined windows the readings integrate to the true angle within one tooth's position
+    error (the errors telescope); with gaps between the windows they do not."""
+    def angle_error(contiguous: bool) -> float:
+        config = SensorConfig(tooth_pitch_error=0.003, contiguous_windows=contiguous)
+        readings = np.array(_measure(40.0, config, seconds=20.0))
+        return float(np.abs(np.cumsum(readings - 40.0) * 0.01).max())
+    pitch_error_angle = 2 * 3 * 0.003 * 2 * math.pi / 48  # two 3-sigma position errors [rad]
+    assert angle_error(True) < pitch_error_angle < angle_error(False)

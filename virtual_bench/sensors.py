@@ -3,14 +3,20 @@
 Each speed is measured the way an ECU does it from a toothed wheel and a Hall/VR pickup: the
 simulator integrates the shaft angle every 1 ms step and records the time of every tooth edge
 (interpolated inside the step, captured by a timer of ``timer_resolution``); each tooth has a
-small, seeded pitch error. At each sensor sample (``sample_rate_hz``, the 100 Hz of paper
-Table 3) the speed is ``(n - 1) pitch / (t_last - t_first)`` over the edges in the last
-``window`` seconds; with fewer than two edges the window stretches back to the last two edges,
-and after ``standstill_timeout`` with no edge the speed reads 0. So at high speed the reading is
-nearly exact and at low speed it is coarse and jittery, as on a real car. White noise (seeded),
-then optionally the 3-pole 10 Hz low-pass (Butterworth, designed with scipy at set-up and run
-sample by sample in plain Python) and last the quantisation to the DBC resolution (the bridge
-quantises again when it encodes, which is then a no-op: resolution stays a parameter).
+small, seeded position error. At each sensor sample (``sample_rate_hz``, the 100 Hz of paper
+Table 3) the speed is ``n pitch / (t_last - t_start)``: ``n`` tooth intervals from the edge that
+ended the previous sample's measurement to the newest edge (the M/T method of period-measuring
+ECUs, Ohmae et al., IEEE Trans. IE-29(3), 1982: the windows join, so every tooth interval is
+counted once and the teeth's position errors cancel from one sample to the next instead of
+adding a fresh error to each). With no new edge since the previous sample the reading is the
+last tooth interval's; the first sample uses the edges of the last ``window`` seconds (the older
+model, still there as ``contiguous_windows = false``, always does, dropping the interval between
+two windows); after ``standstill_timeout`` with no edge the speed reads 0. So at high speed the
+reading is nearly exact and at low speed it is coarse and jittery, as on a real car. White
+noise (seeded), then optionally the 3-pole 10 Hz low-pass (Butterworth, designed with scipy at
+set-up and run sample by sample in plain Python) and last the quantisation to the DBC resolution
+(the bridge quantises again when it encodes, which is then a no-op: resolution stays a
+parameter).
 """
 
 from __future__ import annotations
@@ -50,6 +56,9 @@ class SensorConfig:
     wheel_teeth: int = 48
     #: Speed measurement window [s] and the edge timeout after which a speed reads 0 [s].
     window: float = 0.01
+    #: Each speed from the previous sample's last edge (M/T method); False: from the first edge
+    #: inside ``window`` (the interval between two windows is then never measured).
+    contiguous_windows: bool = True
     standstill_timeout: float = 0.25
     #: 1-sigma tooth pitch error as a fraction of the pitch.
     tooth_pitch_error: float = 0.001
@@ -125,6 +134,9 @@ class ToothWheel:
         self._res = config.timer_resolution
         self._window = config.window
         self._timeout = config.standstill_timeout
+        self._contiguous = config.contiguous_windows
+        #: Edge number (``_k`` counts every edge) that ended the previous measurement.
+        self._anchor = -1
         self.edges: deque[float] = deque(maxlen=512)
 
     def advance(self, t0: float, dt: float, w0: float, w1: float) -> None:
@@ -148,11 +160,17 @@ class ToothWheel:
         edges = self.edges
         n = len(edges)
         if n < 2 or t - edges[-1] > self._timeout:
+            self._anchor = -1
             return 0.0
-        start = t - self._window
-        i = n - 1
-        while i > 0 and edges[i - 1] > start:
-            i -= 1
+        oldest = self._k - n  # edge number of edges[0]
+        if self._contiguous and self._anchor >= oldest:
+            i = self._anchor - oldest
+        else:
+            start = t - self._window
+            i = n - 1
+            while i > 0 and edges[i - 1] > start:
+                i -= 1
+        self._anchor = self._k - 1
         if i == n - 1:
             i = n - 2
         duration = edges[-1] - edges[i]
