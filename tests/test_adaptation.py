@@ -374,3 +374,38 @@ def test_stage_freezes_through_a_signalled_brake() -> None:
         if k == 10:
             assert stage.braking_code == 1 and not stage.braking_detected
     assert stage.mass == 1250.0 and stage.excited_time == 0.0
+
+
+def test_reported_grade_without_accelerometer_is_the_road_load_less_rolling_and_drag() -> None:
+    """Without an accelerometer the grade is read from the (reported) road load T_L, eq. 12
+    written out again: T_L = r_t (M g (sin + mu_r cos) + C_a V^2); held while braking (signal),
+    below walking pace, and with the torque model out of range."""
+    params = load_parameters()
+    stage = Adaptation(params)
+    mass = stage.mass
+    grade = 0.04  # rise over run
+    theta = math.atan(grade)
+    v = 15.0
+
+    def road_load(g: float, speed: float) -> float:
+        th = math.atan(g)
+        return R_T * (mass * GRAVITY * (math.sin(th) + MU * math.cos(th)) + C_A * speed * speed)
+
+    stage.tick(300.0, 2, True, True, v / R_T, 0.0, 0.0, math.nan, False)
+    assert stage.grade_pct == pytest.approx(0.0, abs=1e-9)  # nothing observed yet: the EKF's
+    stage.observe_load(road_load(grade, v), v / R_T, True)
+    # sin + mu (cos - 1): within 1e-5 of sin(theta)
+    assert stage.grade_sine == pytest.approx(math.sin(theta), abs=2e-5)
+    assert stage.grade_pct == pytest.approx(100 * grade, abs=2e-3)
+    before = stage.grade_pct
+    stage.tick(300.0, 2, True, True, v / R_T, 0.0, 0.0, math.nan, True)  # braking (signal)
+    stage.observe_load(road_load(grade, v) + 600.0, v / R_T, True)
+    assert stage.grade_pct == before
+    stage.tick(300.0, 2, True, True, v / R_T, 0.0, 0.0, math.nan, False)
+    stage.observe_load(road_load(0.08, v), v / R_T, False)  # model out of range
+    stage.observe_load(road_load(0.08, 0.5), 0.5 / R_T, True)  # walking pace
+    assert stage.grade_pct == before
+    # reversing, rolling resistance and drag act the other way: T_L = r (M g (s - mu) - C_a V^2)
+    reverse = R_T * (mass * GRAVITY * (math.sin(math.atan(-0.02)) - MU) - C_A * 9.0)
+    stage.observe_load(reverse, -3.0 / R_T, True)
+    assert stage.grade_pct == pytest.approx(-2.0, abs=2e-3)

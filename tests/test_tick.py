@@ -147,7 +147,11 @@ def test_adaptation_frame_every_100_ms_decodes_with_cantools() -> None:
     params = with_adaptation(load_parameters(), True)
     tick = EstimatorTick(sm, Estimator(params, StaticConverterModel(params.converter)))
     encoders: dict[str, MessageEncoder] = {}
-    results = [tick(_steady_frames(sm, 0.01 * k, encoders), 0.01 * k + 0.005) for k in range(50)]
+    results, grades = [], []
+    for k in range(50):  # the grade changes every tick (it is read from the road load)
+        results.append(tick(_steady_frames(sm, 0.01 * k, encoders), 0.01 * k + 0.005))
+        assert tick.estimator.adaptation is not None
+        grades.append(tick.estimator.adaptation.grade_pct)
     extra = [r.extra for r in results]
     assert [bool(e) for e in extra] == [k % 10 == 0 for k in range(50)]
     fid, payload, extended = extra[40][0]
@@ -157,7 +161,7 @@ def test_adaptation_frame_every_100_ms_decodes_with_cantools() -> None:
     a = tick.estimator.adaptation
     assert a is not None
     assert decoded["DLS_MassEstimate"] == pytest.approx(a.mass, abs=0.25)
-    assert decoded["DLS_RoadGrade"] == pytest.approx(a.grade_pct, abs=0.005)
+    assert decoded["DLS_RoadGrade"] == pytest.approx(grades[40], abs=0.005)
     assert decoded["DLS_ConverterFactor"] == pytest.approx(1.0, abs=0.0005)
     assert decoded["DLS_AdaptationMode"] == 1 and decoded["DLS_Braking"] == 0
     assert decoded["DLS_Adaptation_Counter"] == 4  # the fifth frame

@@ -33,6 +33,10 @@ READY_GRADE_PCT = 0.5
 #: Time constant [s] of the grade reference the brake detection compares with: longer than a
 #: brake application takes to build up, shorter than a drive over changing grades.
 GRADE_REFERENCE_TIME = 2.0
+#: Below this speed [m/s] the observer's load is not taken as road load for the reported grade:
+#: at a standstill it is whatever holds the car (brake, creep), and under walking pace the tooth
+#: wheels' speeds are coarse and the observer lags.
+LOAD_GRADE_MIN_SPEED = 1.0
 
 
 class Adaptation:
@@ -98,6 +102,7 @@ class Adaptation:
         self._grade_ref = 0.0
         self.excited_time = 0.0
         self.residual = 0.0
+        self._load_grade = math.nan
 
     @property
     def kappa(self) -> float:
@@ -116,12 +121,32 @@ class Adaptation:
     @property
     def grade_sine(self) -> float:
         """sin(theta) of the road grade now, clamped to +-0.5: with an accelerometer the
-        kinematic grade less the EKF's bias (at the tick, no regression filter's lag), else the
-        EKF's grade."""
+        kinematic grade less the EKF's bias; without one the grade in the observer's road load
+        (:meth:`observe_load`); the EKF's grade until there is either. Neither has the
+        regression filters' lag (docs/adaptation.md, "The reported grade")."""
         kin = self.kinematic
-        if not kin.running:
+        if kin.running:
+            s = kin.q - self.filter.x[3] / GRAVITY
+        elif self._load_grade == self._load_grade:  # not NaN
+            s = self._load_grade
+        else:
             return self.filter.grade_sine
-        return min(max(kin.q - self.filter.x[3] / GRAVITY, -0.5), 0.5)
+        return min(max(s, -0.5), 0.5)
+
+    def observe_load(self, load_torque: float, wheel_speed: float, clean: bool) -> None:
+        """The reported T_L [N m] this tick (after :meth:`tick`): without an accelerometer the
+        reported grade is the part of it that eq. 12 leaves to the grade with the estimated
+        mass, ``(T_L - r_t C_a V|V|) / (M g r_t) - mu_r``. Held while braking (T_L then carries
+        the brake, or is the brake hold's, which follows this grade), with the torque model
+        out of range and below :data:`LOAD_GRADE_MIN_SPEED`."""
+        v = self._r * wheel_speed
+        if (self.braking_detected or self.braking_signal or not clean
+                or not abs(v) >= LOAD_GRADE_MIN_SPEED or not math.isfinite(load_torque)):
+            return
+        mu = self._mu_g if v >= 0.0 else -self._mu_g
+        mass = self.filter.mass
+        self._load_grade = ((load_torque - self._aero * v * abs(v)) / (mass * self._c)
+                            - mu / GRAVITY)
 
     @property
     def grade_pct(self) -> float:

@@ -291,6 +291,8 @@ class Estimator:
                 # its speed states trail the brake's fading torque as its T_L did: restart them
                 # from the prefiltered speeds too (else the lag pulls T_L below the road load)
                 obs.output_speed, obs.wheel_speed = wcr, ww
+        if adapt is not None:  # the reported T_L (the hold's through a brake): its grade
+            adapt.observe_load(load, ww, ok and not clamped)
         gear_now = self._last_gear
         var = self._load_var[gear_now] + self._excess_var
         if self._lag_mean == self._lag_mean:  # not NaN
