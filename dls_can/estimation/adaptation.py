@@ -94,6 +94,8 @@ class Adaptation:
         # two stages each of u, d, r w_w', V and the kinematic grade q
         self._lp: list[float] = [0.0] * 8 + [math.nan] * 2
         self._filled = False
+        # the drive channels' weight: the same two stages run on 1 for every sample taken
+        self._weight = (0.0, 0.0)
         self._count = 0
         self._scheduled_mass = math.nan
         self.braking_detected = False
@@ -226,27 +228,42 @@ class Adaptation:
             x0 = torque * ratio
             x1 = carrier * output_acc + self._wheels * wheel_acc + self._aero * v * abs(v)
             if not self._filled:
-                lp[0:10] = [x0, x0, x1, x1, acc, acc, v, v, q, q]
+                # (Re)start empty: the channels hold only the samples taken since, each with
+                # the filter's weight, and ``_weight`` (the same stages on 1) normalises them.
+                # Starting at the first sample instead would weigh that one sample as the whole
+                # past (after the 1 s settle still 9 % of the filter's memory): at a launch it
+                # is the first sample after the prefilter starts, and its acceleration is
+                # the prefilter's transient and noise (docs/adaptation.md, "Start-up").
+                lp[0:10] = [0.0] * 8 + [math.nan] * 2
+                self._weight = (0.0, 0.0)
                 self._filled = True
-            else:  # two first-order stages per channel, unrolled (the tick's hot path)
-                a0, a1, b0, b1, c0, c1, d0, d1 = lp[0:8]
-                a0 += al * (x0 - a0)
-                a1 += al * (a0 - a1)
-                b0 += al * (x1 - b0)
-                b1 += al * (b0 - b1)
-                c0 += al * (acc - c0)
-                c1 += al * (c0 - c1)
-                d0 += al * (v - d0)
-                d1 += al * (d0 - d1)
-                lp[0:8] = [a0, a1, b0, b1, c0, c1, d0, d1]
-                # the kinematic grade through the same stages: the EKF's grade is the one the
-                # filtered drive channels see (a grade change reaches them with their lag)
-                if q != q or lp[8] != lp[8]:  # none (NaN), or it starts after the others
-                    lp[8] = lp[9] = q
-                else:
-                    lp[8] += al * (q - lp[8])
-                    lp[9] += al * (lp[8] - lp[9])
-        u, d, a_w, speed, imu = lp[1], lp[3], lp[5], lp[7], lp[9]
+            w0, w1 = self._weight
+            w0 += al * (1.0 - w0)
+            self._weight = (w0, w1 + al * (w0 - w1))
+            # two first-order stages per channel, unrolled (the tick's hot path)
+            a0, a1, b0, b1, c0, c1, d0, d1 = lp[0:8]
+            a0 += al * (x0 - a0)
+            a1 += al * (a0 - a1)
+            b0 += al * (x1 - b0)
+            b1 += al * (b0 - b1)
+            c0 += al * (acc - c0)
+            c1 += al * (c0 - c1)
+            d0 += al * (v - d0)
+            d1 += al * (d0 - d1)
+            lp[0:8] = [a0, a1, b0, b1, c0, c1, d0, d1]
+            # the kinematic grade through the same stages: the EKF's grade is the one the
+            # filtered drive channels see (a grade change reaches them with their lag)
+            if q != q or lp[8] != lp[8]:  # none (NaN), or it starts after the others
+                lp[8] = lp[9] = q
+            else:
+                lp[8] += al * (q - lp[8])
+                lp[9] += al * (lp[8] - lp[9])
+        w1 = self._weight[1]
+        if w1 > 0.0:
+            u, d, a_w, speed = lp[1] / w1, lp[3] / w1, lp[5] / w1, lp[7] / w1
+        else:  # no sample yet
+            u = d = a_w = speed = 0.0
+        imu = lp[9]
         flt = self.filter
         x = flt.x
         mu = self._mu_g if speed >= 0.0 else -self._mu_g

@@ -150,6 +150,11 @@ class Estimator:
         self._first_gear = min(self.designs)
         #: The second stage (mass, grade, kappa), None with ``[adaptation] enabled = false``.
         self.adaptation = Adaptation(params, kappa) if params.adaptation.enabled else None
+        #: Prefilter updates after an initialisation before the stage takes its accelerations:
+        #: the output and wheel filters start with acceleration 0 (their transient, from the
+        #: design, within ``convergence_tolerance`` of the true acceleration after this many).
+        self.settle_updates = max(f.settle_updates(params.observer.convergence_tolerance)
+                                  for f in design.filters[2:])
         #: T_L through a brake application when a brake signal is mapped (docs/adaptation.md).
         self.brake_hold = BrakeHold(params.vehicle.tire_radius,
                                     params.vehicle.aero_drag_coefficient)
@@ -162,6 +167,7 @@ class Estimator:
         self._filters.reset()
         self._observer.reset()
         self._good_ticks = 0
+        self._filter_age = 0
         self._invalid_time = 0.0
         self._excess_var = 0.0
         self._atf = 80.0
@@ -226,6 +232,7 @@ class Estimator:
                 self._atf = atf_temperature
             we, wt, wcr, ww = self._filters.update(engine_speed, turbine_speed, output_speed,
                                                    wheel_speed)
+            self._filter_age += 1
         else:
             self._invalid_time += self.dt
             if self._invalid_time > self._max_hold and not self._lost:
@@ -233,6 +240,7 @@ class Estimator:
                 # from the next valid measurement, keeping T_L as the prior.
                 self._lost = True
                 self._filters.reset()
+                self._filter_age = 0
             we, wt, wcr, ww = self._filters.predict()
         torque, clamped = self.torque_model.turbine_torque(we, wt, self._atf)
         adapt = self.adaptation
@@ -267,8 +275,13 @@ class Estimator:
             faults |= _CLAMPED
         if adapt is not None:
             fixed = ok and not shift_active and gear in decay
-            self._adapt(adapt, model_torque, gear, fixed, ok and not clamped, ww, accel, braking,
-                        wheel_speed if ok else math.nan)
+            measured = wheel_speed if ok else math.nan
+            if self._filter_age > self.settle_updates:
+                self._adapt(adapt, model_torque, gear, fixed, ok and not clamped, ww, accel,
+                            braking, measured)
+            else:  # the prefilters' start-up: their accelerations are not yet the car's (the
+                # kinematic grade takes the measured speed, not the prefilter: it runs on)
+                self._adapt(adapt, model_torque, gear, False, False, ww, accel, braking, measured)
         if not (math.isfinite(obs.load_torque) and math.isfinite(obs.shaft_torque)):
             obs.reset()
             self._good_ticks = 0

@@ -30,7 +30,8 @@ class SpeedFilterDesign:
         Sample period [s].
     """
 
-    __slots__ = ("dt", "gain_speed", "gain_acceleration", "speed_std", "acceleration_std")
+    __slots__ = ("dt", "gain_speed", "gain_acceleration", "speed_std", "acceleration_std",
+                 "_closed_loop")
 
     def __init__(self, tuning: SpeedFilterParameters, dt: float) -> None:
         F = np.array([[1.0, dt], [0.0, 1.0]])
@@ -46,6 +47,26 @@ class SpeedFilterDesign:
         self.gain_acceleration = float(K[1, 0])
         self.speed_std = math.sqrt(float(post[0, 0]))
         self.acceleration_std = math.sqrt(float(post[1, 1]))
+        self._closed_loop = (np.eye(2) - K @ H) @ F
+
+    def settle_updates(self, tolerance: float) -> int:
+        """Updates after an initialisation until its acceleration is the steady filter's.
+
+        The filter starts at the measured speed with acceleration 0, so its acceleration error
+        starts as minus the true acceleration (a launch: ~4 m/s^2) and decays through the
+        closed loop ``(I - K H) F``, a damped oscillation. Returned: the number of updates
+        after the initialising one from which that error stays within ``tolerance`` of its
+        start (an initial speed error, the sensor's noise, adds only its steady-state share).
+        """
+        error = np.array([0.0, 1.0])
+        tail: list[float] = []
+        for _ in range(10_000):
+            tail.append(abs(float(error[1])))
+            error = self._closed_loop @ error
+            if abs(float(error[1])) < 1e-9 * tolerance:
+                break
+        last = max((n for n, e in enumerate(tail) if e > tolerance), default=-1)
+        return last + 1
 
 
 class EstimatorPrefilters:

@@ -1,0 +1,155 @@
+"""The adaptation stage's start-up: the prefilters' transient, the regression filters' start, and
+what the accelerometer may move.
+
+Oracles, each written out here independently of the code:
+
+* the prefilter's start-up transient by running its four equations (paper Fig. 2) on a speed
+  ramp from the initialising sample (acceleration 0 there, the car already accelerating);
+* the regression filters' start in closed form: two first-order stages of gain alpha answer a
+  unit sample at age n with alpha^2 (n + 1) (1 - alpha)^n, so one bad sample among good ones
+  leaves exactly that share (normalised by the stages' answer to all ones) in the filtered drive
+  equation;
+* a scalar Kalman update of the grade and the bias for the accelerometer, M and kappa untouched.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from dls_can.core.parameters import load_parameters
+from dls_can.estimation.adaptation import Adaptation
+from dls_can.estimation.adaptation_filter import GRAVITY, AdaptationFilter
+from dls_can.estimation.estimator import Estimator
+from dls_can.estimation.prefilter import SpeedFilterDesign
+from dls_can.torque.static_converter import StaticConverterModel
+
+
+@pytest.mark.parametrize("name", ["wheel_speed", "output_speed", "engine_speed"])
+def test_settle_updates_is_when_the_ramp_is_tracked(name: str) -> None:
+    """A speed ramp of acceleration A from the initialising sample: the filter's acceleration
+    error starts at -A and must stay within 1 % of A from the returned update on."""
+    params = load_parameters()
+    tuning = getattr(params.prefilter, name)
+    dt, accel, tol = 0.01, 40.0, 0.01
+    design = SpeedFilterDesign(tuning, dt)
+    k1, k2 = design.gain_speed, design.gain_acceleration
+    speed, acc = 100.0, 0.0  # initialised at the first measurement, acceleration 0
+    errors = []
+    for n in range(1, 300):
+        measured = 100.0 + accel * n * dt  # exact ramp: no noise, the transient alone
+        predicted = speed + dt * acc
+        speed = predicted + k1 * (measured - predicted)
+        acc += k2 * (measured - predicted)
+        errors.append(abs(acc - accel) / accel)
+    outside = [n for n, e in enumerate(errors, start=1) if e > tol]
+    expected = outside[-1] + 1 if outside else 0
+    assert design.settle_updates(tol) == expected
+    assert 3 <= expected <= 20  # tens of ms: the filters' bandwidth (wheel: 8 updates)
+
+
+def test_estimator_withholds_the_stage_until_the_prefilters_settle() -> None:
+    """A launch whose speeds become valid with the car already at 4 m/s^2 and an accelerometer
+    reading it: the prefilter starts with acceleration 0, so a_x - r w_w' would read the whole
+    acceleration as a 40 % grade. The stage must see no sample before the prefilters' settle
+    time, and the grade must stay near the flat road's 0."""
+    import dataclasses
+
+    params = load_parameters()
+    params = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
+                                                                        enabled=True))
+    est = Estimator(params, StaticConverterModel(params.converter))
+    stage = est.adaptation
+    assert stage is not None
+    r = params.vehicle.tire_radius
+    d = params.driveline
+    seen: list[bool] = []
+    grades = []
+    accel, v0 = 4.0, 1.0
+    for n in range(150):
+        v = v0 + accel * 0.01 * n
+        ww = v / r
+        wcr = ww / d.final_drive_speed_ratio
+        wt = wcr / d.gears[1].speed_ratio
+        # the converter near stall (engine 210 rad/s): in the torque model's range
+        est.step_values(210.0, wt, wcr, ww, 80.0, 1, False, True, 0, accel, 0.0, 0.0)
+        # the accelerometer channel has taken a sample (it is NaN until the first one)
+        seen.append(not math.isnan(stage._lp[9]))
+        grades.append(stage.grade_pct)
+    first = seen.index(True)
+    assert first == est.settle_updates  # update number settle_updates + 1 is the first taken
+    assert not any(seen[:first]) and all(seen[first:])
+    assert stage.grade_std_pct < 2.0  # the accelerometer has updated the grade
+    # flat road: the prefilter's transient is out (with the stage fed from the first sample the
+    # whole 4 m/s^2 reads as grade: +25 % and more)
+    assert max(abs(g) for g in grades) < 1.0, max(grades)
+
+
+def _two_stage_weight(alpha: float, age: int) -> float:
+    """Closed form: the two first-order stages' answer at ``age`` ticks to a unit sample."""
+    return alpha * alpha * (age + 1) * (1.0 - alpha) ** age
+
+
+def test_regression_filters_start_empty_so_no_sample_is_the_whole_past() -> None:
+    """The drive equation holds exactly at every sample but the first, whose acceleration is 0
+    (the prefilter's start) while the car accelerates at 3 m/s^2. The filtered equation's
+    residual at the true mass and grade must be that sample's error times its closed-form share
+    of the filter's memory, not the 9 % a start at the first sample leaves after 1 s."""
+    params = load_parameters()
+    stage = Adaptation(params)
+    a = params.adaptation
+    dt = params.observer.dt
+    alpha = 1.0 - math.exp(-dt / a.filter_time_constant)
+    r = params.vehicle.tire_radius
+    d = params.driveline
+    gear = 1
+    r_i, r_d = d.gears[gear].speed_ratio, d.final_drive_speed_ratio
+    mass = params.vehicle.mass
+    wheels = params.vehicle.wheel_inertia - mass * r * r
+    carrier = d.carrier_inertia_in_gear(gear)
+    accel, v = 3.0, 3.0
+    ww_dot = accel / r
+    wcr_dot = ww_dot / r_d
+    c_a = params.vehicle.aero_drag_coefficient
+    shaft = (mass * r * (accel + GRAVITY * a.rolling_resistance) + wheels * ww_dot
+             + r * c_a * v * v)
+    torque = r_i * (carrier * wcr_dot + r_d * shaft)  # carrier: I_cr w_cr' = T_t/R_i - R_d T_s
+    ticks = 99  # 0.99 s: before the first update (the gear is held 1 s first)
+    for n in range(ticks):
+        first = n == 0
+        stage.tick(torque, gear, True, True, v / r, 0.0 if first else ww_dot,
+                   0.0 if first else wcr_dot, math.nan, False)
+    assert stage.excited_time == 0.0 and stage.mass == mass  # no update yet
+    # the first sample's error in the drive equation: its acceleration terms are missing
+    error0 = carrier * wcr_dot / r_d + wheels * ww_dot + mass * r * r * ww_dot
+    share = _two_stage_weight(alpha, ticks - 1) / sum(
+        _two_stage_weight(alpha, k) for k in range(ticks))
+    assert stage.residual == pytest.approx(error0 * share, rel=1e-6, abs=1e-6)
+    assert abs(stage.residual) < 0.01 * error0  # (a start at that sample: 9 % of it)
+
+
+def test_accelerometer_moves_neither_mass_nor_kappa() -> None:
+    """With a cross-covariance between M and the grade (what drive updates build), a scalar
+    accelerometer update moves the grade and the bias as a Kalman update of [s, b] alone; M and
+    kappa and their variances stay (their information comes only from excited drive updates)."""
+    flt = AdaptationFilter(mass=1250.0, mass_std=250.0, kappa=1.0, kappa_std=0.1,
+                           learn_mass=True, mass_drift=0.1, kappa_drift=1e-4, grade_change=0.001,
+                           accelerometer_bias_std=0.1, tire_radius=0.287)
+    P = flt.P
+    P[0][0], P[2][2], P[3][3] = 40.0**2, 0.01**2, 0.05**2
+    P[0][2] = P[2][0] = 0.8 * 40.0 * 0.01  # correlated M and grade
+    x_before = list(flt.x)
+    p_mm = P[0][0]
+    z, var = 0.5, 0.02**2  # the accelerometer says g s + b = 0.5 m/s^2
+    # independent: the Kalman update of [s, b] with h = [g, 1]
+    pss, pbb, psb = P[2][2], P[3][3], P[2][3]
+    S = GRAVITY**2 * pss + 2 * GRAVITY * psb + pbb + var
+    innovation = z - (GRAVITY * x_before[2] + x_before[3])
+    k_s = (GRAVITY * pss + psb) / S
+    k_b = (GRAVITY * psb + pbb) / S
+    flt.update_accelerometer(z, var)
+    assert flt.x[0] == x_before[0] and flt.x[1] == x_before[1]
+    assert flt.P[0][0] == pytest.approx(p_mm)
+    assert flt.x[2] == pytest.approx(x_before[2] + k_s * innovation, rel=1e-12)
+    assert flt.x[3] == pytest.approx(x_before[3] + k_b * innovation, rel=1e-12)
