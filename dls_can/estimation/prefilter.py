@@ -57,6 +57,17 @@ class SpeedFilterDesign:
         closed loop ``(I - K H) F``, a damped oscillation. Returned: the number of updates
         after the initialising one from which that error stays within ``tolerance`` of its
         start (an initial speed error, the sensor's noise, adds only its steady-state share).
+
+        Parameters
+        ----------
+        tolerance : float
+            The share of the initial acceleration error left (the observer's
+            ``convergence_tolerance``, 0.01).
+
+        Returns
+        -------
+        int
+            Updates after the initialising one until the acceleration is within ``tolerance``.
         """
         error = np.array([0.0, 1.0])
         tail: list[float] = []
