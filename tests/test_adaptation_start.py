@@ -50,10 +50,10 @@ def test_settle_updates_is_when_the_ramp_is_tracked(name: str) -> None:
 
 
 def test_estimator_withholds_the_stage_until_the_prefilters_settle() -> None:
-    """A launch whose speeds become valid with the car already at 4 m/s^2 and an accelerometer
-    reading it: the prefilter starts with acceleration 0, so a_x - r w_w' would read the whole
-    acceleration as a 40 % grade. The stage must see no sample before the prefilters' settle
-    time, and the grade must stay near the flat road's 0."""
+    """A launch whose speeds become valid with the car already at 4 m/s^2: the prefilters start
+    with acceleration 0, so their first samples would put the whole acceleration's inertia torque
+    into the drive equation as unexplained load. The drive channels must take no sample before
+    the prefilters' settle time, and every sample after it."""
     import dataclasses
 
     params = load_parameters()
@@ -64,26 +64,23 @@ def test_estimator_withholds_the_stage_until_the_prefilters_settle() -> None:
     assert stage is not None
     r = params.vehicle.tire_radius
     d = params.driveline
-    seen: list[bool] = []
-    grades = []
-    accel, v0 = 4.0, 1.0
-    for n in range(150):
+    taken: list[float] = []
+    accel_errors: list[float] = []
+    accel, v0 = 4.0, 2.5  # above min_speed (2 m/s): below it the channels take nothing
+    for n in range(60):
         v = v0 + accel * 0.01 * n
         ww = v / r
         wcr = ww / d.final_drive_speed_ratio
         wt = wcr / d.gears[1].speed_ratio
         # the converter near stall (engine 210 rad/s): in the torque model's range
         est.step_values(210.0, wt, wcr, ww, 80.0, 1, False, True, 0, accel, 0.0, 0.0)
-        # the accelerometer channel has taken a sample (it is NaN until the first one)
-        seen.append(not math.isnan(stage._lp[9]))
-        grades.append(stage.grade_pct)
-    first = seen.index(True)
+        taken.append(stage._weight[1])  # the drive channels' weight: > 0 once a sample is in
+        accel_errors.append(abs(est._filters.accelerations[1] * r - accel))
+    first = next(n for n, w in enumerate(taken) if w > 0.0)
     assert first == est.settle_updates  # update number settle_updates + 1 is the first taken
-    assert not any(seen[:first]) and all(seen[first:])
-    assert stage.grade_std_pct < 2.0  # the accelerometer has updated the grade
-    # flat road: the prefilter's transient is out (with the stage fed from the first sample the
-    # whole 4 m/s^2 reads as grade: +25 % and more)
-    assert max(abs(g) for g in grades) < 1.0, max(grades)
+    assert all(b > a for a, b in zip(taken[first:], taken[first + 1:], strict=False))
+    # and by then the prefilter's acceleration is the car's to within 1 %, as the design says
+    assert accel_errors[first] <= 0.01 * accel < accel_errors[first - 1]
 
 
 def _two_stage_weight(alpha: float, age: int) -> float:
@@ -153,3 +150,44 @@ def test_accelerometer_moves_neither_mass_nor_kappa() -> None:
     assert flt.P[0][0] == pytest.approx(p_mm)
     assert flt.x[2] == pytest.approx(x_before[2] + k_s * innovation, rel=1e-12)
     assert flt.x[3] == pytest.approx(x_before[3] + k_b * innovation, rel=1e-12)
+
+
+def test_samples_below_min_speed_are_left_out_and_the_channels_restart() -> None:
+    """Creep against a held brake at 1 m/s (the converter's torque, no acceleration: a load the
+    drive equation does not know), then a launch above min_speed where the equation holds at
+    every sample: the filtered residual at the true mass must be 0 from the first sample above
+    it (only those are in the channels), and the drive equation usable 1 s after it, not before."""
+    params = load_parameters()
+    stage = Adaptation(params)
+    a = params.adaptation
+    r = params.vehicle.tire_radius
+    d = params.driveline
+    gear = 1
+    r_i, r_d = d.gears[gear].speed_ratio, d.final_drive_speed_ratio
+    mass = params.vehicle.mass
+    wheels = params.vehicle.wheel_inertia - mass * r * r
+    carrier = d.carrier_inertia_in_gear(gear)
+    c_a = params.vehicle.aero_drag_coefficient
+
+    def exact(accel: float, v: float) -> tuple[float, float, float]:
+        ww_dot = accel / r
+        wcr_dot = ww_dot / r_d
+        shaft = (mass * r * (accel + GRAVITY * a.rolling_resistance) + wheels * ww_dot
+                 + r * c_a * v * v)
+        return r_i * (carrier * wcr_dot + r_d * shaft), ww_dot, wcr_dot
+
+    for _ in range(300):  # 3 s creeping against the brake: 600 N m at the wheel unexplained
+        torque, _, _ = exact(0.0, 1.0)
+        stage.tick(torque + 600.0 * r_i * r_d, gear, True, True, 1.0 / r, 0.0, 0.0, math.nan,
+                   False)
+    usable_at = None
+    v = a.min_speed
+    for n in range(150):
+        torque, ww_dot, wcr_dot = exact(2.0, v)
+        stage.tick(torque, gear, True, True, v / r, ww_dot, wcr_dot, math.nan, False)
+        if n < 95:  # before any update: the residual is the channels' alone
+            assert abs(stage.residual) < 1e-6 * torque / (r_i * r_d), (n, stage.residual)
+        if usable_at is None and stage.monitor.drive_usable:
+            usable_at = n
+        v += 2.0 * 0.01
+    assert usable_at == round(a.shift_settle_time / params.observer.dt) - 1

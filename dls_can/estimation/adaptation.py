@@ -219,7 +219,15 @@ class Adaptation:
         kin = self.kinematic
         kin.tick(accel, r * (wheel_speed if measured_speed is None else measured_speed))
         q = kin.q if kin.running else math.nan
-        if fixed and clean:
+        # Below ``min_speed`` the drive equation is not used, and its samples are not either:
+        # the edge-timed wheel speed lags by half an edge interval or more (37.6 mm of tread per
+        # edge: 38 ms at 1 m/s) and catches up as the car speeds up, so the measured acceleration
+        # ran ~1 m/s^2 high below 2 m/s in upshift-1-2's launch; creep and a brake held at a stop
+        # are loads the equation does not know. The channels restart once the car is above it.
+        fast = abs(wheel_speed) * r >= self._min_speed
+        if not fast:
+            self._filled = False
+        if fixed and clean and fast:
             # The drive equation is linear in the signals, so feeding all of its channels the
             # same samples keeps it exact: ticks where the carrier equation does not hold
             # (shifts, neutral, invalid inputs) are left out of every channel alike.
@@ -300,7 +308,7 @@ class Adaptation:
                 self._was_braking = False
                 self._filled = False
             self._grade_ref += self._ref_alpha * (flt.x[2] - self._grade_ref)
-        self.monitor.tick(self.dt, gear, fixed, clean, braking, speed, a_w, pulling)
+        self.monitor.tick(self.dt, gear, fixed, clean and fast, braking, speed, a_w, pulling)
         self._count += 1
         if self._count < self._every:
             return

@@ -114,14 +114,12 @@ class AdaptationFilter:
     def update_accelerometer(self, specific_minus_wheel: float, variance: float) -> None:
         """Accelerometer update: ``a_x - r_t w_w'`` [m/s^2] measures g s + b.
 
-        A Schmidt update for M and kappa: the accelerometer carries no information on them
-        (its h has no M or kappa), and what it would move them by is the cross-covariance the
-        drive equation built, which assumes the two channels see the grade at the same time.
-        They do not (the accelerometer's filter is faster than the drive equation's), so at a
-        grade change the accelerometer's grade, ahead of the drive channels, was read as kappa
-        or mass (grade step at 1650 kg, kappa learned: kappa 1.59 at the step, 1.05 after it,
-        T_L steady error 9.6 %; 0.31 % without). M and kappa move only by excited drive
-        updates, as the excitation monitor says."""
+        A Schmidt update for M and kappa: the measurement (g s + b) has no M or kappa in it and
+        moved them only through the cross-covariance the unexcited drive updates build, which
+        lets a grade change read as kappa or mass outside the excitation monitor's rule (grade
+        step at 1650 kg, kappa learned, with the accelerometer: kappa 0.926 after the step, T_L
+        steady error 10 %, settling 24 s; 1.000, 0.31 %, 0.32 s with this update). M and kappa
+        move only by excited drive updates."""
         innovation = specific_minus_wheel - (GRAVITY * self.x[2] + self.x[3])
         self._update((0.0, 0.0, GRAVITY, 1.0), innovation, variance, (False, False, True, True))
 
