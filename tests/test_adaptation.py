@@ -409,3 +409,28 @@ def test_reported_grade_without_accelerometer_is_the_road_load_less_rolling_and_
     reverse = R_T * (mass * GRAVITY * (math.sin(math.atan(-0.02)) - MU) - C_A * 9.0)
     stage.observe_load(reverse, -3.0 / R_T, True)
     assert stage.grade_pct == pytest.approx(-2.0, abs=2e-3)
+
+
+def test_with_an_accelerometer_the_road_load_grade_is_blended_in() -> None:
+    """Both grades present: the reported one is (1 - w) (q - b/g) + w s_load, w the documented
+    minimum-variance weight; the brake hold's road load follows the accelerometer's alone."""
+    from dls_can.estimation.adaptation import LOAD_GRADE_WEIGHT
+
+    params = load_parameters()
+    stage = Adaptation(params)
+    v = 15.0
+    for _ in range(300):  # 3 s on a 2 % road, accelerometer biased 0.08 m/s^2
+        a_x = GRAVITY * math.sin(math.atan(0.02)) + 0.08
+        stage.tick(300.0, 2, True, True, v / R_T, 0.0, 0.0, a_x, False)
+    kin = stage.kinematic.q - stage.filter.x[3] / GRAVITY
+    load = R_T * (stage.mass * GRAVITY * (math.sin(math.atan(0.05)) + MU) + C_A * v * v)
+    stage.observe_load(load, v / R_T, True)
+    s_load = math.sin(math.atan(0.05))
+    s1, s2, r = 0.139, 0.212, 0.18  # the documented error statistics
+    weight = (s1 * s1 - r * s1 * s2) / (s1 * s1 + s2 * s2 - 2 * r * s1 * s2)
+    assert abs(LOAD_GRADE_WEIGHT - weight) < 0.005
+    assert stage.grade_sine == pytest.approx((1 - LOAD_GRADE_WEIGHT) * kin
+                                             + LOAD_GRADE_WEIGHT * s_load, abs=2e-5)
+    drag = R_T * C_A * v * v
+    assert stage.road_load(v / R_T) == pytest.approx(
+        stage.mass * R_T * GRAVITY * (kin + MU) + drag, rel=1e-9)

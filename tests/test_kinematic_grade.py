@@ -24,13 +24,16 @@ CURVATURE = 3.0e-5
 BIAS = 0.08
 
 
-def _filter(slip: float = 3.0) -> KinematicGrade:
+def _filter(slip: float = 3.0, period: float = DT) -> KinematicGrade:
     return KinematicGrade(dt=DT, speed_noise_std=SPEED_STD, accelerometer_noise_std=ACC_STD,
-                          curvature_change=CURVATURE, slip_acceleration=slip)
+                          accelerometer_period=period, curvature_change=CURVATURE,
+                          slip_acceleration=slip)
 
 
-def _reference(accel: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The same model as a textbook KF in numpy: x = [V, q, k]; returns q and P_qq per tick."""
+def _reference(accel: np.ndarray, speed: np.ndarray,
+               period: float = DT) -> tuple[np.ndarray, np.ndarray]:
+    """The same model as a textbook KF in numpy: x = [V, q, k]; returns q and P_qq per tick. A
+    sample held for ``period`` is white noise of density ACC_STD^2 period."""
     x = np.array([speed[0], 0.0, 0.0])
     P = np.diag([SPEED_STD**2, kinematic_grade.PRIOR_GRADE_STD**2,
                  kinematic_grade.PRIOR_CURVATURE_STD**2])
@@ -40,7 +43,7 @@ def _reference(accel: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.nda
         e = abs(x[0]) * DT
         F = np.array([[1.0, -GRAVITY * DT, 0.0], [0.0, 1.0, e], [0.0, 0.0, 1.0]])
         x = F @ x + np.array([DT * a_x, 0.0, 0.0])
-        P = F @ P @ F.T + np.diag([(ACC_STD * DT) ** 2, 0.0, CURVATURE**2 * e])
+        P = F @ P @ F.T + np.diag([ACC_STD**2 * period * DT, 0.0, CURVATURE**2 * e])
         S = (H @ P @ H.T)[0, 0] + SPEED_STD**2
         K = (P @ H.T)[:, 0] / S
         x = x + K * (y - x[0])
@@ -71,14 +74,18 @@ def _drive(n: int, accel_of_t, grade_of_t, v0: float, bias: float, noise: float,
     return a_x, speed, s
 
 
-def test_filter_is_the_model_of_its_docstring() -> None:
-    """Bit for bit up to rounding against the numpy KF, on a noisy drive with hills."""
+@pytest.mark.parametrize("period", [DT, 0.02])
+def test_filter_is_the_model_of_its_docstring(period: float) -> None:
+    """Equal up to rounding to the numpy KF, on a noisy drive with hills (accelerometer samples
+    every tick, or every 20 ms held for two ticks)."""
     a_x, speed, _ = _drive(3000, lambda t: 1.0 * math.sin(t / 3.0),
                            lambda t: 0.03 * math.sin(t / 7.0), 12.0, BIAS, ACC_STD)
+    if period > DT:
+        a_x[1::2] = a_x[0:-1:2]
     speed_meas = speed + SPEED_STD * np.random.default_rng(9).standard_normal(speed.size)
-    flt = _filter(slip=math.inf)
+    flt = _filter(slip=math.inf, period=period)
     q = _run(flt, a_x, speed_meas)
-    q_ref, p_ref = _reference(a_x, speed_meas)
+    q_ref, p_ref = _reference(a_x, speed_meas, period)
     np.testing.assert_allclose(q, q_ref, rtol=0.0, atol=1e-12)
     assert flt.grade_variance == pytest.approx(p_ref[-1], rel=1e-9)
 

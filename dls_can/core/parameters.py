@@ -154,6 +154,7 @@ class AdaptationParameters:
     brake_detection_torque: float
     accelerometer_noise_std: float
     accelerometer_bias_std: float
+    accelerometer_period: float
     grade_curvature_change: float
     slip_acceleration: float
 
@@ -518,6 +519,8 @@ def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationP
         brake_detection_torque=t.number("brake_detection_torque", low=0.0, low_open=True),
         accelerometer_noise_std=t.number("accelerometer_noise_std", low=0.0, low_open=True),
         accelerometer_bias_std=t.number("accelerometer_bias_std", low=0.0, low_open=True),
+        accelerometer_period=t.number("accelerometer_period", low=0.0, low_open=True,
+                                      high=1.0),
         grade_curvature_change=t.number("grade_curvature_change", low=0.0, low_open=True),
         slip_acceleration=t.number("slip_acceleration", low=0.0, low_open=True),
     )

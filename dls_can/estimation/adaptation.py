@@ -37,6 +37,12 @@ GRADE_REFERENCE_TIME = 2.0
 #: at a standstill it is whatever holds the car (brake, creep), and under walking pace the tooth
 #: wheels' speeds are coarse and the observer lags.
 LOAD_GRADE_MIN_SPEED = 1.0
+#: With an accelerometer the reported grade is this blend of the road load's grade into the
+#: kinematic one: the minimum-variance weight (s1^2 - r s1 s2) / (s1^2 + s2^2 - 2 r s1 s2) of
+#: two estimates with errors s1 = 0.139 (kinematic) and s2 = 0.212 %-points (road load),
+#: correlated r = 0.18, as measured on the real trip (1100-1650 kg, truth and nn, pooled;
+#: 0.21-0.33 run by run). Tuned there: docs/adaptation.md, "The reported grade".
+LOAD_GRADE_WEIGHT = 0.26
 
 
 class Adaptation:
@@ -64,6 +70,7 @@ class Adaptation:
         self.kinematic = KinematicGrade(
             dt=dt, speed_noise_std=params.prefilter.wheel_speed.measurement_noise_std * self._r,
             accelerometer_noise_std=a.accelerometer_noise_std,
+            accelerometer_period=a.accelerometer_period,
             curvature_change=a.grade_curvature_change, slip_acceleration=a.slip_acceleration)
         self._brake_torque = a.brake_detection_torque
         self._min_speed = a.min_speed
@@ -123,14 +130,18 @@ class Adaptation:
     @property
     def grade_sine(self) -> float:
         """sin(theta) of the road grade now, clamped to +-0.5: with an accelerometer the
-        kinematic grade less the EKF's bias; without one the grade in the observer's road load
-        (:meth:`observe_load`); the EKF's grade until there is either. Neither has the
-        regression filters' lag (docs/adaptation.md, "The reported grade")."""
+        kinematic grade less the EKF's bias, blended with :data:`LOAD_GRADE_WEIGHT` of the grade
+        in the reported road load (:meth:`observe_load`); without one that grade alone; the
+        EKF's grade until there is either. Neither has the regression filters' lag
+        (docs/adaptation.md, "The reported grade")."""
         kin = self.kinematic
+        load = self._load_grade
         if kin.running:
             s = kin.q - self.filter.x[3] / GRAVITY
-        elif self._load_grade == self._load_grade:  # not NaN
-            s = self._load_grade
+            if load == load:  # not NaN
+                s += LOAD_GRADE_WEIGHT * (load - s)
+        elif load == load:
+            s = load
         else:
             return self.filter.grade_sine
         return min(max(s, -0.5), 0.5)
@@ -192,7 +203,10 @@ class Adaptation:
     def road_load(self, wheel_speed: float) -> float:
         """T_L [N m] from the estimates: M g r_t (sin + mu_r) + r_t C_a V|V| (eq. 12)."""
         v = self._r * wheel_speed
-        s = self.grade_sine
+        kin = self.kinematic
+        # with an accelerometer its grade alone: the hold must not follow the road load's own
+        s = (min(max(kin.q - self.filter.x[3] / GRAVITY, -0.5), 0.5) if kin.running
+             else self.grade_sine)
         return self.filter.mass * self._r * (GRAVITY * s + self._mu_g) + self._aero * v * abs(v)
 
     def observer_models(self) -> tuple[Models, Models] | None:

@@ -58,13 +58,17 @@ class KinematicGrade:
                  "wheel_used")
 
     def __init__(self, *, dt: float, speed_noise_std: float, accelerometer_noise_std: float,
-                 curvature_change: float, slip_acceleration: float) -> None:
+                 accelerometer_period: float, curvature_change: float,
+                 slip_acceleration: float) -> None:
         """``speed_noise_std`` [m/s] of the wheel speed, ``accelerometer_noise_std`` [m/s^2] of
-        a_x (white, per sample), ``curvature_change`` [1/m^1.5], ``slip_acceleration`` [m/s^2]."""
+        a_x (white, per sample), ``accelerometer_period`` [s] between its samples (each is held
+        until the next), ``curvature_change`` [1/m^1.5], ``slip_acceleration`` [m/s^2]."""
         self._dt = dt
         self._r_v = speed_noise_std**2
-        # the accelerometer's noise integrated over one tick: V's process noise
-        self._q_v = (accelerometer_noise_std * dt) ** 2
+        # V's process noise: the accelerometer's white noise integrated over one tick. A sample
+        # held for T_s is noise of density sigma^2 T_s: per tick sigma^2 T_s dt (with T_s = dt
+        # that is (sigma dt)^2; counting a held sample afresh each tick would under-state it)
+        self._q_v = accelerometer_noise_std**2 * max(accelerometer_period, dt) * dt
         self._q_k = curvature_change**2
         self._slip_acc = slip_acceleration
         self._restart = max(1, round(SLIP_RESTART_S / dt))
@@ -139,3 +143,20 @@ class KinematicGrade:
                     n00, n01, n02 = self._r_v, 0.0, 0.0
         self.v, self.q, self.k = v, q, k
         self.p00, self.p01, self.p02, self.p11, self.p12, self.p22 = n00, n01, n02, n11, n12, n22
+
+    def update_grade(self, grade: float, variance: float) -> None:
+        """A second, independent measurement of q (``grade`` = sin(theta) + b / g from another
+        source, e.g. the road load with the EKF's bias added back) of ``variance``."""
+        if not self.running:
+            return
+        p01, p11, p12 = self.p01, self.p11, self.p12
+        s = p11 + variance
+        innovation = grade - self.q
+        k0, k1, k2 = p01 / s, p11 / s, p12 / s
+        self.v += k0 * innovation
+        self.q += k1 * innovation
+        self.k += k2 * innovation
+        self.p00 -= k0 * p01
+        self.p02 -= k0 * p12
+        self.p22 -= k2 * p12
+        self.p01, self.p11, self.p12 = p01 - k0 * p11, p11 - k1 * p11, p12 - k1 * p12
