@@ -60,17 +60,7 @@ def _run(scenario: str, model: str) -> dict[str, Any]:
 #: Goals the shipped model misses, with why (docs/torque-model.md section 10). strict: when a
 #: retrained model meets the goal the entry must go.
 KNOWN_MISSES = {
-    ("upshift-1-2", "nn"): "steady error 1.66 % > 1.5 %: the one settled window (2nd gear, "
-    "4.8-8.0 s, accelerating at 40 % throttle) has T_L 64.2 N m against 478 N m at the axle; "
-    "truth leaves -0.39 N m, nn -1.07 N m: 0.13 N m of T_t at the gear's reduction 5.22, inside "
-    "the model's held-out error and the dyno transducer's 0.2 N m per point "
-    "(docs/torque-model.md section 10)",
-    ("upshift-1-2", "truth"): "steady error 0.61 % > 0.6 %: a systematic -0.39 N m in the same "
-    "window (-0.25 to -0.60 N m on seeds 11-16): -0.22 N m of plant/observer model difference "
-    "with ideal sensors (0.05 % of the 414 N m accelerating the car), -0.16 N m more with "
-    "noiseless tooth wheels (mechanism not found), then the noise (docs/torque-model.md "
-    "section 10)",
-    ("dyno-step-load", "truth"): "settling 0.61 s > 0.5 s: the gain design's transient "
+    ("dyno-step-load", "truth"): "settling 0.60 s > 0.5 s: the gain design's transient "
     "overshoots by 4.7 N m (3.9 % of the 120 N m step) at 0.7 s with ideal sensors, inside the "
     "6 N m band by 1.3 N m, and the speeds' white noise (1.5 N m std) takes it out; without "
     "white noise 0.44 s (docs/estimator.md section 3)",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -20,7 +21,9 @@ from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_tick import FixedPointTick
 from tests.helpers.firmware_support import converter_lut, drive_frames
 
-PARAMS = load_parameters()
+#: The shipped parameters as the firmware model defines its observer: no aero feedforward.
+PARAMS = replace(load_parameters(),
+                 observer=replace(load_parameters().observer, aero_feedforward=False))
 LUT = converter_lut()
 
 

@@ -123,3 +123,46 @@ def test_predict_propagates_the_model_and_holds_load() -> None:
     assert observer.output_speed == pytest.approx(plant.output_speed, rel=1e-6)
     assert observer.wheel_speed == pytest.approx(plant.wheel_speed, rel=1e-6)
     assert observer.load_torque == pytest.approx(load, rel=1e-4)
+
+
+def test_a_load_ramp_leaves_the_designs_steady_lag() -> None:
+    """The paper's random-walk T_L trails a ramp of slope s by the steady ramp error of the error
+    recursion, written out: the plant's period k+1 runs on T_L,k + s dt, so x_k+1 = Ad (x_k + d)
+    + Bd u with d = (0, 0, 0, s dt), e_k+1 = (I - L C) Ad (e_k + d) = E (e_k + d), and in steady
+    state e = (I - E)^-1 E d."""
+    gear, u, load0, slope = 2, 150.0, 300.0, 20.0
+    plant = LinearPlant(PARAMS, gear)
+    plant.settle_accelerating(load0, u, wheel_speed=10.0)
+    observer = GearScheduledObserver(DESIGNS, SHIFT)
+    observer.initialise(plant.output_speed, plant.wheel_speed, load0)
+    run = simulate(plant, observer, 300, load=lambda k: load0 + slope * (k + 1) * DT,
+                   plant_input=lambda _: u, observer_input=lambda _: u,
+                   mode=lambda _: (gear, False))
+    E = DESIGNS[gear].error_matrix
+    predicted = np.linalg.solve(np.eye(4) - E, E @ np.array([0, 0, 0, slope * DT]))
+    assert run.load[-1] - run.load_hat[-1] == pytest.approx(predicted[3], rel=0.02)
+    assert 0.1 < predicted[3] / slope < 0.3  # s: the slowest error mode's time scale
+
+
+def test_aero_feedforward_removes_the_lag_on_rising_drag() -> None:
+    """A car accelerating in 2nd against T_L = T_roll + k w|w| (V = r_t w: r_t C_a V^2 =
+    r_t^3 C_a w^2; k ten times the shipped car's so the lag is large): with the feedforward the
+    estimate keeps up, without it it trails by ~0.2 s of the drag's rise. What is left is the
+    test plant's: it holds each period's load at the period's starting speed, one tick behind
+    the increment over the tick that the observer adds (~dt/0.2 s = 5 % of the lag)."""
+    gear, u, roll, k = 2, 150.0, 100.0, 0.056
+
+    def final_error(aero_gain: float) -> float:
+        plant = LinearPlant(PARAMS, gear)
+        plant.settle_accelerating(roll + k * 100.0, u, wheel_speed=10.0)
+        observer = GearScheduledObserver(DESIGNS, SHIFT, aero_gain)
+        observer.initialise(plant.output_speed, plant.wheel_speed, roll + k * 100.0)
+        result = simulate(
+            plant, observer, 300,
+            load=lambda _: roll + k * plant.wheel_speed * abs(plant.wheel_speed),
+            plant_input=lambda _: u, observer_input=lambda _: u, mode=lambda _: (gear, False))
+        return result.load_hat[-1] - result.load[-1]
+
+    lag, remaining = final_error(0.0), final_error(k)
+    assert lag < -2.0  # N m: trailing the rising drag
+    assert abs(remaining) < 0.1 * abs(lag)

@@ -129,6 +129,7 @@ class ObserverParameters:
     placement_poles: tuple[float, ...]
     convergence_tolerance: float
     max_hold_time: float
+    aero_feedforward: bool  # T_L's prediction follows the aero drag of the wheel-speed change
 
 
 @dataclass(frozen=True, slots=True)
@@ -468,6 +469,7 @@ def _observer(t: _Table) -> ObserverParameters:
             "convergence_tolerance", low=0.0, high=1.0, low_open=True, high_open=True
         ),
         max_hold_time=t.number("max_hold_time", low=dt, high=60.0),
+        aero_feedforward=_flag(t, "aero_feedforward"),
     )
     t.finish()
     return o

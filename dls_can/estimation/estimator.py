@@ -126,7 +126,10 @@ class Estimator:
         design = estimator_design(params)
         #: Per-gear observer designs (the same ``dls-can model`` prints).
         self.designs: dict[int, GearDesign] = dict(design.gears)
-        self._observer = GearScheduledObserver(self.designs, design.shift)
+        vehicle = params.vehicle
+        aero_gain = (vehicle.tire_radius**3 * vehicle.aero_drag_coefficient
+                     if params.observer.aero_feedforward else 0.0)
+        self._observer = GearScheduledObserver(self.designs, design.shift, aero_gain)
         self._filters = EstimatorPrefilters(*design.filters)
         #: Per gear: the observer's T_L variance under the prefiltered speeds' noise [N m^2].
         self.load_variance = dict(design.load_variance)

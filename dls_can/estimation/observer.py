@@ -18,6 +18,14 @@ by a reduced observer driven by the measured carrier speed and corrected by the 
 T_s therefore keeps tracking the shift's torque dip, and the observer leaves the shift with a
 consistent state. Holding T_L is justified because a shift lasts 0.3-1 s while grade and rolling
 resistance change slowly; the caller inflates the reported uncertainty meanwhile.
+
+Aero feedforward (``aero_gain`` = r_t^3 C_a, ``[observer] aero_feedforward``): the paper models
+T_L as a random walk, so while the car accelerates the estimate trails the rising drag by the
+slowest error mode (~0.2 s x dT_L/dt: -0.4 N m of a 64 N m load in upshift-1-2's 2nd gear). The
+drag's part of the drift is known from the wheel speed, so every prediction adds its change over
+the tick, aero_gain (w|w|_pred - w|w|_prev), with the observer's own wheel-speed estimates (no
+measurement noise enters; the increments telescope). The grade and rolling resistance stay the
+random walk's to follow.
 """
 
 from __future__ import annotations
@@ -44,6 +52,9 @@ class GearScheduledObserver:
         The per-gear designs (:func:`~dls_can.estimation.observer_design.design_observer`).
     shift : ShiftDesign
         The reduced observer run while no fixed ratio holds.
+    aero_gain : float, optional
+        r_t^3 C_a [N m s^2] for the aero feedforward (module doc); 0, the default, gives the
+        paper's random-walk T_L.
     """
 
     __slots__ = (
@@ -58,9 +69,12 @@ class GearScheduledObserver:
         "_prev_output_speed",
         "_interval_gear",
         "initialised",
+        "_aero",
     )
 
-    def __init__(self, designs: dict[int, GearDesign], shift: ShiftDesign) -> None:
+    def __init__(self, designs: dict[int, GearDesign], shift: ShiftDesign,
+                 aero_gain: float = 0.0) -> None:
+        self._aero = aero_gain
         self._models = {gear: _model(d) for gear, d in designs.items()}
         self._gains = {gear: _gain(d) for gear, d in designs.items()}
         s = shift
@@ -167,6 +181,8 @@ class GearScheduledObserver:
         p1 = a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * u
         p2 = a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * u
         p3 = a30 * x0 + a31 * x1 + a32 * x2 + a33 * x3 + b3 * u
+        if self._aero:
+            p3 += self._aero * (p1 * abs(p1) - x1 * abs(x1))
         e0 = output_speed - p0
         e1 = wheel_speed - p1
         self.output_speed = p0 + l00 * e0 + l01 * e1
@@ -178,7 +194,8 @@ class GearScheduledObserver:
         self._interval_gear = gear
 
     def step_shift(self, output_speed: float, wheel_speed: float, turbine_torque: float) -> None:
-        """One tick with no fixed ratio: T_L held, w_cr measured, [w_w, T_s] reduced observer.
+        """One tick with no fixed ratio: T_L held (plus the aero feedforward's change), w_cr
+        measured, [w_w, T_s] reduced observer.
 
         Parameters
         ----------
@@ -205,6 +222,8 @@ class GearScheduledObserver:
         e = wheel_speed - p0
         self.wheel_speed = p0 + l0 * e
         self.shaft_torque = p1 + l1 * e
+        if self._aero:
+            self.load_torque = held + self._aero * (p0 * abs(p0) - z0 * abs(z0))
         self.output_speed = output_speed
         self._u = turbine_torque
         self._prev_output_speed = output_speed
@@ -212,7 +231,7 @@ class GearScheduledObserver:
 
     def predict(self, gear: int) -> None:
         """A tick without valid measurements: propagate the model with the last input and no
-        correction; T_L stays as it was.
+        correction; T_L stays as it was (but for the aero feedforward's change).
 
         Parameters
         ----------
@@ -234,8 +253,11 @@ class GearScheduledObserver:
             self._u,
         )
         self.output_speed = a00 * x0 + a01 * x1 + a02 * x2 + a03 * x3 + b0 * u
-        self.wheel_speed = a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * u
+        p1 = a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * u
+        self.wheel_speed = p1
         self.shaft_torque = a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * u
         self.load_torque = a30 * x0 + a31 * x1 + a32 * x2 + a33 * x3 + b3 * u
+        if self._aero:
+            self.load_torque += self._aero * (p1 * abs(p1) - x1 * abs(x1))
         self._prev_output_speed = self.output_speed
         self._interval_gear = gear
