@@ -256,7 +256,7 @@ class Adaptation:
                 # past (after the 1 s settle still 9 % of the filter's memory): at a launch it
                 # is the first sample after the prefilter starts, and its acceleration is
                 # the prefilter's transient and noise (docs/adaptation.md, "Start-up").
-                lp[0:10] = [0.0] * 8 + [math.nan] * 2
+                lp[0:10] = [0.0] * 10
                 self._weight = (0.0, 0.0)
                 self._filled = True
             w0, w1 = self._weight
@@ -273,19 +273,18 @@ class Adaptation:
             d0 += al * (v - d0)
             d1 += al * (d0 - d1)
             lp[0:8] = [a0, a1, b0, b1, c0, c1, d0, d1]
-            # the kinematic grade through the same stages: the EKF's grade is the one the
-            # filtered drive channels see (a grade change reaches them with their lag)
-            if q != q or lp[8] != lp[8]:  # none (NaN), or it starts after the others
-                lp[8] = lp[9] = q
-            else:
-                lp[8] += al * (q - lp[8])
-                lp[9] += al * (lp[8] - lp[9])
+            # the kinematic grade through the same stages and weights: the EKF's grade is the
+            # one the filtered drive channels see (a grade change reaches them with their lag);
+            # without it (NaN) the channel waits for the channels' next restart
+            lp[8] += al * (q - lp[8])
+            lp[9] += al * (lp[8] - lp[9])
         w1 = self._weight[1]
         if w1 > 0.0:
             u, d, a_w, speed = lp[1] / w1, lp[3] / w1, lp[5] / w1, lp[7] / w1
+            imu = lp[9] / w1
         else:  # no sample yet
             u = d = a_w = speed = 0.0
-        imu = lp[9]
+            imu = math.nan
         flt = self.filter
         x = flt.x
         mu = self._mu_g if speed >= 0.0 else -self._mu_g
