@@ -14,7 +14,9 @@ Oracles, each written out here independently of the code:
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 
@@ -24,6 +26,8 @@ from dls_can.estimation.adaptation_filter import GRAVITY, AdaptationFilter
 from dls_can.estimation.estimator import Estimator
 from dls_can.estimation.prefilter import SpeedFilterDesign
 from dls_can.torque.static_converter import StaticConverterModel
+from virtual_bench.parallel_runs import RunJob, run_job
+from virtual_bench.scenario import Scenario
 
 
 @pytest.mark.parametrize("name", ["wheel_speed", "output_speed", "engine_speed"])
@@ -54,8 +58,6 @@ def test_estimator_withholds_the_stage_until_the_prefilters_settle() -> None:
     with acceleration 0, so their first samples would put the whole acceleration's inertia torque
     into the drive equation as unexplained load. The drive channels must take no sample before
     the prefilters' settle time, and every sample after it."""
-    import dataclasses
-
     params = load_parameters()
     params = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
                                                                         enabled=True))
@@ -191,3 +193,49 @@ def test_samples_below_min_speed_are_left_out_and_the_channels_restart() -> None
             usable_at = n
         v += 2.0 * 0.01
     assert usable_at == round(a.shift_settle_time / params.observer.dt) - 1
+
+
+def _bench(scenario: Scenario, model: str, params_path: Path | None = None,
+           adapt: bool | None = True) -> dict[str, object]:
+    return run_job(RunJob(scenario, torque_model=model, params=params_path,
+                          adapt=adapt)).summary()
+
+
+@pytest.mark.parametrize("model", ["truth", "nn"])
+def test_a_launch_on_the_flat_keeps_the_right_mass(model: str) -> None:
+    """The nonlinear bench's upshift-1-2 (a launch at 40 % throttle at the nominal mass, the
+    shipped sensors and ESC_Motion) with the stage on: the mass stays within 2 % of the plant's
+    and T_L within reach of the paper's observer. Measured (docs/adaptation.md, "Start-up"):
+    mass -0.48 / -1.32 %, steady 1.11 / 4.66 %, RMS 7.1 / 8.1 N m; before the start-up rules
+    +2.32 / +1.56 %, 19.67 / 16.33 %, 12.7 / 11.6 N m; the paper's observer 0.61 / 1.66 %,
+    2.0 / 3.5 N m. (The issue-13 goals, RMS <= 5 N m and steady <= 0.6 / 1.5 %, are not met
+    with a learning mass: docs/adaptation.md, "Why the stage stays off by default".)"""
+    row = _bench(Scenario.load("upshift-1-2"), model)
+    mass_error = row["mass_error_pct"]
+    assert isinstance(mass_error, float) and abs(mass_error) < 2.0, row
+    steady, rms = row["tl_steady_error_pct"], row["tl_rms_error_nm"]
+    assert isinstance(steady, float) and steady < {"truth": 3.0, "nn": 7.0}[model], row
+    assert isinstance(rms, float) and rms < 10.0, row
+
+
+@pytest.mark.slow
+def test_grade_step_with_kappa_learned_and_the_accelerometer(tmp_path: Path) -> None:
+    """Issue 14's acceptance with the default signal map (ESC_Motion's accelerometer mapped):
+    grade step at 1650 kg with the observer at the mass (kappa learned), T_L settling <= 0.5 s
+    with the truth torque, steady error <= 2 % with nn. Before the accelerometer's Schmidt update
+    kappa went to 0.926 at the step (nn 10.5 %, 24 s); measured after: truth 0.02 %, 0.35 s,
+    nn 0.31 %, 0.31 s."""
+    scenario = Scenario.load("grade-step")
+    scenario = dataclasses.replace(
+        scenario, name="grade-step-1650",
+        parameters=scenario.parameters.with_overrides({"vehicle.mass": 1650.0}, "test"))
+    params = load_parameters()
+    inertia = params.vehicle.wheel_inertia + 400.0 * params.vehicle.tire_radius**2
+    path = tmp_path / "at-1650.toml"
+    path.write_text(f"[vehicle]\nmass = 1650.0\nwheel_inertia = {inertia!r}\n"
+                    "[adaptation]\nenabled = true\nmass_known = true\n")
+    truth = _bench(scenario, "truth", path, None)
+    nn = _bench(scenario, "nn", path, None)
+    assert isinstance(truth["settling_time_s"], float) and truth["settling_time_s"] <= 0.5, truth
+    assert isinstance(nn["tl_steady_error_pct"], float) and nn["tl_steady_error_pct"] <= 2.0, nn
+    assert abs(float(nn["converter_factor"]) - 1.0) < 0.01, nn  # type: ignore[arg-type]
