@@ -379,7 +379,7 @@ def test_stage_freezes_through_a_signalled_brake() -> None:
 def test_reported_grade_without_accelerometer_is_the_road_load_less_rolling_and_drag() -> None:
     """Without an accelerometer the grade is read from the (reported) road load T_L, eq. 12
     written out again: T_L = r_t (M g (sin + mu_r cos) + C_a V^2); held while braking (signal),
-    below walking pace, and with the torque model out of range."""
+    below the stage's min_speed, and with the torque model out of range."""
     params = load_parameters()
     stage = Adaptation(params)
     mass = stage.mass
@@ -403,7 +403,7 @@ def test_reported_grade_without_accelerometer_is_the_road_load_less_rolling_and_
     assert stage.grade_pct == before
     stage.tick(300.0, 2, True, True, v / R_T, 0.0, 0.0, math.nan, False)
     stage.observe_load(road_load(0.08, v), v / R_T, False)  # model out of range
-    stage.observe_load(road_load(0.08, 0.5), 0.5 / R_T, True)  # walking pace
+    stage.observe_load(road_load(0.08, 1.5), 1.5 / R_T, True)  # below min_speed (2 m/s)
     assert stage.grade_pct == before
     # reversing, rolling resistance and drag act the other way: T_L = r (M g (s - mu) - C_a V^2)
     reverse = R_T * (mass * GRAVITY * (math.sin(math.atan(-0.02)) - MU) - C_A * 9.0)
@@ -426,7 +426,7 @@ def test_with_an_accelerometer_the_road_load_grade_is_blended_in() -> None:
     load = R_T * (stage.mass * GRAVITY * (math.sin(math.atan(0.05)) + MU) + C_A * v * v)
     stage.observe_load(load, v / R_T, True)
     s_load = math.sin(math.atan(0.05))
-    s1, s2, r = 0.139, 0.212, 0.18  # the documented error statistics
+    s1, s2, r = 0.140, 0.190, 0.19  # the documented error statistics
     weight = (s1 * s1 - r * s1 * s2) / (s1 * s1 + s2 * s2 - 2 * r * s1 * s2)
     assert abs(LOAD_GRADE_WEIGHT - weight) < 0.005
     assert stage.grade_sine == pytest.approx((1 - LOAD_GRADE_WEIGHT) * kin

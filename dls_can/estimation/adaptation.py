@@ -33,16 +33,12 @@ READY_GRADE_PCT = 0.5
 #: Time constant [s] of the grade reference the brake detection compares with: longer than a
 #: brake application takes to build up, shorter than a drive over changing grades.
 GRADE_REFERENCE_TIME = 2.0
-#: Below this speed [m/s] the observer's load is not taken as road load for the reported grade:
-#: at a standstill it is whatever holds the car (brake, creep), and under walking pace the tooth
-#: wheels' speeds are coarse and the observer lags.
-LOAD_GRADE_MIN_SPEED = 1.0
 #: With an accelerometer the reported grade is this blend of the road load's grade into the
 #: kinematic one: the minimum-variance weight (s1^2 - r s1 s2) / (s1^2 + s2^2 - 2 r s1 s2) of
-#: two estimates with errors s1 = 0.139 (kinematic) and s2 = 0.212 %-points (road load),
-#: correlated r = 0.18, as measured on the real trip (1100-1650 kg, truth and nn, pooled;
-#: 0.21-0.33 run by run). Tuned there: docs/adaptation.md, "The reported grade".
-LOAD_GRADE_WEIGHT = 0.26
+#: two estimates with errors s1 = 0.140 (kinematic) and s2 = 0.190 %-points (road load),
+#: correlated r = 0.19, as measured on the real trip (1100-1650 kg, truth and nn, pooled;
+#: 0.23-0.47 run by run). Tuned there: docs/adaptation.md, "The reported grade".
+LOAD_GRADE_WEIGHT = 0.32
 
 
 class Adaptation:
@@ -151,10 +147,12 @@ class Adaptation:
         reported grade is the part of it that eq. 12 leaves to the grade with the estimated
         mass, ``(T_L - r_t C_a V|V|) / (M g r_t) - mu_r``. Held while braking (T_L then carries
         the brake, or is the brake hold's, which follows this grade), with the torque model
-        out of range and below :data:`LOAD_GRADE_MIN_SPEED`."""
+        out of range and below ``min_speed``, where the drive equation is not used either (at a
+        standstill T_L is whatever holds the car; below it the edge-timed wheel speed lags and
+        a launch's T_L transient is at its largest)."""
         v = self._r * wheel_speed
         if (self.braking_detected or self.braking_signal or not clean
-                or not abs(v) >= LOAD_GRADE_MIN_SPEED or not math.isfinite(load_torque)):
+                or not abs(v) >= self._min_speed or not math.isfinite(load_torque)):
             return
         mu = self._mu_g if v >= 0.0 else -self._mu_g
         mass = self.filter.mass
