@@ -239,3 +239,37 @@ def test_grade_step_with_kappa_learned_and_the_accelerometer(tmp_path: Path) -> 
     assert isinstance(truth["settling_time_s"], float) and truth["settling_time_s"] <= 0.5, truth
     assert isinstance(nn["tl_steady_error_pct"], float) and nn["tl_steady_error_pct"] <= 2.0, nn
     assert abs(float(nn["converter_factor"]) - 1.0) < 0.01, nn  # type: ignore[arg-type]
+
+
+def test_the_stated_uncertainty_carries_the_mass_estimates() -> None:
+    """The observer's I_v follows the estimated mass, so a mass error dM reads as dM r_t^2 w_w'
+    of T_L while the car accelerates: the stated T_L variance with the stage on must be the one
+    without the mass's uncertainty plus (std(M) r_t^2 w_w')^2, closed form."""
+    import copy
+
+    params = load_parameters()
+    params = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
+                                                                        enabled=True))
+    est = Estimator(params, StaticConverterModel(params.converter))
+    rows = []
+    r = params.vehicle.tire_radius
+    d = params.driveline
+    for n in range(205):
+        v = 3.0 + 1.5 * 0.01 * n
+        ww = v / r
+        wcr = ww / d.final_drive_speed_ratio
+        wt = wcr / d.gears[2].speed_ratio
+        rows.append((max(1.3 * wt, 150.0), wt, wcr, ww, 80.0, 2, False, True, 0))
+    for row in rows[:-1]:
+        est.step_values(*row)  # type: ignore[arg-type]
+    stage = est.adaptation
+    assert stage is not None and stage._count != stage._every - 1  # next tick: no EKF update
+    certain = copy.deepcopy(est)
+    assert certain.adaptation is not None
+    certain.adaptation.filter.P[0][0] = 0.0
+    stage.filter.P[0][0] = 80.0**2
+    std = est.step_values(*rows[-1])[5]  # type: ignore[arg-type]
+    std0 = certain.step_values(*rows[-1])[5]  # type: ignore[arg-type]
+    wheel_acc = est._filters.accelerations[1]
+    assert wheel_acc > 4.0  # 1.5 m/s^2
+    assert std * std - std0 * std0 == pytest.approx((80.0 * r * r * wheel_acc) ** 2, rel=1e-9)

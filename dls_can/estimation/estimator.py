@@ -15,7 +15,7 @@ status rules (see ``docs/estimator.md``), worst first:
 The estimator never reads a clock or a bus; it assumes it is called every ``observer.dt``.
 
 ``load_torque_std`` is the estimate's uncertainty, three independent parts added as variances
-(``docs/estimator.md``):
+(``docs/estimator.md``), and a fourth with the adaptation stage:
 
 * the observer's: the steady-state error covariance of its gain under the noise of the speeds
   it is given, the prefilters' own posterior speed std (not the design's inflated noise
@@ -27,7 +27,9 @@ The estimator never reads a clock or a bus; it assumes it is called every ``obse
 * the tracking lag: after a change of load the estimate trails the truth for the observer's
   time constant tau; ``|T_L,est - mean_tau(T_L,est)|`` (an exponential mean with that time
   constant) is the lag of a first-order tracker on the same course, zero when the estimate is
-  steady.
+  steady;
+* with the adaptation stage, the mass's: the observer's I_v follows the estimated mass, so its
+  std reads as std(M) r_t^2 w_w' of T_L while the car accelerates (docs/adaptation.md).
 """
 
 from __future__ import annotations
@@ -162,6 +164,7 @@ class Estimator:
         self.brake_hold = BrakeHold(params.vehicle.tire_radius,
                                     params.vehicle.aero_drag_coefficient)
         self._pressure_threshold = params.brakes.pressure_threshold
+        self._r2 = params.vehicle.tire_radius**2
         self._hold = params.brakes.hold_load_torque
         self.reset()
 
@@ -321,6 +324,11 @@ class Estimator:
         if band is not None and torque == torque:
             spread = band(we, wt, self._atf, torque) * self.reduction[gear_now]
             var += spread * spread
+        if adapt is not None:
+            # the observer's I_v follows the estimated mass: an error dM of it reads as
+            # dM r_t^2 w_w' of T_L while the car accelerates
+            inertia = adapt.filter.std(0) * self._r2 * self._filters.accelerations[1]
+            var += inertia * inertia
         return (load, obs.shaft_torque, torque, wcr, ww, math.sqrt(var), status, faults)
 
     def _road_load(self, wheel_speed: float) -> float:
