@@ -137,17 +137,16 @@ def main() -> None:
     parser.add_argument("--scenario", action="append", help="bench scenario (default: all)")
     parser.add_argument("--model", type=Path, help="model directory whose LUT to use")
     args = parser.parse_args()
-    # The fixed-point port has no brake hold and no aero feedforward (docs/fixed-point.md):
-    # compare it with the float estimator as the port defines it, both off, as
-    # tests/test_firmware_bench.py does.
+    # The fixed-point port has no brake hold (docs/fixed-point.md): compare it with the float
+    # estimator with the hold off, as tests/test_firmware_bench.py does; the aero feedforward
+    # is the shipped one (on) in both.
     shipped = load_parameters()
-    params = replace(shipped, brakes=replace(shipped.brakes, hold_load_torque=False),
-                     observer=replace(shipped.observer, aero_feedforward=False))
+    params = replace(shipped, brakes=replace(shipped.brakes, hold_load_torque=False))
     lut, source = table(args.model, params)
     names = args.scenario or builtin_names()
     print(f"torque table: {source}")
-    print("float estimator: the shipped parameters with [brakes] hold_load_torque = false, "
-          "[observer] aero_feedforward = false")
+    print("float estimator: the shipped parameters with [brakes] hold_load_torque = false "
+          f"([observer] aero_feedforward = {str(params.observer.aero_feedforward).lower()})")
     print("\n|dT_L|: fixed frame vs float frame (both 0.1 N m raw), and vs the unrounded float")
     print(f"{'scenario':<24} {'ticks':>6} {'max |dT_L| N m':>15} {'p99':>7} {'vs unrounded':>12} "
           f"{'status diff':>11} {'fault diff':>10} {'saturations':>11}")

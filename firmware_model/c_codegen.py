@@ -18,6 +18,7 @@ from dls_can.core.status import ALL_FAULT_BITS, FaultReason
 from dls_can.errors import ConfigError
 from firmware_model.c_source import BENCH, BODY, HARNESS, HEADER
 from firmware_model.fixed_design import FixedDesign
+from firmware_model.fixed_observer import AERO_SQUARE_SHIFT
 from firmware_model.vectors import INPUT_HEADER, OUTPUT_HEADER
 
 #: The files :func:`write_c` creates, in order.
@@ -92,6 +93,7 @@ def constants(design: FixedDesign) -> str:
                                  "atf_temperature")]
     outs = [d.outputs[n] for n in ("load_torque", "shaft_torque", "turbine_torque")]
     axes = (lut.engine, lut.ratio, lut.temperature)
+    aero = d.aero
     parts = [
         f"#define CELL_FRAC {16}\n#define RATIO_FRAC {fmt.ratio.frac_bits}\n"
         f"#define STRIDE_R {lut.stride_r}\n#define STRIDE_E {lut.stride_e}\n"
@@ -131,6 +133,11 @@ def constants(design: FixedDesign) -> str:
         _array("int32_t", "SPRED_SHIFT", [r.shift for r in d.shift.predict]),
         _nested("int32_t", "SCORR_MULT", (2, 2), [list(r.mults) for r in d.shift.correct]),
         _array("int32_t", "SCORR_SHIFT", [r.shift for r in d.shift.correct]),
+        "/* aero feedforward: aero_gain (w|w| - v|v|), squares in Q(2 speed - square shift) */\n",
+        f"#define AERO_FEEDFORWARD {int(aero is not None)}\n"
+        f"#define AERO_SQUARE_SHIFT {AERO_SQUARE_SHIFT if aero is None else aero.square_shift}\n"
+        f"#define AERO_MULT {0 if aero is None else aero.scale.mult}\n"
+        f"#define AERO_SHIFT {0 if aero is None else aero.scale.shift}\n",
         "/* table axes: engine speed, speed ratio, ATF temperature */\n",
         _array("int64_t", "AX_LOW", [a.low for a in axes]),
         _array("int64_t", "AX_HIGH", [a.high for a in axes]),

@@ -163,6 +163,20 @@ static int32_t predict_row(dls_fx_state_t *s, int32_t g, int32_t i)
     return sat32(s, rshr(acc, PRED_SHIFT[g - 1][i]));
 }
 
+/* The aero feedforward's change aero_gain (now|now| - before|before|) in the torque format: each
+   w|w| (<= 2^62) rounded right by AERO_SQUARE_SHIFT (<= 2^38), the difference (<= 2^39) times
+   AERO_MULT (< 2^23) below 2^62, rounded once by AERO_SHIFT. */
+static int64_t aero_square(int32_t w)
+{
+    int64_t v = w;
+    return rshr(v * (v < 0 ? -v : v), AERO_SQUARE_SHIFT);
+}
+
+static int64_t aero_term(int32_t now, int32_t before)
+{
+    return affine(aero_square(now) - aero_square(before), AERO_MULT, 0, AERO_SHIFT);
+}
+
 static void obs_step(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque, int32_t gear)
 {
     int32_t p[4];
@@ -176,6 +190,9 @@ static void obs_step(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque,
     model = s->interval_gear ? s->interval_gear : gear;
     for (i = 0; i < 4; i++) {
         p[i] = predict_row(s, model, i);
+    }
+    if (AERO_FEEDFORWARD) {
+        p[3] = sat32(s, (int64_t)p[3] + aero_term(p[1], s->x[1]));
     }
     e0 = sat32(s, (int64_t)wcr - p[0]);
     e1 = sat32(s, (int64_t)ww - p[1]);
@@ -194,10 +211,12 @@ static void obs_shift(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque
     int32_t p[2];
     int32_t e;
     int32_t i;
+    int32_t z0;
     int64_t mean;
     if (!s->obs_initialised) {
         obs_initialise(s, wcr, ww, 0);
     }
+    z0 = s->x[1];
     mean = rshr((int64_t)s->prev_output_speed + wcr, 1);
     for (i = 0; i < 2; i++) {
         const int32_t *m = SPRED_MULT[i];
@@ -209,6 +228,9 @@ static void obs_shift(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque
     for (i = 0; i < 2; i++) {
         int64_t acc = (int64_t)p[i] * SCORR_MULT[i][0] + (int64_t)e * SCORR_MULT[i][1];
         s->x[1 + i] = sat32(s, rshr(acc, SCORR_SHIFT[i]));
+    }
+    if (AERO_FEEDFORWARD) {
+        s->x[3] = sat32(s, (int64_t)s->x[3] + aero_term(p[0], z0));
     }
     s->x[0] = wcr;
     s->u = torque;
@@ -225,6 +247,9 @@ static void obs_predict(dls_fx_state_t *s, int32_t gear)
     }
     for (i = 0; i < 4; i++) {
         p[i] = predict_row(s, gear, i);
+    }
+    if (AERO_FEEDFORWARD) {
+        p[3] = sat32(s, (int64_t)p[3] + aero_term(p[1], s->x[1]));
     }
     for (i = 0; i < 4; i++) {
         s->x[i] = p[i];

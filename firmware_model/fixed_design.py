@@ -22,8 +22,10 @@ from dls_can.signals.signal_map import SignalBinding, SignalMap
 from dls_can.torque.table import TorqueLut
 from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_observer import (
+    FixedAero,
     FixedGearGains,
     FixedShiftGains,
+    quantise_aero,
     quantise_gear,
     quantise_shift,
 )
@@ -60,6 +62,7 @@ class FixedDesign:
     filters: tuple[FixedFilterGains, FixedFilterGains, FixedFilterGains, FixedFilterGains]
     gears: dict[int, FixedGearGains]
     shift: FixedShiftGains
+    aero: FixedAero | None  # the observer's aero feedforward, None with it off
     lut: FixedLut
     convergence_ticks: int
     max_hold_ticks: int  # invalid ticks after which the float rule says FAULT
@@ -142,6 +145,7 @@ def build_design(signal_map: SignalMap, params: EstimatorParameters, lut: Torque
         )
     dt = params.observer.dt
     pf = params.prefilter
+    vehicle = params.vehicle
     filters = [SpeedFilterDesign(getattr(pf, name), dt) for name in SPEED_INPUTS]
     max_speed = max(_si_limit(inputs[n]) for n in ("engine_speed", "turbine_speed",
                                                    "output_speed", left))
@@ -176,6 +180,8 @@ def build_design(signal_map: SignalMap, params: EstimatorParameters, lut: Torque
         filters=tuple(quantise_filter(f, formats) for f in filters),  # type: ignore[arg-type]
         gears={g: quantise_gear(d, formats) for g, d in designs.items()},
         shift=quantise_shift(design_shift_observer(params), formats),
+        aero=quantise_aero(vehicle.tire_radius**3 * vehicle.aero_drag_coefficient, formats)
+        if params.observer.aero_feedforward else None,
         lut=FixedLut(lut, formats),
         convergence_ticks=math.ceil(
             math.log(params.observer.convergence_tolerance) / math.log(rho)),

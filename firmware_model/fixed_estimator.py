@@ -71,7 +71,7 @@ class FixedEstimator:
         self.design = design
         self.sat = Saturation()
         self.filters = tuple(FixedSpeedFilter(g, self.sat) for g in design.filters)
-        self.observer = FixedObserver(design.gears, design.shift, self.sat)
+        self.observer = FixedObserver(design.gears, design.shift, self.sat, design.aero)
         self.reset()
 
     def reset(self) -> None:

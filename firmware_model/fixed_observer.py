@@ -8,6 +8,16 @@ correction rows over (x_pred, e0, e1), each accumulated in int64 and rounded onc
 the bumpless switch (prediction with the model of the gear that held over the last period,
 correction with the new gear's gain), the shift observer and the prediction without measurements
 follow the float observer.
+
+Aero feedforward (:class:`FixedAero`, ``[observer] aero_feedforward``): every prediction adds
+aero_gain (p|p| - x|x|) to T_L, p the predicted and x the previous wheel speed, as the float
+observer does. Each w|w| is the int64 product of two speed-format int32 (|w|w|| <= 2^62, at
+w = INT32_MIN), rounded right by :data:`AERO_SQUARE_SHIFT` into a squared-speed format with
+2 s - 24 fraction bits (|.| <= 2^38); the difference (|.| <= 2^39) times the aero constant
+(|mult| < 2^23) is below 2^62, rounded once into the torque format and added to T_L's
+prediction with the counted int32 saturation. No int64 overflow is possible for any pair of
+speed-format words. Without the feedforward (``aero=None``) the arithmetic is the paper's
+random walk, unchanged.
 """
 
 from __future__ import annotations
@@ -16,7 +26,11 @@ from dataclasses import dataclass
 
 from dls_can.estimation.observer_design import GearDesign, ShiftDesign
 from firmware_model.c_semantics import Saturation, round_shift
-from firmware_model.q_formats import FixedFormats, Row, row
+from firmware_model.q_formats import Affine, FixedFormats, Row, affine, row
+
+#: Right shift of each w|w| (speed format squared, int64) before the difference of two: the
+#: squares then fit 39 bits and a multiplier below 2^23 keeps the product below 2^62.
+AERO_SQUARE_SHIFT = 24
 
 
 @dataclass(frozen=True)
@@ -67,18 +81,44 @@ def quantise_shift(design: ShiftDesign, formats: FixedFormats) -> FixedShiftGain
     return FixedShiftGains(predict, correct)  # type: ignore[arg-type]
 
 
-class FixedObserver:
-    """Integer state and the three kinds of tick: fixed gear, shift, and prediction only."""
+@dataclass(frozen=True)
+class FixedAero:
+    """aero_gain (w|w| - v|v|) from two speed-format words to the torque format (module doc)."""
 
-    __slots__ = ("gears", "shift", "sat", "output_speed", "wheel_speed", "shaft_torque",
+    scale: Affine  # squared-speed format (2 s - AERO_SQUARE_SHIFT fraction bits) -> torque
+    square_shift: int = AERO_SQUARE_SHIFT
+
+    def square(self, w: int) -> int:
+        """w|w| in the squared-speed format, rounded half away from zero."""
+        return round_shift(w * abs(w), self.square_shift)
+
+    def term(self, new: int, old: int) -> int:
+        """aero_gain (new|new| - old|old|) in the torque format (int64, not yet saturated)."""
+        return self.scale.apply(self.square(new) - self.square(old))
+
+
+def quantise_aero(gain: float, formats: FixedFormats) -> FixedAero:
+    """Quantise aero_gain = r_t^3 C_a [N m s^2] (multiplier below 2^23, see module doc)."""
+    square_frac = 2 * formats.speed.frac_bits - AERO_SQUARE_SHIFT
+    return FixedAero(affine(gain, 0.0, square_frac, formats.torque.frac_bits,
+                            limit=1 << (AERO_SQUARE_SHIFT - 1)))
+
+
+class FixedObserver:
+    """Integer state and the three kinds of tick: fixed gear, shift, and prediction only;
+    ``aero`` the feedforward (None: the paper's random-walk T_L)."""
+
+    __slots__ = ("gears", "shift", "sat", "aero", "output_speed", "wheel_speed", "shaft_torque",
                  "load_torque", "u", "prev_output_speed", "interval_gear", "initialised")
 
     def __init__(
-        self, gears: dict[int, FixedGearGains], shift: FixedShiftGains, sat: Saturation
+        self, gears: dict[int, FixedGearGains], shift: FixedShiftGains, sat: Saturation,
+        aero: FixedAero | None = None,
     ) -> None:
         self.gears = gears
         self.shift = shift
         self.sat = sat
+        self.aero = aero
         self.reset()
 
     def reset(self) -> None:
@@ -109,6 +149,8 @@ class FixedObserver:
         i32 = self.sat.i32
         xs = self._state()
         p = [i32(r.apply(xs)) for r in model.predict]
+        if self.aero is not None:
+            p[3] = i32(p[3] + self.aero.term(p[1], xs[1]))
         e0 = i32(output_speed - p[0])
         e1 = i32(wheel_speed - p[1])
         c = gains.correct
@@ -121,7 +163,8 @@ class FixedObserver:
         self.interval_gear = gear
 
     def step_shift(self, output_speed: int, wheel_speed: int, turbine_torque: int) -> None:
-        """No fixed ratio: T_L held, w_cr measured, [w_w, T_s] from the reduced observer."""
+        """No fixed ratio: T_L held (plus the aero feedforward's change), w_cr measured,
+        [w_w, T_s] from the reduced observer."""
         if not self.initialised:
             self.initialise(output_speed, wheel_speed)
         i32 = self.sat.i32
@@ -133,6 +176,8 @@ class FixedObserver:
         e = i32(wheel_speed - p0)
         self.wheel_speed = i32(cr[0].apply((p0, e)))
         self.shaft_torque = i32(cr[1].apply((p1, e)))
+        if self.aero is not None:
+            self.load_torque = i32(self.load_torque + self.aero.term(p0, zs[0]))
         self.output_speed = output_speed
         self.u = turbine_torque
         self.prev_output_speed = output_speed
@@ -149,5 +194,7 @@ class FixedObserver:
         self.wheel_speed = i32(rows[1].apply(xs))
         self.shaft_torque = i32(rows[2].apply(xs))
         self.load_torque = i32(rows[3].apply(xs))
+        if self.aero is not None:
+            self.load_torque = i32(self.load_torque + self.aero.term(self.wheel_speed, xs[1]))
         self.prev_output_speed = self.output_speed
         self.interval_gear = gear

@@ -127,10 +127,12 @@ def _max_shift(coefficients: Sequence[float], limit: int = MULT_LIMIT, cap: int 
     return shift
 
 
-def affine(scale: float, offset: float, in_frac: int, out_frac: int) -> Affine:
-    """Quantise ``y = x * scale + offset`` from ``in_frac`` to ``out_frac`` fraction bits."""
+def affine(scale: float, offset: float, in_frac: int, out_frac: int,
+           limit: int = MULT_LIMIT) -> Affine:
+    """Quantise ``y = x * scale + offset`` from ``in_frac`` to ``out_frac`` fraction bits, the
+    multiplier below ``limit`` in magnitude (2^28: products of int32 inputs below 2^59)."""
     gain = scale * 2.0 ** (out_frac - in_frac)
-    shift = _max_shift([gain])
+    shift = _max_shift([gain], limit)
     return Affine(
         _nearest(gain * 2.0**shift), _nearest(offset * 2.0 ** (out_frac + shift)), shift
     )

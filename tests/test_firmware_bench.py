@@ -35,10 +35,9 @@ class SideBySide:
     def __init__(self) -> None:
         sm = SignalMap.default()
         self.fixed = FixedPointTick(sm, PARAMS, LUT, record=True)
-        # the firmware model has no brake hold and no aero feedforward (docs/fixed-point.md):
-        # compare with the float tick without them (the paper's observer)
-        no_hold = replace(PARAMS, brakes=replace(PARAMS.brakes, hold_load_torque=False),
-                          observer=replace(PARAMS.observer, aero_feedforward=False))
+        # the firmware model has no brake hold (docs/fixed-point.md): compare with the float
+        # tick without it; the aero feedforward is the shipped one in both
+        no_hold = replace(PARAMS, brakes=replace(PARAMS.brakes, hold_load_torque=False))
         self.float = EstimatorTick(sm, Estimator(no_hold, TableTorqueModel(LUT)))
         self.decoder = self.float.decoder
         self.message = sm.database.get_message_by_name("DLS_Estimate")

@@ -10,6 +10,7 @@ reason where gcc is absent.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -207,3 +208,18 @@ def test_replay_arith_fixed_defaults_to_the_table_export_c_ships(
     outputs = {name: (tmp_path / name / "powertrain_1s" / "outputs.csv").read_text("ascii")
                for name in ("default", "lut", "static")}
     assert outputs["default"] == outputs["lut"] != outputs["static"]
+
+
+def test_c_without_the_aero_feedforward_is_bit_identical_too(tmp_path: Path) -> None:
+    """[observer] aero_feedforward = false: the C's AERO_FEEDFORWARD 0 branch (the paper's
+    random-walk T_L) against the Python model without the term, on the drive."""
+    off = replace(PARAMS, observer=replace(PARAMS.observer, aero_feedforward=False))
+    tick = FixedPointTick(SignalMap.default(), off, converter_lut(), record=True)
+    assert tick.design.aero is None
+    write_c(tick.design, tmp_path / "c")
+    assert "#define AERO_FEEDFORWARD 0" in (tmp_path / "c" / "dls_fx.c").read_text("ascii")
+    exe = build_harness(tmp_path / "c")
+    for now, frames in drive_frames(12.0):
+        tick(frames, now)
+    inputs_path, outputs_path = tick.dump_vectors(tmp_path / "v")
+    assert run_harness(exe, inputs_path, tmp_path / "c.csv") == outputs_path.read_text("ascii")

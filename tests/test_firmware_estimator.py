@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,9 +20,8 @@ from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_tick import FixedPointTick
 from tests.helpers.firmware_support import converter_lut, drive_frames
 
-#: The shipped parameters as the firmware model defines its observer: no aero feedforward.
-PARAMS = replace(load_parameters(),
-                 observer=replace(load_parameters().observer, aero_feedforward=False))
+#: The shipped parameters (aero feedforward on, as the float estimator ships it).
+PARAMS = load_parameters()
 LUT = converter_lut()
 
 
