@@ -244,7 +244,8 @@ def test_grade_step_with_kappa_learned_and_the_accelerometer(tmp_path: Path) -> 
 def test_the_stated_uncertainty_carries_the_mass_estimates() -> None:
     """The observer's I_v follows the estimated mass, so a mass error dM reads as dM r_t^2 w_w'
     of T_L while the car accelerates: the stated T_L variance with the stage on must be the one
-    without the mass's uncertainty plus (std(M) r_t^2 w_w')^2, closed form."""
+    without the mass's uncertainty plus (std(M) r_t^2 w_w')^2, closed form, with w_w' the
+    wheel acceleration through the observer's lag."""
     import copy
 
     params = load_parameters()
@@ -270,6 +271,7 @@ def test_the_stated_uncertainty_carries_the_mass_estimates() -> None:
     stage.filter.P[0][0] = 80.0**2
     std = est.step_values(*rows[-1])[5]  # type: ignore[arg-type]
     std0 = certain.step_values(*rows[-1])[5]  # type: ignore[arg-type]
-    wheel_acc = est._filters.accelerations[1]
-    assert wheel_acc > 4.0  # 1.5 m/s^2
+    # the wheel acceleration through the observer's lag (its slowest error mode's gain)
+    wheel_acc = est._acc_mean
+    assert wheel_acc == pytest.approx(1.5 / r, rel=0.01)  # the launch's 1.5 m/s^2
     assert std * std - std0 * std0 == pytest.approx((80.0 * r * r * wheel_acc) ** 2, rel=1e-9)

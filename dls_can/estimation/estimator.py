@@ -180,6 +180,7 @@ class Estimator:
         self._last_gear = self._first_gear
         self._lost = False
         self._lag_mean = math.nan
+        self._acc_mean = math.nan
         self.brake_hold.reset()
         if self.adaptation is not None:
             self.adaptation.reset()
@@ -326,8 +327,14 @@ class Estimator:
             var += spread * spread
         if adapt is not None:
             # the observer's I_v follows the estimated mass: an error dM of it reads as
-            # dM r_t^2 w_w' of T_L while the car accelerates
-            inertia = adapt.filter.std(0) * self._r2 * self._filters.accelerations[1]
+            # dM r_t^2 w_w' of T_L while the car accelerates, through the observer's own lag
+            # (the wheel acceleration's noise above its bandwidth does not reach T_L)
+            acc = self._filters.accelerations[1]
+            if self._acc_mean == self._acc_mean:
+                self._acc_mean += self._lag_gain[gear_now] * (acc - self._acc_mean)
+            else:
+                self._acc_mean = acc
+            inertia = adapt.filter.std(0) * self._r2 * self._acc_mean
             var += inertia * inertia
         return (load, obs.shaft_torque, torque, wcr, ww, math.sqrt(var), status, faults)
 
