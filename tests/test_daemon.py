@@ -208,6 +208,9 @@ def test_error_frames_are_counted_not_a_bus_off_where_their_id_is_the_senders() 
                                    data=bytes(8), is_extended_id=False))
             time.sleep(0.01)
         end = time.monotonic()
+        # the last frames may still be queued when the loop ends: stop once all 40 are counted
+        # (a loaded host's daemon had counted 39 when it was stopped right away)
+        _wait_for(lambda: daemon.metrics.rejected.get("error_frame", 0) >= 40)
     noise.shutdown()
     summary = run.summary
     assert summary["rejected"]["error_frame"] >= 40
