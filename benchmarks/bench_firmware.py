@@ -3,8 +3,8 @@
 Prints, in one run:
 
 * **fixed vs float**: every bench scenario run in simulated time with the float estimator and
-  the fixed-point model side by side on the same frames (the same torque table in both; the
-  float estimator with the brake hold off, which the fixed-point port does not have):
+  the fixed-point model side by side on the same frames (the same torque table and the shipped
+  parameters in both: aero feedforward and brake hold on):
   max and 99th-percentile |T_L fixed - T_L float| on the estimate frame, and the ticks whose
   status or fault bits differ. Goal: max <= 1 N m per scenario.
 * **instructions per tick** of the generated C (``gcc -O2``) under
@@ -28,7 +28,6 @@ import shlex
 import subprocess
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -137,16 +136,15 @@ def main() -> None:
     parser.add_argument("--scenario", action="append", help="bench scenario (default: all)")
     parser.add_argument("--model", type=Path, help="model directory whose LUT to use")
     args = parser.parse_args()
-    # The fixed-point port has no brake hold (docs/fixed-point.md): compare it with the float
-    # estimator with the hold off, as tests/test_firmware_bench.py does; the aero feedforward
-    # is the shipped one (on) in both.
-    shipped = load_parameters()
-    params = replace(shipped, brakes=replace(shipped.brakes, hold_load_torque=False))
+    # The shipped parameters in both (aero feedforward and brake hold on), as
+    # tests/test_firmware_bench.py compares them.
+    params = load_parameters()
     lut, source = table(args.model, params)
     names = args.scenario or builtin_names()
     print(f"torque table: {source}")
-    print("float estimator: the shipped parameters with [brakes] hold_load_torque = false "
-          f"([observer] aero_feedforward = {str(params.observer.aero_feedforward).lower()})")
+    print("both: the shipped parameters ([observer] aero_feedforward = "
+          f"{str(params.observer.aero_feedforward).lower()}, [brakes] hold_load_torque = "
+          f"{str(params.brakes.hold_load_torque).lower()})")
     print("\n|dT_L|: fixed frame vs float frame (both 0.1 N m raw), and vs the unrounded float")
     print(f"{'scenario':<24} {'ticks':>6} {'max |dT_L| N m':>15} {'p99':>7} {'vs unrounded':>12} "
           f"{'status diff':>11} {'fault diff':>10} {'saturations':>11}")

@@ -16,7 +16,9 @@ from pathlib import Path
 from dls_can.core.output_files import write_text
 from dls_can.core.status import ALL_FAULT_BITS, FaultReason
 from dls_can.errors import ConfigError
-from firmware_model.c_source import BENCH, BODY, HARNESS, HEADER
+from firmware_model.c_drivers import BENCH, HARNESS
+from firmware_model.c_source import BODY, HEADER
+from firmware_model.fixed_brake import NEVER
 from firmware_model.fixed_design import FixedDesign
 from firmware_model.fixed_observer import AERO_SQUARE_SHIFT
 from firmware_model.vectors import INPUT_HEADER, OUTPUT_HEADER
@@ -76,6 +78,8 @@ def _check(design: FixedDesign) -> None:
     gears = sorted(design.gears)
     if gears != list(range(1, len(gears) + 1)):
         raise ConfigError(f"Expected gears numbered 1..N for the C tables, but got {gears}")
+    if design.brake is not None and design.brake.drag.square_shift != AERO_SQUARE_SHIFT:
+        raise ValueError("Expected the brake hold's squares shifted by AERO_SQUARE_SHIFT")
     for f in design.filters:
         if f.dt.add or f.k1.add or f.k2.add:
             raise ValueError("Expected prefilter constants without offset")
@@ -94,6 +98,8 @@ def constants(design: FixedDesign) -> str:
     outs = [d.outputs[n] for n in ("load_torque", "shaft_torque", "turbine_torque")]
     axes = (lut.engine, lut.ratio, lut.temperature)
     aero = d.aero
+    brake = d.brake
+    never = NEVER
     parts = [
         f"#define CELL_FRAC {16}\n#define RATIO_FRAC {fmt.ratio.frac_bits}\n"
         f"#define STRIDE_R {lut.stride_r}\n#define STRIDE_E {lut.stride_e}\n"
@@ -138,6 +144,14 @@ def constants(design: FixedDesign) -> str:
         f"#define AERO_SQUARE_SHIFT {AERO_SQUARE_SHIFT if aero is None else aero.square_shift}\n"
         f"#define AERO_MULT {0 if aero is None else aero.scale.mult}\n"
         f"#define AERO_SHIFT {0 if aero is None else aero.scale.shift}\n",
+        "/* brake hold: raw intervals meaning braking, the drag r_t^3 C_a (w|w| - w0|w0|) */\n",
+        f"#define BRAKE_HOLD {int(brake is not None)}\n"
+        f"#define BRAKE_SWITCH_LOW {(never if brake is None else brake.switch)[0]}\n"
+        f"#define BRAKE_SWITCH_HIGH {(never if brake is None else brake.switch)[1]}\n"
+        f"#define BRAKE_PRESSURE_LOW {(never if brake is None else brake.pressure)[0]}\n"
+        f"#define BRAKE_PRESSURE_HIGH {(never if brake is None else brake.pressure)[1]}\n"
+        f"#define HOLD_MULT {0 if brake is None else brake.drag.scale.mult}\n"
+        f"#define HOLD_SHIFT {0 if brake is None else brake.drag.scale.shift}\n",
         "/* table axes: engine speed, speed ratio, ATF temperature */\n",
         _array("int64_t", "AX_LOW", [a.low for a in axes]),
         _array("int64_t", "AX_HIGH", [a.high for a in axes]),

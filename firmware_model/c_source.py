@@ -30,6 +30,9 @@ typedef struct {{
     int32_t shift_active;    /* {shift} */
     int32_t valid;           /* 0: an input message timed out or is invalid */
     int32_t faults;          /* fault bits of the decoder and the driver (DLS_FaultReason) */
+    int32_t brake_switch;    /* raw brake switch (ESC_Motion), 0 if not mapped */
+    int32_t brake_pressure;  /* raw brake pressure (ESC_Motion), 0 if not mapped */
+    int32_t brake_valid;     /* bit 0: brake_switch present and valid, bit 1: brake_pressure */
 }} dls_fx_input_t;
 
 /* Raw values of the estimate frame {frame}, and the saturation counter. */
@@ -59,6 +62,9 @@ typedef struct {{
     int32_t invalid_ticks;
     int32_t atf;               /* temperature format Q{temp_q} */
     int32_t lost;
+    int32_t hold_active;       /* brake hold under way */
+    int32_t hold_load;         /* its T_L at the onset (torque format) */
+    int32_t hold_speed;        /* its wheel speed at the onset (speed format) */
     uint32_t saturations;
 }} dls_fx_state_t;
 
@@ -166,7 +172,7 @@ static int32_t predict_row(dls_fx_state_t *s, int32_t g, int32_t i)
 /* The aero feedforward's change aero_gain (now|now| - before|before|) in the torque format: each
    w|w| (<= 2^62) rounded right by AERO_SQUARE_SHIFT (<= 2^38), the difference (<= 2^39) times
    AERO_MULT (< 2^23) below 2^62, rounded once by AERO_SHIFT. */
-static int64_t aero_square(int32_t w)
+static int64_t drag_square(int32_t w)
 {
     int64_t v = w;
     return rshr(v * (v < 0 ? -v : v), AERO_SQUARE_SHIFT);
@@ -174,7 +180,26 @@ static int64_t aero_square(int32_t w)
 
 static int64_t aero_term(int32_t now, int32_t before)
 {
-    return affine(aero_square(now) - aero_square(before), AERO_MULT, 0, AERO_SHIFT);
+    return affine(drag_square(now) - drag_square(before), AERO_MULT, 0, AERO_SHIFT);
+}
+
+/* The brake hold's drag change r_t C_a (V|V| - V0|V0|) = HOLD_MULT/2^HOLD_SHIFT (w|w| - w0|w0|),
+   the same arithmetic as aero_term with the hold's own constant. */
+static int64_t hold_term(int32_t now, int32_t before)
+{
+    return affine(drag_square(now) - drag_square(before), HOLD_MULT, 0, HOLD_SHIFT);
+}
+
+/* Whether ESC_Motion says braking: the switch or the pressure present and in its raw interval
+   (the float comparisons brake_switch > 0.5, brake_pressure > pressure_threshold, exactly). */
+static int32_t braking(const dls_fx_input_t *in)
+{
+    if ((in->brake_valid & 1) && in->brake_switch >= BRAKE_SWITCH_LOW
+        && in->brake_switch <= BRAKE_SWITCH_HIGH) {
+        return 1;
+    }
+    return (in->brake_valid & 2) && in->brake_pressure >= BRAKE_PRESSURE_LOW
+           && in->brake_pressure <= BRAKE_PRESSURE_HIGH;
 }
 
 static void obs_step(dls_fx_state_t *s, int32_t wcr, int32_t ww, int32_t torque, int32_t gear)
@@ -357,6 +382,9 @@ void dls_fx_init(dls_fx_state_t *s)
     s->invalid_ticks = 0;
     s->atf = INITIAL_ATF;
     s->lost = 0;
+    s->hold_active = 0;
+    s->hold_load = 0;
+    s->hold_speed = 0;
     s->saturations = 0;
 }
 
@@ -375,6 +403,8 @@ void dls_fx_step(dls_fx_state_t *s, const dls_fx_input_t *in, dls_fx_output_t *o
     int32_t gear;
     int32_t shift;
     int32_t status;
+    int32_t brake;
+    int32_t load;
     uint32_t before;
 
     v[0] = affine(in->engine_speed, IN_MULT[0], IN_ADD[0], IN_SHIFT[0]);
@@ -414,6 +444,12 @@ void dls_fx_step(dls_fx_state_t *s, const dls_fx_input_t *in, dls_fx_output_t *o
     gear = (in->gear >= 0 && in->gear < GEAR_TABLE_SIZE) ? GEAR_TABLE[in->gear] : 0;
     shift = (in->shift_active >= 0 && in->shift_active < SHIFT_TABLE_SIZE)
                 ? SHIFT_TABLE[in->shift_active] : 1;
+    brake = BRAKE_HOLD && braking(in);
+    if (brake && !s->hold_active) {
+        s->hold_active = 1;
+        s->hold_load = s->x[3];
+        s->hold_speed = w[3];
+    }
     if (restart) {
         obs_initialise(s, w[2], w[3], s->x[3]);
         s->good_ticks = 0;
@@ -452,145 +488,21 @@ void dls_fx_step(dls_fx_state_t *s, const dls_fx_input_t *in, dls_fx_output_t *o
     } else {
         status = 1;
     }
-    out->load_torque = raw_output(0, s->x[3]);
+    load = s->x[3];
+    if (BRAKE_HOLD && s->hold_active) {
+        load = sat32(s, (int64_t)s->hold_load + hold_term(w[3], s->hold_speed));
+        if (!brake) { /* released (or the signal lost): the observer restarts from it */
+            s->hold_active = 0;
+            s->x[3] = load;
+            s->x[0] = w[2];
+            s->x[1] = w[3];
+        }
+    }
+    out->load_torque = raw_output(0, load);
     out->shaft_torque = raw_output(1, s->x[2]);
     out->turbine_torque = raw_output(2, torque);
     out->status = status;
     out->faults = faults;
     out->saturations = s->saturations;
-}
-"""
-
-HARNESS = r"""/* Test harness: raw input vectors (CSV) in, raw outputs (CSV) out. Not ECU code. */
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-#include "dls_fx.h"
-
-#define INPUT_HEADER "{input_header}"
-#define OUTPUT_HEADER "{output_header}"
-#define FIELDS 12
-
-int main(int argc, char **argv)
-{{
-    FILE *in_file;
-    FILE *out_file;
-    char line[1024];
-    long long row[FIELDS];
-    dls_fx_state_t state;
-    dls_fx_input_t in;
-    dls_fx_output_t out;
-    long number = 1;
-    if (argc != 3) {{
-        fprintf(stderr, "usage: %s INPUTS.csv OUTPUTS.csv\n", argv[0]);
-        return 2;
-    }}
-    in_file = fopen(argv[1], "r");
-    if (in_file == NULL) {{
-        fprintf(stderr, "%s: cannot open\n", argv[1]);
-        return 2;
-    }}
-    out_file = fopen(argv[2], "w");
-    if (out_file == NULL) {{
-        fprintf(stderr, "%s: cannot open for writing\n", argv[2]);
-        fclose(in_file);
-        return 2;
-    }}
-    if (fgets(line, sizeof line, in_file) == NULL
-        || strncmp(line, INPUT_HEADER, strlen(INPUT_HEADER)) != 0) {{
-        fprintf(stderr, "%s line 1: expected header \"%s\"\n", argv[1], INPUT_HEADER);
-        return 1;
-    }}
-    fprintf(out_file, "%s\n", OUTPUT_HEADER);
-    dls_fx_init(&state);
-    while (fgets(line, sizeof line, in_file) != NULL) {{
-        char *p = line;
-        char *end;
-        int k;
-        number++;
-        for (k = 0; k < FIELDS; k++) {{
-            row[k] = strtoll(p, &end, 10);
-            if (end == p || (k < FIELDS - 1 && *end != ',')) {{
-                fprintf(stderr, "%s line %ld: expected %d integers\n", argv[1], number, FIELDS);
-                return 1;
-            }}
-            p = end + 1;
-        }}
-        in.engine_speed = (int32_t)row[2];
-        in.turbine_speed = (int32_t)row[3];
-        in.output_speed = (int32_t)row[4];
-        in.wheel_left = (int32_t)row[5];
-        in.wheel_right = (int32_t)row[6];
-        in.atf_temperature = (int32_t)row[7];
-        in.gear = (int32_t)row[8];
-        in.shift_active = (int32_t)row[9];
-        in.valid = (int32_t)row[10];
-        in.faults = (int32_t)row[11];
-        dls_fx_step(&state, &in, &out);
-        fprintf(out_file, "%lld,%ld,%ld,%ld,%ld,%ld,%lu\n", row[0], (long)out.load_torque,
-                (long)out.shaft_torque, (long)out.turbine_torque, (long)out.status,
-                (long)out.faults, (unsigned long)out.saturations);
-    }}
-    fclose(in_file);
-    fclose(out_file);
-    return 0;
-}}
-"""
-
-#: A driver for callgrind: the state and inputs live in static storage, one tick per call.
-BENCH = r"""/* Cost measurement: dls_fx_step over an input vector file (see bench_firmware.py). */
-#include <stdio.h>
-#include <stdlib.h>
-
-#include "dls_fx.h"
-
-#define MAX_TICKS 20000
-
-static dls_fx_input_t inputs[MAX_TICKS];
-
-int main(int argc, char **argv)
-{
-    FILE *f;
-    char line[1024];
-    long long row[12];
-    int n = 0;
-    int k;
-    dls_fx_state_t state;
-    dls_fx_output_t out;
-    long long checksum = 0;
-    if (argc != 2 || (f = fopen(argv[1], "r")) == NULL) {
-        return 2;
-    }
-    if (fgets(line, sizeof line, f) == NULL) {
-        return 1;
-    }
-    while (n < MAX_TICKS && fgets(line, sizeof line, f) != NULL) {
-        char *p = line;
-        char *end;
-        for (k = 0; k < 12; k++) {
-            row[k] = strtoll(p, &end, 10);
-            p = end + 1;
-        }
-        inputs[n].engine_speed = (int32_t)row[2];
-        inputs[n].turbine_speed = (int32_t)row[3];
-        inputs[n].output_speed = (int32_t)row[4];
-        inputs[n].wheel_left = (int32_t)row[5];
-        inputs[n].wheel_right = (int32_t)row[6];
-        inputs[n].atf_temperature = (int32_t)row[7];
-        inputs[n].gear = (int32_t)row[8];
-        inputs[n].shift_active = (int32_t)row[9];
-        inputs[n].valid = (int32_t)row[10];
-        inputs[n].faults = (int32_t)row[11];
-        n++;
-    }
-    fclose(f);
-    dls_fx_init(&state);
-    for (k = 0; k < n; k++) {
-        dls_fx_step(&state, &inputs[k], &out);
-        checksum += out.load_torque + out.status;
-    }
-    printf("%d %lld\n", n, checksum);
-    return 0;
 }
 """

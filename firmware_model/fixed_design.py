@@ -20,6 +20,7 @@ from dls_can.estimation.observer_design import design_observer, design_shift_obs
 from dls_can.estimation.prefilter import SpeedFilterDesign
 from dls_can.signals.signal_map import SignalBinding, SignalMap
 from dls_can.torque.table import TorqueLut
+from firmware_model.fixed_brake import FixedBrake, brake_design
 from firmware_model.fixed_lut import FixedLut
 from firmware_model.fixed_observer import (
     FixedAero,
@@ -63,6 +64,7 @@ class FixedDesign:
     gears: dict[int, FixedGearGains]
     shift: FixedShiftGains
     aero: FixedAero | None  # the observer's aero feedforward, None with it off
+    brake: FixedBrake | None  # the brake hold, None with [brakes] hold_load_torque off
     lut: FixedLut
     convergence_ticks: int
     max_hold_ticks: int  # invalid ticks after which the float rule says FAULT
@@ -182,6 +184,7 @@ def build_design(signal_map: SignalMap, params: EstimatorParameters, lut: Torque
         shift=quantise_shift(design_shift_observer(params), formats),
         aero=quantise_aero(vehicle.tire_radius**3 * vehicle.aero_drag_coefficient, formats)
         if params.observer.aero_feedforward else None,
+        brake=brake_design(signal_map, params, formats),
         lut=FixedLut(lut, formats),
         convergence_ticks=math.ceil(
             math.log(params.observer.convergence_tolerance) / math.log(rho)),

@@ -9,6 +9,13 @@ form: FAULT when the inputs have been invalid for ``max_hold_ticks`` ticks (the 
 time, counted) or when an observer state had to be saturated (the integer counterpart of a
 non-finite state: the state is reset); INIT until ``convergence_ticks`` fixed-gear valid ticks;
 DEGRADED when any fault bit is set; OK otherwise.
+
+The brake hold (``design.brake``, :mod:`firmware_model.fixed_brake`) as the float estimator's: at
+a brake's onset (ESC_Motion says braking, no hold under way) it keeps the observer's T_L from
+before this tick's update and the prefiltered wheel speed; while it lasts the reported T_L is
+that value plus the drag's change; at the release (or the signal lost) the observer's T_L and
+both speed states restart from the held value and this tick's prefiltered speeds. The hold's
+sum is saturated (counted) after the status is decided, as the float computes it after.
 """
 
 from __future__ import annotations
@@ -33,7 +40,9 @@ class FixedInput:
 
     ``wheel_left``/``wheel_right`` are the driven axle's two wheel-speed raws; ``valid`` and
     ``faults`` are what the input decoder says (timeouts, E2E, invalid signals) plus the
-    driver's own fault bits (a missed deadline, the bus gone).
+    driver's own fault bits (a missed deadline, the bus gone). ``brake_switch`` and
+    ``brake_pressure`` are ESC_Motion's raws, ``brake_valid`` which of them the decoder found
+    present (mapped, in range, its message valid).
     """
 
     engine_speed: int
@@ -46,6 +55,9 @@ class FixedInput:
     shift_active: int
     valid: int
     faults: int
+    brake_switch: int = 0
+    brake_pressure: int = 0
+    brake_valid: int = 0  # bit 0: brake_switch present and valid, bit 1: brake_pressure
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,6 +95,10 @@ class FixedEstimator:
         self.invalid_ticks = 0
         self.atf = self.design.initial_atf
         self.lost = False
+        #: The brake hold: under way, its T_L (torque format) and wheel speed at the onset.
+        self.hold_active = False
+        self.hold_load = 0
+        self.hold_speed = 0
         #: Prefiltered speeds and the torque of the last tick (speed / torque format).
         self.speeds = (0, 0, 0, 0)
         self.turbine_torque = 0
@@ -135,6 +151,13 @@ class FixedEstimator:
         faults = inp.faults & ALL_FAULT_BITS
         gear = _table(d.gear_table, inp.gear, 0)
         shift = _table(d.shift_table, inp.shift_active, 1)
+        brake = d.brake
+        braking = brake is not None and brake.braking(inp.brake_switch, inp.brake_pressure,
+                                                      inp.brake_valid)
+        if braking and not self.hold_active:
+            self.hold_active = True
+            self.hold_load = obs.load_torque
+            self.hold_speed = ww
         if restart:
             obs.initialise(wcr, ww, obs.load_torque)
             self.good_ticks = 0
@@ -166,8 +189,16 @@ class FixedEstimator:
             status = EstimatorStatus.DEGRADED
         else:
             status = EstimatorStatus.OK
+        load = obs.load_torque
+        if self.hold_active and brake is not None:
+            load = self.sat.i32(self.hold_load + brake.drag.term(ww, self.hold_speed))
+            if not braking:  # released (or the signal lost): the observer restarts from it
+                self.hold_active = False
+                obs.load_torque = load
+                obs.output_speed = wcr
+                obs.wheel_speed = ww
         return FixedOutput(
-            load_torque=self._raw("load_torque", obs.load_torque),
+            load_torque=self._raw("load_torque", load),
             shaft_torque=self._raw("shaft_torque", obs.shaft_torque),
             turbine_torque=self._raw("turbine_torque", torque),
             status=int(status),

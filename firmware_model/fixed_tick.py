@@ -104,6 +104,9 @@ class FixedPointTick:
                                   (left, 0), (right, 0), ("atf_temperature", 0), ("gear", NO_RAW),
                                   ("shift_active", NO_RAW))
         ]
+        #: ESC_Motion's brake switch and pressure where mapped (else raw 0, never present).
+        self._brake_fields = [(ins[name].key, ins[name].layout, 0) if name in ins else None
+                              for name in ("brake_switch", "brake_pressure")]
         self.ticks = 0
         self.record = record
         self.inputs: list[FixedInput] = []
@@ -117,18 +120,17 @@ class FixedPointTick:
                                  is_remote_frame=msg.is_remote_frame,
                                  is_extended_id=msg.is_extended_id)
 
+    def _raw(self, key: int, layout: SignalLayout, default: int) -> int:
+        """The raw value of one signal in the newest accepted frame (``default`` if none)."""
+        data = self.decoder.last_payloads.get(key)
+        if data is None:
+            return default
+        little = int.from_bytes(data, "little")
+        big = int.from_bytes(data, "big") if layout.big_endian else 0
+        return layout.extract(little, big)
+
     def _raws(self) -> list[int]:
-        payloads = self.decoder.last_payloads
-        raws = []
-        for key, layout, default in self._fields:
-            data = payloads.get(key)
-            if data is None:
-                raws.append(default)
-                continue
-            little = int.from_bytes(data, "little")
-            big = int.from_bytes(data, "big") if layout.big_endian else 0
-            raws.append(layout.extract(little, big))
-        return raws
+        return [self._raw(*f) for f in self._fields]
 
     def step(self, now: float, *, faults: FaultReason = FaultReason.NONE) -> TickResult:
         """Run the integer estimator on the newest accepted raws at time ``now``; encode."""
@@ -145,10 +147,16 @@ class FixedPointTick:
     def _run(self, sample: Sample, raws: list[int], faults: FaultReason) -> TickResult:
         if faults:
             sample.faults |= faults
+        # the brake signals as the float tick sees them: present where the decoder gives a
+        # value (mapped, in range, their message valid), NaN otherwise
+        brakes = [0 if f is None else self._raw(*f) for f in self._brake_fields]
+        brake_valid = (int(sample.brake_switch == sample.brake_switch)
+                       | int(sample.brake_pressure == sample.brake_pressure) << 1)
         inp = FixedInput(
             engine_speed=raws[0], turbine_speed=raws[1], output_speed=raws[2],
             wheel_left=raws[3], wheel_right=raws[4], atf_temperature=raws[5], gear=raws[6],
-            shift_active=raws[7], valid=int(sample.valid), faults=int(sample.faults))
+            shift_active=raws[7], valid=int(sample.valid), faults=int(sample.faults),
+            brake_switch=brakes[0], brake_pressure=brakes[1], brake_valid=brake_valid)
         out = self.model.step(inp)
         if self.record:
             self.inputs.append(inp)

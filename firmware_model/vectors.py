@@ -3,8 +3,9 @@
 A vector directory holds two files:
 
 * ``inputs.csv``: header ``tick,t_us,engine_speed,turbine_speed,output_speed,wheel_left,
-  wheel_right,atf_temperature,gear,shift_active,valid,faults``, then one row of integers per
-  tick (``t_us``: the tick's time in microseconds, for the reader; the model ignores it).
+  wheel_right,atf_temperature,gear,shift_active,valid,faults,brake_switch,brake_pressure,
+  brake_valid``, then one row of integers per tick (``t_us``: the tick's time in
+  microseconds, for the reader; the model ignores it).
 * ``outputs.csv``: header ``tick,load_torque,shaft_torque,turbine_torque,status,faults,
   saturations``, one row per tick: the raw values of the estimate frame and the saturation
   counter after the tick.

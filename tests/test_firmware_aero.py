@@ -165,7 +165,8 @@ def test_the_flag_off_is_the_old_arithmetic() -> None:
                               converter_lut(), record=True)
         if name == "zero":
             tick.model = FixedEstimator(zero)
-        for now, frames in drive_frames(20.0):
+        # without brake applications: a zero drag coefficient zeroes the brake hold's drag too
+        for now, frames in drive_frames(20.0, brakes=False):
             tick(frames, now)
         runs[name] = tick.outputs
     assert runs["off"] == runs["zero"]

@@ -8,7 +8,6 @@ upshift scenario runs by default, every built-in scenario with ``-m slow``.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,10 +34,8 @@ class SideBySide:
     def __init__(self) -> None:
         sm = SignalMap.default()
         self.fixed = FixedPointTick(sm, PARAMS, LUT, record=True)
-        # the firmware model has no brake hold (docs/fixed-point.md): compare with the float
-        # tick without it; the aero feedforward is the shipped one in both
-        no_hold = replace(PARAMS, brakes=replace(PARAMS.brakes, hold_load_torque=False))
-        self.float = EstimatorTick(sm, Estimator(no_hold, TableTorqueModel(LUT)))
+        # the shipped parameters in both (aero feedforward and brake hold on)
+        self.float = EstimatorTick(sm, Estimator(PARAMS, TableTorqueModel(LUT)))
         self.decoder = self.float.decoder
         self.message = sm.database.get_message_by_name("DLS_Estimate")
         self.ticks = 0
@@ -82,7 +79,36 @@ def test_upshift_fixed_matches_float_and_c_matches_python(harness: Path | None,
     _check("upshift-1-2", harness, tmp_path)
 
 
+def test_through_brake_applications_fixed_matches_float_with_the_hold(
+        harness: Path | None, tmp_path: Path) -> None:
+    """brake-release (600, 1500 and 300 N m applications, ESC_Motion's switch and pressure):
+    both hold T_L through each brake and restart the observer at the release, so the fixed
+    frame stays within two frame LSBs of the float one throughout (without the hold in the
+    fixed model the difference is the brake torque, > 1,000 N m)."""
+    both = SideBySide()
+    held: list[bool] = []
+    step = both.fixed.model.step
+
+    def watched(inp):  # type: ignore[no-untyped-def]
+        out = step(inp)
+        held.append(both.fixed.model.hold_active)
+        return out
+
+    both.fixed.model.step = watched  # type: ignore[method-assign]
+    run_in_process(Scenario.load("brake-release"), tick=both)
+    diff = np.asarray(both.diff)
+    assert sum(held) > 500  # three applications, ~7 s of hold
+    assert diff.max() <= 0.2 + 1e-9, f"max |T_L fixed - float| = {diff.max():.3f} N m"
+    assert both.status_same == both.ticks
+    assert both.fixed.model.sat.count == 0
+    if harness is None:
+        pytest.skip("gcc is not installed: fixed vs float checked, C not")
+    inputs, outputs = both.fixed.dump_vectors(tmp_path / "brake-release")
+    assert run_harness(harness, inputs, tmp_path / "c.csv") == outputs.read_text("ascii")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in builtin_names() if n != "upshift-1-2"])
+@pytest.mark.parametrize("name", [n for n in builtin_names() if n not in ("upshift-1-2",
+                                                                          "brake-release")])
 def test_every_bench_scenario(name: str, harness: Path | None, tmp_path: Path) -> None:
     _check(name, harness, tmp_path)

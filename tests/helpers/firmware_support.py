@@ -4,7 +4,10 @@ The drive is a frame stream through every status path: start-up (INIT), cruise i
 with upshifts at speed (SHIFT_IN_PROGRESS), a load change, neutral (GEAR_UNSUPPORTED), an idle
 below the table's engine range (MODEL_CLAMPED), corrupted CRCs, a wheel-speed outage shorter and
 one longer than the hold time (INPUT_TIMEOUT, then FAULT), engine speed "not available"
-(SIGNAL_INVALID), and the recovery.
+(SIGNAL_INVALID), and the recovery. With ``brakes`` (the default) ESC_Motion comes every 20 ms
+with brake applications (:data:`BRAKES`) for the brake hold: by the switch, by the pressure
+alone, one ended by ESC_Motion's loss, one over the short wheel-speed outage, one with the switch
+"not available" and the pressure deciding, and one across the long outage (FAULT, restart).
 """
 
 from __future__ import annotations
@@ -58,11 +61,27 @@ def _profile(t: float) -> tuple[int, bool, float, float]:
     return gear, shift, wheel, engine
 
 
-def drive_frames(seconds: float = 30.0, seed: int = 3,
-                 signal_map: SignalMap | None = None) -> Iterator[tuple[float, list[can.Message]]]:
+#: The drive's brake applications: (start, end [s], switch raw or None for "not available",
+#: pressure [bar]). Outside them the switch is off and the pressure 0.2 bar.
+BRAKES = ((4.0, 4.6, 1, 0.0), (7.0, 7.8, 0, 20.0), (8.5, 9.2, 1, 35.0), (11.0, 12.5, 1, 5.0),
+          (15.0, 15.5, None, 0.6), (15.5, 16.0, None, 30.0), (24.0, 26.9, 1, 12.0))
+#: ESC_Motion is lost over this span (the brake of 8.5-9.2 s ends by its timeout).
+ESC_LOST = (8.8, 9.3)
+
+
+def _brake(t: float) -> tuple[int | None, float]:
+    for start, end, switch, pressure in BRAKES:
+        if start <= t < end:
+            return switch, pressure
+    return 0, 0.2
+
+
+def drive_frames(seconds: float = 30.0, seed: int = 3, signal_map: SignalMap | None = None,
+                 brakes: bool = True) -> Iterator[tuple[float, list[can.Message]]]:
     """(tick time, frames since the last tick) of the scripted drive, 10 ms ticks."""
     sm = signal_map or SignalMap.default()
     db = sm.database
+    esc = MessageEncoder(db, "ESC_Motion")
     speeds = MessageEncoder(db, "TCU_Speeds")
     wheels = MessageEncoder(db, "ABS_WheelSpeeds")
     temps = MessageEncoder(db, "TCU_Temperatures")
@@ -96,6 +115,11 @@ def drive_frames(seconds: float = 30.0, seed: int = 3,
         if k % 10 == 0 and not 27.0 <= t < 29.5:  # the ATF message lost: its value held
             frames.append(can.Message(timestamp=t + 0.002, arbitration_id=0x3A0, data=temps.encode(
                 {"TCU_AtfTemperature": 40.0 + 1.5 * t, "TCU_LinePressure": 6.5}),
+                is_extended_id=False))
+        if brakes and k % 2 == 0 and not ESC_LOST[0] <= t < ESC_LOST[1]:
+            switch, pressure = _brake(t)
+            frames.append(can.Message(timestamp=t + 0.003, arbitration_id=0x1C0, data=esc.encode(
+                {"ESC_BrakeSwitch": switch, "ESC_LongAccel": 0.0, "ESC_BrakePressure": pressure}),
                 is_extended_id=False))
         yield t + 0.005, frames
 
