@@ -103,20 +103,26 @@ _TICK = st.builds(
     shift_active=st.one_of(st.integers(0, 1), st.sampled_from([-1, 2, (1 << 31) - 1])),
     valid=st.one_of(st.just(1), st.integers(-3, 3)),
     faults=st.one_of(st.just(0), st.integers(0, 511), st.integers(-(1 << 31), (1 << 31) - 1)),
+    brake_switch=st.one_of(st.integers(0, 3), _RAW),
+    brake_pressure=st.one_of(st.integers(0, 4095), _RAW),
+    brake_valid=st.one_of(st.integers(0, 3), st.sampled_from([-1, 4, (1 << 31) - 1])),
 )
 
 
-def _at_speed(gear: int, shift: int, valid: int) -> FixedInput:
-    """A plausible cruise in ``gear`` at 60 km/h-ish, with a consistent carrier speed."""
+def _at_speed(gear: int, shift: int, valid: int, brake: int) -> FixedInput:
+    """A plausible cruise in ``gear`` at 60 km/h-ish, with a consistent carrier speed; the brake
+    switch on, present where ``brake`` has bit 0 (a hold starts and ends with the segments)."""
     ratios = {1: 2.921, 2: 1.568, 3: 1.0, 4: 0.705}
     wheel = 2200  # 550 rpm at 0.25 rpm/bit
     output = round(wheel * 0.25 * 3.33 / 0.5)
     turbine = round(output * ratios.get(gear, 1.0))
     return FixedInput(max(800, turbine // 2 + 200), turbine, output, wheel, wheel + 3, 700,
-                      gear, shift, valid, 0)
+                      gear, shift, valid, 0, brake_switch=1, brake_pressure=0,
+                      brake_valid=brake)
 
 
-_DRIVE = st.builds(_at_speed, st.integers(0, 7), st.integers(0, 1), st.sampled_from([1, 1, 1, 0]))
+_DRIVE = st.builds(_at_speed, st.integers(0, 7), st.integers(0, 1), st.sampled_from([1, 1, 1, 0]),
+                   st.integers(0, 3))
 _SEGMENTS = st.lists(st.tuples(st.one_of(_TICK, _DRIVE), st.integers(1, 130)),
                      min_size=1, max_size=10)
 
