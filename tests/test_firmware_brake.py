@@ -23,17 +23,15 @@ from dls_can.core.parameters import load_parameters
 from dls_can.signals.input_decoder import InputDecoder
 from dls_can.signals.output_encoder import MessageEncoder
 from dls_can.signals.signal_map import SignalMap
-from firmware_model.c_codegen import write_c
 from firmware_model.fixed_brake import NEVER, braking_raws
 from firmware_model.fixed_design import build_design
 from firmware_model.fixed_estimator import FixedEstimator, FixedInput, FixedOutput
 from firmware_model.fixed_tick import FixedPointTick
 from tests.helpers.firmware_support import (
-    build_harness,
+    c_and_python_on_the_drive,
     converter_lut,
     drive_frames,
     gcc,
-    run_harness,
 )
 
 PARAMS = load_parameters()
@@ -191,13 +189,9 @@ def test_the_flag_off_is_the_old_arithmetic_on_the_braking_drive() -> None:
 @pytest.mark.skipif(gcc() is None, reason="gcc is not installed")
 def test_c_without_the_hold_is_bit_identical_too(tmp_path: Path) -> None:
     tick = FixedPointTick(SM, OFF, converter_lut(), record=True)
-    write_c(tick.design, tmp_path / "c")
-    assert "#define BRAKE_HOLD 0" in (tmp_path / "c" / "dls_fx.c").read_text("ascii")
-    exe = build_harness(tmp_path / "c")
-    for now, frames in drive_frames(30.0):
-        tick(frames, now)
-    inputs_path, outputs_path = tick.dump_vectors(tmp_path / "v")
-    assert run_harness(exe, inputs_path, tmp_path / "c.csv") == outputs_path.read_text("ascii")
+    source, c_text, python_text = c_and_python_on_the_drive(tick, tmp_path, 30.0)
+    assert "#define BRAKE_HOLD 0" in source
+    assert c_text == python_text
 
 
 def test_the_tick_passes_the_decoders_presence() -> None:

@@ -28,6 +28,7 @@ from firmware_model.fixed_tick import FixedPointTick
 from firmware_model.vectors import format_outputs, read_vectors, write_inputs, write_vectors
 from tests.helpers.firmware_support import (
     build_harness,
+    c_and_python_on_the_drive,
     converter_lut,
     drive_frames,
     gcc,
@@ -222,10 +223,6 @@ def test_c_without_the_aero_feedforward_is_bit_identical_too(tmp_path: Path) -> 
     off = replace(PARAMS, observer=replace(PARAMS.observer, aero_feedforward=False))
     tick = FixedPointTick(SignalMap.default(), off, converter_lut(), record=True)
     assert tick.design.aero is None
-    write_c(tick.design, tmp_path / "c")
-    assert "#define AERO_FEEDFORWARD 0" in (tmp_path / "c" / "dls_fx.c").read_text("ascii")
-    exe = build_harness(tmp_path / "c")
-    for now, frames in drive_frames(12.0):
-        tick(frames, now)
-    inputs_path, outputs_path = tick.dump_vectors(tmp_path / "v")
-    assert run_harness(exe, inputs_path, tmp_path / "c.csv") == outputs_path.read_text("ascii")
+    source, c_text, python_text = c_and_python_on_the_drive(tick, tmp_path, 12.0)
+    assert "#define AERO_FEEDFORWARD 0" in source
+    assert c_text == python_text

@@ -17,6 +17,7 @@ import shutil
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -146,3 +147,19 @@ def run_harness(exe: Path, inputs: Path, outputs: Path) -> str:
                                             "UBSAN_OPTIONS": "print_stacktrace=1"})
     assert done.returncode == 0 and not done.stderr, f"harness failed:\n{done.stderr}"
     return outputs.read_text(encoding="ascii")
+
+
+def c_and_python_on_the_drive(tick: Any, work: Path, seconds: float) -> tuple[str, str, str]:
+    """The C generated for ``tick``'s own design, compiled and run on the vectors ``tick``
+    records over :func:`drive_frames` (``seconds``): (the C's source, the C's outputs, the
+    Python model's outputs), for a test to compare."""
+    from firmware_model.c_codegen import write_c
+
+    write_c(tick.design, work / "c")
+    exe = build_harness(work / "c")
+    for now, frames in drive_frames(seconds):
+        tick(frames, now)
+    inputs_path, outputs_path = tick.dump_vectors(work / "v")
+    return ((work / "c" / "dls_fx.c").read_text("ascii"),
+            run_harness(exe, inputs_path, work / "c.csv"), outputs_path.read_text("ascii"))
+
