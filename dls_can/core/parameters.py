@@ -11,27 +11,17 @@ expected range, and an unknown key is refused with the closest known spelling.
 
 from __future__ import annotations
 
-import difflib
-import math
 import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from dls_can.core.parameter_table import ParameterTable, check_number, read_flag
 from dls_can.core.toml_files import load_toml
 from dls_can.errors import ConfigError
 
 DEFAULT_RESOURCE = "estimator.toml"
-
-#: Keys that people commonly use for a ratio, each with why it is refused.
-_AMBIGUOUS_RATIO_KEYS = {
-    "ratio": "it does not say whether input/output or output/input is meant",
-    "gear_ratio": "it does not say whether input/output or output/input is meant",
-    "speed_ratio": "write the data-sheet ratio (e.g. 2.921 for 2.921:1) instead",
-    "reduction_ratio": "it does not say whether input/output or output/input is meant",
-}
-
 
 @dataclass(frozen=True, slots=True)
 class VehicleParameters:
@@ -195,86 +185,6 @@ def _to_plain(obj: Any) -> Any:
     return obj
 
 
-class _Table:
-    """A TOML table being read: tracks which keys were used so leftovers can be refused."""
-
-    def __init__(self, data: Any, path: str, source: str) -> None:
-        if not isinstance(data, dict):
-            raise ConfigError(f'{source}: Expected "{path}" to be a table, but got {data!r}')
-        self.data: dict[str, Any] = data
-        self.path = path
-        self.source = source
-        self.used: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.path}.{name}" if self.path else name
-
-    def get(self, name: str) -> Any:
-        self.used.add(name)
-        if name not in self.data:
-            raise ConfigError(f'{self.source}: missing key "{self.key(name)}"')
-        return self.data[name]
-
-    def table(self, name: str) -> _Table:
-        return _Table(self.get(name), self.key(name), self.source)
-
-    def number(
-        self,
-        name: str,
-        *,
-        low: float | None = None,
-        high: float | None = None,
-        low_open: bool = False,
-        high_open: bool = False,
-        hint: str = "",
-    ) -> float:
-        value = self.get(name)
-        return _check_number(
-            value, self.key(name), self.source, low, high, low_open, high_open, hint
-        )
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        for name in unknown:
-            if name in _AMBIGUOUS_RATIO_KEYS:
-                raise ConfigError(
-                    f'{self.source}: key "{self.key(name)}" is refused: '
-                    f"{_AMBIGUOUS_RATIO_KEYS[name]}; use "
-                    f'"{self.key("ratio_input_over_output")}" (2.921 for 2.921:1)'
-                )
-            close = difflib.get_close_matches(name, sorted(self.used), n=1)
-            hint = f'; did you mean "{self.key(close[0])}"?' if close else ""
-            known = ", ".join(sorted(self.used))
-            raise ConfigError(
-                f'{self.source}: unknown key "{self.key(name)}"{hint} (known: {known})'
-            )
-
-
-def _check_number(
-    value: Any,
-    key: str,
-    source: str,
-    low: float | None,
-    high: float | None,
-    low_open: bool,
-    high_open: bool,
-    hint: str,
-) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f'{source}: Expected "{key}" to be a number, but got {value!r}')
-    x = float(value)
-    suffix = f" ({hint})" if hint else ""
-    if not math.isfinite(x):
-        raise ConfigError(f'{source}: Expected "{key}" to be finite, but got {x}{suffix}')
-    if low is not None and (x <= low if low_open else x < low):
-        op = ">" if low_open else ">="
-        raise ConfigError(f'{source}: Expected "{key}" value {op} {low}, but got {x}{suffix}')
-    if high is not None and (x >= high if high_open else x > high):
-        op = "<" if high_open else "<="
-        raise ConfigError(f'{source}: Expected "{key}" value {op} {high}, but got {x}{suffix}')
-    return x
-
-
 # Physical ranges (a motorcycle to a heavy truck, with margin), so a typo (1e200, 1e30) is
 # refused by name instead of overflowing the observer design.
 #: Largest gear or final-drive ratio (crawler gears reach ~15:1).
@@ -289,7 +199,7 @@ MAX_TORQUE_NOISE = 1e6
 MAX_POLE = 1000.0
 
 
-def _vehicle(t: _Table) -> VehicleParameters:
+def _vehicle(t: ParameterTable) -> VehicleParameters:
     v = VehicleParameters(
         mass=t.number("mass", low=50.0, high=60_000.0, hint="kg, a motorcycle to a 60 t truck"),
         wheel_inertia=t.number("wheel_inertia", low=0.0, high=1e5, low_open=True),
@@ -301,7 +211,7 @@ def _vehicle(t: _Table) -> VehicleParameters:
     return v
 
 
-def _gear(t: _Table, gear: int) -> GearParameters:
+def _gear(t: ParameterTable, gear: int) -> GearParameters:
     # The first gear is always a reduction; a value below 1 there is an output/input speed ratio
     # written into the input/output key.
     low = 1.0 if gear == 1 else 0.0
@@ -320,7 +230,7 @@ def _gear(t: _Table, gear: int) -> GearParameters:
     return g
 
 
-def _gears(t: _Table) -> dict[int, GearParameters]:
+def _gears(t: ParameterTable) -> dict[int, GearParameters]:
     numbers: dict[int, str] = {}
     for name in t.data:
         t.used.add(name)
@@ -349,7 +259,7 @@ def _gears(t: _Table) -> dict[int, GearParameters]:
     return gears
 
 
-def _driveline(t: _Table) -> DrivelineParameters:
+def _driveline(t: ParameterTable) -> DrivelineParameters:
     fd = t.table("final_drive")
     d = DrivelineParameters(
         carrier_inertia=t.number("carrier_inertia", low=0.0, high=MAX_INERTIA, low_open=True),
@@ -368,7 +278,7 @@ def _driveline(t: _Table) -> DrivelineParameters:
     return d
 
 
-def _converter(t: _Table) -> ConverterParameters:
+def _converter(t: ParameterTable) -> ConverterParameters:
     key = t.key("capacity_factor_coefficients")
     raw = t.get("capacity_factor_coefficients")
     if not isinstance(raw, list) or len(raw) != 3:
@@ -376,7 +286,7 @@ def _converter(t: _Table) -> ConverterParameters:
             f'{t.source}: Expected "{key}" to be a list of 3 numbers [c2, c1, c0], but got {raw!r}'
         )
     coeffs = tuple(
-        _check_number(c, f"{key}[{i}]", t.source, -10.0, 10.0, False, False,
+        check_number(c, f"{key}[{i}]", t.source, -10.0, 10.0, False, False,
                       "N m/(rad/s)^2, a car's are ~1e-3")
         for i, c in enumerate(raw)
     )
@@ -408,7 +318,7 @@ def _converter(t: _Table) -> ConverterParameters:
     return c
 
 
-def _speed_filter(t: _Table) -> SpeedFilterParameters:
+def _speed_filter(t: ParameterTable) -> SpeedFilterParameters:
     s = SpeedFilterParameters(
         measurement_noise_std=t.number("measurement_noise_std", low=0.0, high=100.0,
                                        low_open=True, hint="rad/s"),
@@ -418,7 +328,7 @@ def _speed_filter(t: _Table) -> SpeedFilterParameters:
     return s
 
 
-def _prefilter(t: _Table) -> PrefilterParameters:
+def _prefilter(t: ParameterTable) -> PrefilterParameters:
     p = PrefilterParameters(
         engine_speed=_speed_filter(t.table("engine_speed")),
         turbine_speed=_speed_filter(t.table("turbine_speed")),
@@ -429,7 +339,7 @@ def _prefilter(t: _Table) -> PrefilterParameters:
     return p
 
 
-def _observer(t: _Table) -> ObserverParameters:
+def _observer(t: ParameterTable) -> ObserverParameters:
     design = t.get("gain_design")
     if design not in ("kalman", "poles"):
         raise ConfigError(
@@ -443,7 +353,7 @@ def _observer(t: _Table) -> ObserverParameters:
             f'{t.source}: Expected "{key}" to be a list of 4 numbers, but got {raw!r}'
         )
     poles = tuple(
-        _check_number(p, f"{key}[{i}]", t.source, -MAX_POLE, 0.0, False, True,
+        check_number(p, f"{key}[{i}]", t.source, -MAX_POLE, 0.0, False, True,
                       "stable poles, 1/s")
         for i, p in enumerate(raw)
     )
@@ -469,22 +379,13 @@ def _observer(t: _Table) -> ObserverParameters:
             "convergence_tolerance", low=0.0, high=1.0, low_open=True, high_open=True
         ),
         max_hold_time=t.number("max_hold_time", low=dt, high=60.0),
-        aero_feedforward=_flag(t, "aero_feedforward"),
+        aero_feedforward=read_flag(t, "aero_feedforward"),
     )
     t.finish()
     return o
 
 
-def _flag(t: _Table, name: str) -> bool:
-    value = t.get(name)
-    if not isinstance(value, bool):
-        raise ConfigError(
-            f'{t.source}: Expected "{t.key(name)}" to be true or false, but got {value!r}'
-        )
-    return value
-
-
-def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationParameters:
+def _adaptation(t: ParameterTable, vehicle: VehicleParameters, dt: float) -> AdaptationParameters:
     key = t.key("mass_grid")
     raw = t.get("mass_grid")
     if not isinstance(raw, list) or len(raw) != 3:
@@ -492,7 +393,7 @@ def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationP
             f'{t.source}: Expected "{key}" to be [lowest, highest, step] in kg, but got {raw!r}'
         )
     low, high, step = (
-        _check_number(v, f"{key}[{i}]", t.source, 0.0, None, True, False, "kg")
+        check_number(v, f"{key}[{i}]", t.source, 0.0, None, True, False, "kg")
         for i, v in enumerate(raw)
     )
     if not low < vehicle.mass < high:
@@ -502,8 +403,8 @@ def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationP
         )
     period = t.number("update_period", low=dt, high=1.0)
     a = AdaptationParameters(
-        enabled=_flag(t, "enabled"),
-        mass_known=_flag(t, "mass_known"),
+        enabled=read_flag(t, "enabled"),
+        mass_known=read_flag(t, "mass_known"),
         rolling_resistance=t.number("rolling_resistance", low=0.0, high=0.5),
         mass_grid=(low, high, min(step, high - low)),
         mass_std=t.number("mass_std", low=0.0, low_open=True),
@@ -530,16 +431,16 @@ def _adaptation(t: _Table, vehicle: VehicleParameters, dt: float) -> AdaptationP
     return a
 
 
-def _brakes(t: _Table) -> BrakeParameters:
+def _brakes(t: ParameterTable) -> BrakeParameters:
     b = BrakeParameters(pressure_threshold=t.number("pressure_threshold", low=0.0, high=50.0),
-                        hold_load_torque=_flag(t, "hold_load_torque"))
+                        hold_load_torque=read_flag(t, "hold_load_torque"))
     t.finish()
     return b
 
 
 def parse_parameters(data: dict[str, Any], source: str = "<parameters>") -> EstimatorParameters:
     """Validate a complete parameter mapping (as read from TOML); ``source`` names it in errors."""
-    root = _Table(data, "", source)
+    root = ParameterTable(data, "", source)
     vehicle = _vehicle(root.table("vehicle"))
     observer = _observer(root.table("observer"))
     params = EstimatorParameters(
