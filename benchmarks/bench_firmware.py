@@ -41,6 +41,7 @@ from dls_can.torque.registry import default_model_dir, make_torque_model
 from dls_can.torque.table import TorqueLut
 from dls_can.torque.table_model import TableTorqueModel
 from firmware_model.c_codegen import CFLAGS, write_c
+from firmware_model.fixed_design import float_counterpart
 from firmware_model.fixed_lut import tabulate
 from firmware_model.fixed_tick import FixedPointTick, table_of
 from virtual_bench.bench_runner import run_in_process
@@ -68,7 +69,8 @@ class SideBySide:
     def __init__(self, params: EstimatorParameters, lut: TorqueLut) -> None:
         sm = SignalMap.default()
         self.fixed = FixedPointTick(sm, params, lut, record=True)
-        self.float = EstimatorTick(sm, Estimator(params, TableTorqueModel(lut)))
+        self.float = EstimatorTick(sm, Estimator(float_counterpart(params),
+                                                 TableTorqueModel(lut)))
         self.decoder = self.float.decoder
         self.message = sm.database.get_message_by_name(sm.output_message.name)
         self.ticks = 0
@@ -116,7 +118,7 @@ def python_per_tick(params: EstimatorParameters, lut: TorqueLut, frames: list) -
                                                                                           float]:
     """Median us per tick of the float tick and the fixed tick on the same frames."""
     results = []
-    for make in (lambda: EstimatorTick(SignalMap.default(), Estimator(params,
+    for make in (lambda: EstimatorTick(SignalMap.default(), Estimator(float_counterpart(params),
                                                                        TableTorqueModel(lut))),
                  lambda: FixedPointTick(SignalMap.default(), params, lut)):
         times = []
@@ -144,7 +146,8 @@ def main() -> None:
     print(f"torque table: {source}")
     print("both: the shipped parameters ([observer] aero_feedforward = "
           f"{str(params.observer.aero_feedforward).lower()}, [brakes] hold_load_torque = "
-          f"{str(params.brakes.hold_load_torque).lower()})")
+          f"{str(params.brakes.hold_load_torque).lower()}); the float's [load_step] test off "
+          "(not ported)")
     print("\n|dT_L|: fixed frame vs float frame (both 0.1 N m raw), and vs the unrounded float")
     print(f"{'scenario':<24} {'ticks':>6} {'max |dT_L| N m':>15} {'p99':>7} {'vs unrounded':>12} "
           f"{'status diff':>11} {'fault diff':>10} {'saturations':>11}")

@@ -11,7 +11,7 @@ conversions. The Python model (:mod:`firmware_model.fixed_estimator`) and the C 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from dls_can.core.parameters import EstimatorParameters
 from dls_can.errors import ConfigError
@@ -128,6 +128,12 @@ def hold_ticks(dt: float, max_hold: float) -> int:
         total += dt
         n += 1
     return n
+
+
+def float_counterpart(params: EstimatorParameters) -> EstimatorParameters:
+    """The float estimator's parameters whose tick the port equals: ``params`` with the
+    load-step test off (``[load_step]``, float-only for now: docs/fixed-point.md)."""
+    return replace(params, load_step=replace(params.load_step, enabled=False))
 
 
 def build_design(signal_map: SignalMap, params: EstimatorParameters, lut: TorqueLut) -> FixedDesign:

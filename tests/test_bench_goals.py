@@ -58,13 +58,8 @@ def _run(scenario: str, model: str) -> dict[str, Any]:
 
 
 #: Goals the shipped model misses, with why (docs/torque-model.md section 10). strict: when a
-#: retrained model meets the goal the entry must go.
-KNOWN_MISSES = {
-    ("dyno-step-load", "truth"): "settling 0.60 s > 0.5 s: the gain design's transient "
-    "overshoots by 4.7 N m (3.9 % of the 120 N m step) at 0.7 s with ideal sensors, inside the "
-    "6 N m band by 1.3 N m, and the speeds' white noise (1.5 N m std) takes it out; without "
-    "white noise 0.44 s (docs/estimator.md section 3)",
-}
+#: retrained model meets the goal the entry must go. None at present.
+KNOWN_MISSES: dict[tuple[str, str], str] = {}
 
 
 def _cases(scenarios: list[str] | tuple[str, ...]) -> list[Any]:

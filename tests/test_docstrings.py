@@ -26,6 +26,7 @@ MODULES = (
     "dls_can/estimation/observer_design.py",
     "dls_can/estimation/prefilter.py",
     "dls_can/estimation/observer.py",
+    "dls_can/estimation/load_step.py",
     "dls_can/torque/static_converter.py",
     "dls_can/torque/mlp.py",
     "dls_can/torque/table.py",

@@ -159,6 +159,19 @@ class BrakeParameters:
 
 
 @dataclass(frozen=True, slots=True)
+class LoadStepParameters:
+    """The load-step test on the observer's innovations (docs/estimator.md, Load steps)."""
+
+    enabled: bool
+    window: float  # [s] how long a step hypothesis is kept
+    threshold: float  # log-likelihood ratio a step must exceed
+    min_step: float  # [N m] the smallest step corrected at once
+    max_step_std: float  # [N m] a hypothesis counts once its size is known to this std
+    confirm_time: float  # [s] the test holds this long before the correction
+    noise_time: float  # [s] time constant of the innovations' covariance estimate
+
+
+@dataclass(frozen=True, slots=True)
 class EstimatorParameters:
     """Everything the estimator needs, validated."""
 
@@ -169,6 +182,7 @@ class EstimatorParameters:
     observer: ObserverParameters
     adaptation: AdaptationParameters
     brakes: BrakeParameters
+    load_step: LoadStepParameters
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON-ready, the TOML's key names; gear keys as strings)."""
@@ -438,6 +452,19 @@ def _brakes(t: ParameterTable) -> BrakeParameters:
     return b
 
 
+def _load_step(t: ParameterTable, dt: float) -> LoadStepParameters:
+    window = t.number("window", low=10.0 * dt, high=2.0)
+    s = LoadStepParameters(
+        enabled=read_flag(t, "enabled"), window=window,
+        threshold=t.number("threshold", low=0.0, low_open=True),
+        min_step=t.number("min_step", low=0.0, low_open=True),
+        max_step_std=t.number("max_step_std", low=0.0, low_open=True),
+        confirm_time=t.number("confirm_time", low=0.0, high=window / 2.0),
+        noise_time=t.number("noise_time", low=10.0 * dt, high=600.0))
+    t.finish()
+    return s
+
+
 def parse_parameters(data: dict[str, Any], source: str = "<parameters>") -> EstimatorParameters:
     """Validate a complete parameter mapping (as read from TOML); ``source`` names it in errors."""
     root = ParameterTable(data, "", source)
@@ -451,6 +478,7 @@ def parse_parameters(data: dict[str, Any], source: str = "<parameters>") -> Esti
         observer=observer,
         adaptation=_adaptation(root.table("adaptation"), vehicle, observer.dt),
         brakes=_brakes(root.table("brakes")),
+        load_step=_load_step(root.table("load_step"), observer.dt),
     )
     root.finish()
     return params

@@ -44,6 +44,7 @@ from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import EstimatorStatus, FaultReason, fault_reason, status_of
 from dls_can.estimation.adaptation import Adaptation
 from dls_can.estimation.brake_hold import BrakeHold
+from dls_can.estimation.load_step import LoadStepDetector
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import (
     GearDesign,
@@ -166,6 +167,10 @@ class Estimator:
         self._pressure_threshold = params.brakes.pressure_threshold
         self._r2 = params.vehicle.tire_radius**2
         self._hold = params.brakes.hold_load_torque
+        #: The load-step test and correction (``[load_step]``), None when disabled.
+        self.load_steps = (LoadStepDetector(self.designs, design.filters[2], design.filters[3],
+                                            params.load_step, dt)
+                           if params.load_step.enabled else None)
         self.reset()
 
     def reset(self) -> None:
@@ -182,6 +187,8 @@ class Estimator:
         self._lag_mean = math.nan
         self._acc_mean = math.nan
         self.brake_hold.reset()
+        if self.load_steps is not None:
+            self.load_steps.reset()
         if self.adaptation is not None:
             self.adaptation.reset()
             models = self.adaptation.observer_models()
@@ -263,6 +270,11 @@ class Estimator:
         if restart:
             obs.initialise(wcr, ww, obs.load_torque)
             self._good_ticks = 0
+        steps = self.load_steps
+        if steps is not None and (not ok or shift_active or gear not in decay or hold.active
+                                  or braking or self._good_ticks < self.convergence_ticks):
+            steps.clear()  # the test needs the fixed-gain loop of one gear, converged
+            steps = None
         if not ok:
             if valid or not faults:  # a non-finite speed, or invalid without a reason
                 faults |= _INVALID
@@ -275,6 +287,10 @@ class Estimator:
             self._excess_var += self._hold_var
         else:
             obs.step(wcr, ww, torque, gear)
+            if steps is not None:
+                correction = steps.update(gear, obs.innovation, obs.load_torque)
+                if correction is not None:
+                    obs.correct(correction)
             self._excess_var *= decay[gear]
             self._good_ticks += 1
             self._last_gear = gear

@@ -70,7 +70,10 @@ class GearScheduledObserver:
         "_interval_gear",
         "initialised",
         "_aero",
+        "innovation",
     )
+    #: The last fixed-gear tick's innovations (measured less predicted w_cr, w_w) [rad/s].
+    innovation: tuple[float, float]
 
     def __init__(self, designs: dict[int, GearDesign], shift: ShiftDesign,
                  aero_gain: float = 0.0) -> None:
@@ -122,6 +125,7 @@ class GearScheduledObserver:
         self._prev_output_speed = 0.0
         self._interval_gear = 0
         self.initialised = False
+        self.innovation = (0.0, 0.0)
 
     def initialise(self, output_speed: float, wheel_speed: float, load_torque: float = 0.0) -> None:
         """Start from measured speeds and a load guess; T_s starts equal to it (steady axle).
@@ -185,6 +189,7 @@ class GearScheduledObserver:
             p3 += self._aero * (p1 * abs(p1) - x1 * abs(x1))
         e0 = output_speed - p0
         e1 = wheel_speed - p1
+        self.innovation = (e0, e1)
         self.output_speed = p0 + l00 * e0 + l01 * e1
         self.wheel_speed = p1 + l10 * e0 + l11 * e1
         self.shaft_torque = p2 + l20 * e0 + l21 * e1
@@ -192,6 +197,20 @@ class GearScheduledObserver:
         self._u = turbine_torque
         self._prev_output_speed = output_speed
         self._interval_gear = gear
+
+    def correct(self, change: tuple[float, float, float, float]) -> None:
+        """Add a change to the state: a load step's correction
+        (:mod:`dls_can.estimation.load_step`).
+
+        Parameters
+        ----------
+        change : tuple of float
+            [w_cr, w_w, T_s, T_L] to add [rad/s, rad/s, N m, N m].
+        """
+        self.output_speed += change[0]
+        self.wheel_speed += change[1]
+        self.shaft_torque += change[2]
+        self.load_torque += change[3]
 
     def step_shift(self, output_speed: float, wheel_speed: float, turbine_torque: float) -> None:
         """One tick with no fixed ratio: T_L held (plus the aero feedforward's change), w_cr
