@@ -102,6 +102,14 @@ def test_gear_table_replaces_whole_gear_set(tmp_path: Path) -> None:
             "[observer]\nplacement_poles = [-10.0, -20.0, 5.0, -30.0]\n",
             ['"observer.placement_poles[2]"', "< 0.0", "5.0"],
         ),
+        (
+            "[load_step]\nconfirm_time = 0.3\n",  # beyond half the 0.4 s window
+            ['"load_step.confirm_time"', "<= 0.2", "0.3"],
+        ),
+        (
+            "[load_step]\nenabled = 1\n",
+            ['"load_step.enabled"', "true or false", "1"],
+        ),
     ],
 )
 def test_bad_values_name_key_value_and_range(
