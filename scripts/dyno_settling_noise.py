@@ -1,6 +1,6 @@
 """Why dyno-step-load does not settle into its 5 % band: the figures of docs/estimator.md section 3.
 
-    python scripts/dyno_settling_noise.py [--part sensors|pickups|seeds|windows|all]
+    python scripts/dyno_settling_noise.py [--part sensors|pickups|seeds|windows|load_step|all]
 
 Runs the built-in scenario on the bench (simulated time, in process) and prints markdown tables:
 
@@ -16,9 +16,14 @@ Runs the built-in scenario on the bench (simulated time, in process) and prints 
 * ``windows``: the ECU's two speed measurements (``[sensors] contiguous_windows``): the M/T
   method (each speed from the previous sample's last edge, the default) against the earlier
   model (from the first edge inside the 10 ms window): truth, nn and lut on dyno-step-load and
+  grade-step, seeds 6 and 11-15;
+* ``load_step``: the observer alone against the observer with the load-step test
+  (``[load_step]``, docs/estimator.md section 3): truth, nn and lut on dyno-step-load and
   grade-step, seeds 6 and 11-15.
 
-The per-pickup variant patches ``virtual_bench.sensors.ToothWheel`` inside this process only;
+The parts before ``load_step`` analyse the observer alone, so they run with the load-step test
+off (``[load_step] enabled = false``), as their figures in the docs were taken. The
+per-pickup variant patches ``virtual_bench.sensors.ToothWheel`` inside this process only;
 nothing shipped changes.
 """
 
@@ -33,6 +38,7 @@ from unittest import mock
 
 import numpy as np
 
+from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.replay.accuracy import MetricSettings, find_steps
 from virtual_bench import sensors
 from virtual_bench.bench_runner import BenchResult, run_in_process
@@ -45,9 +51,16 @@ PICKUPS = {"engine": (0,), "turbine": (1,), "output": (2,), "driven wheels": (3,
            "other wheels": (5, 6)}
 
 
-def run(scenario: Scenario, model: str = "truth", seed: int | None = None) -> BenchResult:
-    """One in-process bench run."""
-    return run_in_process(scenario, torque_model=model, seed=seed)
+SHIPPED = load_parameters()
+#: The observer alone: the shipped parameters with the load-step test off.
+OBSERVER_ALONE = dataclasses.replace(
+    SHIPPED, load_step=dataclasses.replace(SHIPPED.load_step, enabled=False))
+
+
+def run(scenario: Scenario, model: str = "truth", seed: int | None = None,
+        params: EstimatorParameters = OBSERVER_ALONE) -> BenchResult:
+    """One in-process bench run (the observer alone unless ``params`` say otherwise)."""
+    return run_in_process(scenario, torque_model=model, seed=seed, params=params)
 
 
 def quiet_error_std(result: BenchResult) -> float:
@@ -158,9 +171,21 @@ def part_windows(base: Scenario) -> None:
                 print(f"| {name} | {model} | {label} | {', '.join(f'{w:.2f}' for w in worst)} |")
 
 
+def part_load_step(base: Scenario) -> None:
+    print("| scenario | model | estimator | settling, worst step, seeds 6, 11-15 [s] |")
+    print("|---|---|---|---|")
+    for name in (SCENARIO, "grade-step"):
+        for model in ("truth", "nn", "lut"):
+            for label, params in (("observer alone", OBSERVER_ALONE),
+                                  ("with the load-step test", SHIPPED)):
+                worst = [run(Scenario.load(name), model, seed, params).accuracy.settling_time_s
+                         for seed in SEEDS]
+                print(f"| {name} | {model} | {label} | {', '.join(f'{w:.2f}' for w in worst)} |")
+
+
 PARTS: dict[str, Callable[[Scenario], None]] = {
     "sensors": part_sensors, "pickups": part_pickups, "seeds": part_seeds,
-    "windows": part_windows,
+    "windows": part_windows, "load_step": part_load_step,
 }
 
 

@@ -99,9 +99,10 @@ def test_sizes_and_ratios_are_the_weighted_least_squares_fit_of_each_hypothesis(
 
 
 def _step_run(params: object, step: float = 120.0, noise: float = 0.002,
-              ticks: int = 900, k_step: int = 600) -> tuple[np.ndarray, Estimator]:
-    """Cruise in 3rd on the RK4 plant with white speed noise, T_L + ``step`` from k_step;
-    returns the T_L error per tick from k_step on."""
+              ticks: int = 900, k_step: int = 600,
+              ramp: int = 0) -> tuple[np.ndarray, Estimator]:
+    """Cruise in 3rd on the RK4 plant with white speed noise, T_L + ``step`` from k_step (over
+    ``ramp`` ticks); returns the T_L error per tick from k_step on."""
     plant, load0 = estimator_cruise(3)
     est = Estimator(params, STATIC)  # type: ignore[arg-type]
     rng = random.Random(3)
@@ -114,7 +115,7 @@ def _step_run(params: object, step: float = 120.0, noise: float = 0.002,
             errors.append(est.step(sample).load_torque - load)
         else:
             est.step(sample)
-        load = load0 + (step if k >= k_step else 0.0)
+        load = load0 + step * min(1.0, max(0.0, (k - k_step + 1) / (ramp + 1)))
         plant.advance(U, load, DT)
     return np.array(errors), est
 
@@ -143,3 +144,13 @@ def test_no_correction_in_a_steady_cruise_or_a_slow_load_change() -> None:
     below, _ = _step_run(PARAMS, step=15.0)  # under min_step: the observer's to follow
     below_off, _ = _step_run(OFF, step=15.0)
     np.testing.assert_array_equal(below, below_off)
+
+
+def test_a_load_that_ramps_in_is_corrected_once_it_has_come_in() -> None:
+    """200 N m over 0.2 s (a surface change over the car's length): one correction, after the
+    ramp, not one per part of it. A step fitted to a ramp takes most of it (the ramp's first
+    ticks read as a later step); the observer does the rest."""
+    errors, est = _step_run(PARAMS, step=200.0, ramp=20)
+    assert est.load_steps is not None and est.load_steps.detections == 1
+    assert 0.85 * 200.0 <= est.load_steps.last_step <= 1.02 * 200.0
+    assert _settling(errors, 0.05 * 200.0) - 0.2 <= 0.3  # from the ramp's end

@@ -19,16 +19,23 @@ hypothesis "a step j ticks ago" has d_j = sum_m G[m]' W r_(j-m ticks ago) (a con
 J_j = sum_m G[m]' W G[m]; its size is nu = d_j / J_j, its log-likelihood ratio
 l_j = d_j^2 / J_j. A step is taken when the best l exceeds ``threshold`` for ``confirm_time``
 with |nu| >= ``min_step``, counting only hypotheses whose size is known to ``max_step_std``
-(1 / sqrt(J_j)). The observer's state is then corrected by F[j] nu, and the test starts
-afresh.
+(1 / sqrt(J_j)), and while its size moves by no more than ``max_step_std`` from one tick to the
+next: a load that changes over a ramp (a vertical curve, a surface change over the car's
+length) is taken once it has come in, not in parts. The observer's state is then corrected by
+F[j] nu, and the test starts afresh.
 
-Cost: the innovations' covariance is an exponential mean over ``noise_time`` of quiet ticks, a
-few float operations a tick. The test itself (one matrix product, ~5 us) runs only while armed:
-from a tick where T_L has moved by more than half of ``min_step`` over half the window, until a
-window later. The observer alone takes a step about half way in ~0.2 s (its damping ~0.7 pair,
--5.2 +- 5.1j 1/s), so a step of ``min_step`` arms it within about half a window, and the stored
-innovations go back a whole window: arming late loses nothing. On the real trip the test is
-armed on 11 % of the ticks (57 % when arming at ``max_step_std``, 5 N m).
+Noise: W is measured, not designed (the design's measurement noise stands for model errors too
+and is ~10 times what the innovations show): an exponential mean over ``noise_time`` of the
+innovations that left the window while the test was not armed, so a step's own innovations
+never count as noise.
+
+Cost: a few float operations a tick while not armed. The test itself (one matrix product,
+~5 us) runs only while armed: from a tick where T_L has moved by more than half of ``min_step``
+over half the window, until a window later. The observer alone takes a step about half way in
+~0.2 s (its ~0.7-damped pair, -5.2 +- 5.1j 1/s), so a step of ``min_step`` arms it within about
+half a window, and the stored innovations go back a whole window: arming late loses nothing.
+On the real trip the test is armed on 10 % of the ticks (57 % when arming at ``max_step_std``,
+5 N m).
 """
 
 from __future__ import annotations
@@ -179,6 +186,7 @@ class LoadStepDetector:
                             for g, d in designs.items()}
         self._threshold = settings.threshold
         self._min_step = settings.min_step
+        self._max_step_std = settings.max_step_std
         self._min_information = 1.0 / settings.max_step_std**2
         self._arm_change = 0.5 * settings.min_step
         self._confirm = round(settings.confirm_time / dt)
@@ -202,6 +210,7 @@ class LoadStepDetector:
         self._loads.clear()
         self._armed = 0
         self._pending = 0
+        self._last_size = 0.0
         self._gear = 0
         self._matrix: tuple[Matrix, Matrix] | None = None
 
@@ -228,18 +237,20 @@ class LoadStepDetector:
         if gear != self._gear:
             self.clear()
             self._gear = gear
-        self._innovations.extend(innovation)
+        buffer = self._innovations
+        if not self._armed and len(buffer) == 2 * self._window:
+            # the oldest tick leaves the window without a step found in it: now it is noise
+            self._learn(buffer[0], buffer[1])
+        buffer.extend(innovation)
         loads = self._loads
         loads.append(load)
         if not self._armed:  # the test runs only while armed (module doc: cost)
-            if len(loads) == loads.maxlen and abs(load - loads[0]) > self._arm_change:
-                self._armed = self._window
-                weight = self._inverse_covariance()  # held while armed: nothing is learned
-                self._matrix = (None if weight is None
-                                else hypothesis_matrix(self._signatures[gear][0], weight))
-            else:
-                self._learn(innovation)
+            if len(loads) <= self._window // 2 or abs(load - loads[0]) <= self._arm_change:
                 return None
+            self._armed = self._window  # every tick now in the window leaves it unlearned
+            weight = self._inverse_covariance()
+            self._matrix = (None if weight is None
+                            else hypothesis_matrix(self._signatures[gear][0], weight))
         self._armed -= 1
         return self._test(gear)
 
@@ -260,6 +271,9 @@ class LoadStepDetector:
         if ratios[j] <= self._threshold or abs(size) < self._min_step:
             self._pending = 0
             return None
+        if abs(size - self._last_size) > self._max_step_std:
+            self._pending = 0  # the load is still changing (a ramp, a vertical curve): wait
+        self._last_size = size
         self._pending += 1
         if self._pending <= self._confirm:
             return None
@@ -280,9 +294,8 @@ class LoadStepDetector:
             return None
         return np.array([[c11, -c01], [-c01, c00]]) / det
 
-    def _learn(self, innovation: tuple[float, float]) -> None:
+    def _learn(self, e0: float, e1: float) -> None:
         a = self._forget
-        e0, e1 = innovation
         self._c00 += a * (e0 * e0 - self._c00)
         self._c01 += a * (e0 * e1 - self._c01)
         self._c11 += a * (e1 * e1 - self._c11)
