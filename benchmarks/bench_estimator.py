@@ -9,7 +9,9 @@ Measures, in one run and on the same inputs (medians over ``--repeat`` runs):
   on float64 arrays: Ad x + Bd u, L (y - C x), and each prefilter's 2x2 step);
 * ``estimator``: the whole :meth:`Estimator.step` with the static converter model, for context,
   and :meth:`Estimator.step_values` (the same tick on plain values, as replay calls it), also
-  with the adaptation stage on (docs/adaptation.md).
+  with the adaptation stage on (docs/adaptation.md), and on a sawtooth that keeps the load-step
+  test (docs/estimator.md section 3) armed on every tick: its worst case (on the real trip it is
+  armed on 10 % of the ticks).
 
 It prints microseconds per step and the ratio numpy / plain. Goal: plain <= 5 us per step.
 
@@ -19,6 +21,7 @@ It prints microseconds per step and the ratio numpy / plain. Goal: plain <= 5 us
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import timeit
 from collections.abc import Callable
@@ -112,8 +115,12 @@ def main() -> None:
         step_values(*values)
 
     # the same tick with the adaptation stage (docs/adaptation.md): its filters every tick, its
-    # EKF every 10th; the inputs alternate so the excitation gate opens
-    adapted = Estimator(with_adaptation(params, True), StaticConverterModel(params.converter))
+    # EKF every 10th; the inputs alternate so the excitation gate opens. The load-step test is
+    # off here: this sawtooth (a speed jump every 0.5 s) keeps it armed on every tick, which is
+    # the next row's worst case, not the stage's cost
+    no_steps = dataclasses.replace(
+        params, load_step=dataclasses.replace(params.load_step, enabled=False))
+    adapted = Estimator(with_adaptation(no_steps, True), StaticConverterModel(params.converter))
     adapted_values = adapted.step_values
     ramp = [(250.0 + 20.0 * (k % 50), 100.0 + 8.0 * (k % 50), 50.0 + 0.4 * (k % 50),
              15.0 + 0.12 * (k % 50), 80.0, gear, False, True, 0) for k in range(100)]
@@ -123,8 +130,17 @@ def main() -> None:
         k = counter[0] = (counter[0] + 1) % 100
         adapted_values(*ramp[k])
 
+    armed = Estimator(params, StaticConverterModel(params.converter))
+    armed_values = armed.step_values
+    armed_counter = [0]
+
+    def armed_step_values() -> None:
+        k = armed_counter[0] = (armed_counter[0] + 1) % 100
+        armed_values(*ramp[k])
+
     n, r = args.number, args.repeat
-    for warm in (plain, numpy_step, estimator_step, estimator_step_values, adapted_step_values):
+    for warm in (plain, numpy_step, estimator_step, estimator_step_values, adapted_step_values,
+                 armed_step_values):
         timeit.timeit(warm, number=n)
     rows = [
         ("plain (observer + 4 prefilters)", per_call_us(plain, n, r)),
@@ -132,6 +148,7 @@ def main() -> None:
         ("estimator.step (static model)", per_call_us(estimator_step, n, r)),
         ("estimator.step_values (replay's)", per_call_us(estimator_step_values, n, r)),
         ("step_values with adaptation", per_call_us(adapted_step_values, n, r)),
+        ("step_values, load-step test armed", per_call_us(armed_step_values, n, r)),
     ]
     print(f"{'variant':36s} {'us/step':>9s}")
     for name, us in rows:
