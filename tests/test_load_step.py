@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from dls_can.estimation.estimator import Estimator, estimator_design
-from dls_can.estimation.load_step import hypothesis_matrix, step_likelihoods, step_signatures
+from dls_can.estimation.load_step import hypothesis_matrix, step_signatures
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.prefilter import EstimatorPrefilters
 from tests.helpers.closed_loops import (
@@ -68,33 +68,31 @@ def test_signatures_are_what_the_prefilters_and_the_observer_do_on_the_plant(gea
 
 
 def test_sizes_and_ratios_are_the_weighted_least_squares_fit_of_each_hypothesis() -> None:
+    """The detector's product T r against numpy's lstsq of each hypothesis' signature on the
+    whitened innovations (size, explained energy d^2 / J, information J)."""
     G, _ = step_signatures(DESIGN.gears[2], DESIGN.filters[2], DESIGN.filters[3], WINDOW)
     rng = np.random.default_rng(5)
     noise = np.array([[0.03, 0.0], [0.01, 0.02]])
-    cov = noise @ noise.T
-    weight = np.linalg.inv(cov)
+    weight = np.linalg.inv(noise @ noise.T)
     true_age, true_size = 17, 80.0
     newest_first = rng.normal(size=(WINDOW, 2)) @ noise.T
     for m in range(true_age + 1):  # the step's signature, m ticks after it
         newest_first[true_age - m] += G[m] * true_size
-    sizes, ratios, information = step_likelihoods(G, weight, newest_first)
+    T, information = hypothesis_matrix(G, weight)
+    d = T @ newest_first[::-1].reshape(-1)  # oldest tick first, interleaved
+    sizes = np.divide(d, information, out=np.zeros_like(d), where=information > 0.0)
     root = np.linalg.cholesky(weight)  # W = root root', whitening by root'
     for age in range(1, WINDOW):
         signature = np.array([G[age - i] for i in range(age + 1)])  # row i: i ticks ago
-        data = newest_first[: age + 1]
         a = (signature @ root).reshape(-1, 1)
-        b = (data @ root).reshape(-1)
+        b = (newest_first[: age + 1] @ root).reshape(-1)
         fit, *_ = np.linalg.lstsq(a, b, rcond=None)
         explained = float(np.sum(b * b) - np.sum((b - a[:, 0] * fit[0]) ** 2))
         assert sizes[age] == pytest.approx(fit[0], rel=1e-9, abs=1e-9)
-        assert ratios[age] == pytest.approx(explained, rel=1e-9, abs=1e-9)
+        assert d[age] * sizes[age] == pytest.approx(explained, rel=1e-9, abs=1e-9)
         assert information[age] == pytest.approx(float(a[:, 0] @ a[:, 0]), rel=1e-12)
-    # the detector's one-product form (oldest tick first, interleaved) gives the same d and J
-    T, J = hypothesis_matrix(G, weight)
-    np.testing.assert_allclose(T @ newest_first[::-1].reshape(-1), sizes * information,
-                               rtol=1e-10, atol=1e-9)
-    np.testing.assert_allclose(J, information, rtol=1e-12)
     assert sizes[true_age] == pytest.approx(true_size, abs=4.0 / np.sqrt(information[true_age]))
+    ratios = d * sizes
     assert abs(int(np.argmax(ratios)) - true_age) <= 3  # early ticks of a step tell little
 
 

@@ -102,43 +102,13 @@ def step_signatures(design: GearDesign, output: SpeedFilterDesign, wheel: SpeedF
     return G, F
 
 
-def step_likelihoods(G: Matrix, weight: Matrix,
-                     innovations: Matrix) -> tuple[Matrix, Matrix, Matrix]:
-    """Each hypothesis "a step j ticks ago": its size, log-likelihood ratio and information.
-
-    Parameters
-    ----------
-    G : ndarray, shape (n, 2)
-        The innovation signature of a unit step (:func:`step_signatures`), n ticks of it.
-    weight : ndarray, shape (2, 2)
-        W, the innovations' inverse covariance.
-    innovations : ndarray, shape (n, 2)
-        The last n ticks' innovations, newest first (row 0 is this tick).
-
-    Returns
-    -------
-    size : ndarray, shape (n,)
-        nu_j = d_j / J_j [N m] (0 where J_j is 0).
-    ratio : ndarray, shape (n,)
-        l_j = d_j^2 / J_j.
-    information : ndarray, shape (n,)
-        J_j = sum_(m <= j) G[m]' W G[m]: 1 / J_j is the variance of nu_j.
-    """
-    n = len(innovations)
-    whitened = innovations @ weight
-    d = np.convolve(G[:n, 0], whitened[:, 0])[:n] + np.convolve(G[:n, 1], whitened[:, 1])[:n]
-    information = np.cumsum(np.einsum("ij,jk,ik->i", G[:n], weight, G[:n]))
-    known = information > 0.0
-    size = np.where(known, d / np.where(known, information, 1.0), 0.0)
-    return size, size * d, information
-
-
 def hypothesis_matrix(G: Matrix, weight: Matrix) -> tuple[Matrix, Matrix]:
     """The test as one matrix: d = T @ r for the innovations of the last n ticks, oldest first
     and interleaved (r = [w_cr, w_w, w_cr, w_w, ...], the newest pair last).
 
-    What the detector computes each armed tick (one product instead of the convolutions of
-    :func:`step_likelihoods`, which it equals); built once per arming, while W is held.
+    d_j = sum_m (W G[m])' r(j-m ticks ago) is a convolution of the signature with the
+    innovations; as one product it is what the detector computes each armed tick. Built once
+    per arming, while W is held.
 
     Parameters
     ----------
@@ -152,7 +122,7 @@ def hypothesis_matrix(G: Matrix, weight: Matrix) -> tuple[Matrix, Matrix]:
     T : ndarray, shape (n, 2 n)
         Row j: hypothesis "a step j ticks ago"; T[j, 2 (n-1-t) + c] = (W G[j-t])[c] for t <= j.
     information : ndarray, shape (n,)
-        J_j, as :func:`step_likelihoods` returns it.
+        J_j = sum_(m <= j) G[m]' W G[m]: 1 / J_j is the variance of the size d_j / J_j.
     """
     n = len(G)
     whitened = G @ weight  # (W G[m])' for W symmetric
@@ -193,6 +163,7 @@ class LoadStepDetector:
         self._forget = dt / settings.noise_time
         self._innovations: deque[float] = deque(maxlen=2 * self._window)  # w_cr, w_w, ...
         self._loads: deque[float] = deque(maxlen=self._window // 2 + 1)
+        self._matrix: tuple[Matrix, Matrix] | None = None  # the test, built when armed
         #: Steps corrected since the estimator started, and the last one's size [N m].
         self.detections = 0
         self.last_step = 0.0
@@ -212,7 +183,7 @@ class LoadStepDetector:
         self._pending = 0
         self._last_size = 0.0
         self._gear = 0
-        self._matrix: tuple[Matrix, Matrix] | None = None
+        self._matrix = None
 
     def update(self, gear: int, innovation: tuple[float, float],
                load: float) -> Correction | None:
