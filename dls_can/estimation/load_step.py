@@ -11,8 +11,8 @@ Trans. AC-21(1), 1976).
 Signature (:func:`step_signatures`): the chain car -> speed prefilters -> observer is linear,
 so a unit step in T_L at tick theta gives, j ticks later, innovations G[j] and an observer
 error F[j] (true state less estimate), computed once per gear. The prefilters' own error is
-left alone: ~0.01 rad/s in speed after a 120 N m step, and no bench figure moved when it was
-corrected too.
+left alone: ~0.01 rad/s in speed after a 120 N m step, and correcting it too moved no
+dyno-step-load figure (truth, seeds 6 and 11-13, on an earlier form of the test).
 
 Test: with the innovations r of the last ``window`` ticks and W their inverse covariance, the
 hypothesis "a step j ticks ago" has d_j = sum_m G[m]' W r_(j-m ticks ago) (a convolution) and
