@@ -132,8 +132,10 @@ def hold_ticks(dt: float, max_hold: float) -> int:
 
 def float_counterpart(params: EstimatorParameters) -> EstimatorParameters:
     """The float estimator's parameters whose tick the port equals: ``params`` with the
-    load-step test off (``[load_step]``, float-only for now: docs/fixed-point.md)."""
-    return replace(params, load_step=replace(params.load_step, enabled=False))
+    load-step test off (``[load_step]``) and the brake hold instead of the brake torque from
+    the pressure (``[brakes] pressure_gain = 0``), both float-only for now: docs/fixed-point.md."""
+    return replace(params, load_step=replace(params.load_step, enabled=False),
+                   brakes=replace(params.brakes, pressure_gain=0.0))
 
 
 def build_design(signal_map: SignalMap, params: EstimatorParameters, lut: TorqueLut) -> FixedDesign:

@@ -156,6 +156,8 @@ class BrakeParameters:
 
     pressure_threshold: float  # [bar] braking above this pressure (beside the switch)
     hold_load_torque: bool  # hold T_L through the brake, restart the observer from it
+    pressure_gain: float  # [N m/bar] brake torque per bar, the learned gain's start; 0: hold
+    gain_memory: float  # [s] of brake ticks the learned gain remembers
 
 
 @dataclass(frozen=True, slots=True)
@@ -447,7 +449,9 @@ def _adaptation(t: ParameterTable, vehicle: VehicleParameters, dt: float) -> Ada
 
 def _brakes(t: ParameterTable) -> BrakeParameters:
     b = BrakeParameters(pressure_threshold=t.number("pressure_threshold", low=0.0, high=50.0),
-                        hold_load_torque=read_flag(t, "hold_load_torque"))
+                        hold_load_torque=read_flag(t, "hold_load_torque"),
+                        pressure_gain=t.number("pressure_gain", low=0.0),
+                        gain_memory=t.number("gain_memory", low=0.0, low_open=True))
     t.finish()
     return b
 

@@ -142,7 +142,8 @@ class Adaptation:
             return self.filter.grade_sine
         return min(max(s, -0.5), 0.5)
 
-    def observe_load(self, load_torque: float, wheel_speed: float, clean: bool) -> None:
+    def observe_load(self, load_torque: float, wheel_speed: float, clean: bool,
+                     brake_modelled: bool = False) -> None:
         """The reported T_L [N m] this tick (after :meth:`tick`): without an accelerometer the
         reported grade is the part of it that eq. 12 leaves to the grade with the estimated
         mass, ``(T_L - r_t C_a V|V|) / (M g r_t) - mu_r``. Held while braking (T_L then carries
@@ -151,7 +152,7 @@ class Adaptation:
         standstill T_L is whatever holds the car; below it the edge-timed wheel speed lags and
         a launch's T_L transient is at its largest)."""
         v = self._r * wheel_speed
-        if (self.braking_detected or self.braking_signal or not clean
+        if (self.braking_detected or (self.braking_signal and not brake_modelled) or not clean
                 or not abs(v) >= self._min_speed or not math.isfinite(load_torque)):
             return
         mu = self._mu_g if v >= 0.0 else -self._mu_g

@@ -12,11 +12,10 @@ speed (~0.45 s from 600 N m on the bench). With the brake switch or pressure on 
 * at the release the observer's T_L state restarts from that value, so it need not unlearn the
   brake torque; its speed and shaft-torque states kept tracking the measured speeds throughout.
 
-Why hold instead of subtracting a brake torque modelled from the pressure: the brake's gain
-(N m per bar) is the pads' friction coefficient times geometry, and the friction coefficient
-moves by +-25 % with temperature, wear and water. From a 600 N m application that leaves
-+-150 N m in T_L during the brake, and the same error to unlearn after the release, while the
-hold needs no gain and leaves only what the road load did during the brake.
+Where the brake pressure is on the bus the estimator models the brake torque from it instead,
+with a learned gain (:mod:`dls_can.estimation.brake_torque`): that follows the road load through
+the brake, which the hold cannot see change without an accelerometer. The hold serves a brake
+switch alone, ``[brakes] pressure_gain = 0``, and the firmware model.
 """
 
 from __future__ import annotations

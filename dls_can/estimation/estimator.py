@@ -44,7 +44,8 @@ from dls_can.core.sample import Estimate, Sample
 from dls_can.core.status import EstimatorStatus, FaultReason, fault_reason, status_of
 from dls_can.estimation.adaptation import Adaptation
 from dls_can.estimation.brake_hold import BrakeHold
-from dls_can.estimation.load_step import LoadStepDetector
+from dls_can.estimation.brake_torque import BrakeTorque, step_answer
+from dls_can.estimation.load_step import LoadStepDetector, step_signatures
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import (
     GearDesign,
@@ -166,12 +167,26 @@ class Estimator:
                                     params.vehicle.aero_drag_coefficient)
         self._pressure_threshold = params.brakes.pressure_threshold
         self._r2 = params.vehicle.tire_radius**2
-        self._hold = params.brakes.hold_load_torque
+        brakes = params.brakes
+        self._hold = brakes.hold_load_torque
+        #: The brake torque from the pressure, with its gain learned (``[brakes]
+        #: pressure_gain``), None when off; used on ticks with a pressure signal.
+        self.brake_torque = (BrakeTorque(brakes.pressure_gain, self._brake_answers(design),
+                                         brakes.gain_memory / dt, params.vehicle.tire_radius,
+                                         params.vehicle.aero_drag_coefficient)
+                             if brakes.hold_load_torque and brakes.pressure_gain > 0.0 else None)
         #: The load-step test and correction (``[load_step]``), None when disabled.
         self.load_steps = (LoadStepDetector(self.designs, design.filters[2], design.filters[3],
                                             params.load_step, dt)
                            if params.load_step.enabled else None)
         self.reset()
+
+    def _brake_answers(self, design: EstimatorDesign) -> dict[int, np.ndarray]:
+        """Per gear the observer's T_L answer to a unit load step (for the brake gain)."""
+        ticks = round(3.0 / self.dt)  # the slowest gear's error mode is gone well within 3 s
+        return {g: step_answer(step_signatures(d, design.filters[2], design.filters[3],
+                                               ticks)[1][:, 3])
+                for g, d in self.designs.items()}
 
     def reset(self) -> None:
         """Back to the start-up state (status INIT, nothing known)."""
@@ -187,6 +202,8 @@ class Estimator:
         self._lag_mean = math.nan
         self._acc_mean = math.nan
         self.brake_hold.reset()
+        if self.brake_torque is not None:
+            self.brake_torque.reset()
         if self.load_steps is not None:
             self.load_steps.reset()
         if self.adaptation is not None:
@@ -265,14 +282,19 @@ class Estimator:
         obs = self._observer
         decay = self._decay
         hold = self.brake_hold
-        if braking and self._hold and not hold.active:
+        # the brake torque as a known input when the pressure is there, else the hold
+        brake = self.brake_torque
+        if brake is not None and brake_pressure != brake_pressure and brake.pressure == 0.0:
+            brake = None  # no pressure signal (one lost mid-brake takes its torque out first)
+        if brake is None and braking and self._hold and not hold.active:
             hold.begin(obs.load_torque, self._road_load(ww))
         if restart:
             obs.initialise(wcr, ww, obs.load_torque)
             self._good_ticks = 0
         steps = self.load_steps
         if steps is not None and (not ok or shift_active or gear not in decay or hold.active
-                                  or braking or self._good_ticks < self.convergence_ticks):
+                                  or braking or (brake is not None and brake.active)
+                                  or self._good_ticks < self.convergence_ticks):
             steps.clear()  # the test needs the fixed-gain loop of one gear, converged
             steps = None
         if not ok:
@@ -318,7 +340,14 @@ class Estimator:
             status = _DEGRADED
         else:
             status = _OK
+        if brake is not None:
+            # after the update: this tick's pressure acts over the coming tick (its speeds do
+            # not show it yet), so the observer's prediction takes it from here
+            obs.load_torque += brake.change(brake_pressure, bool(braking))
+            brake.learn(obs.load_torque, ww, gear, ok and not shift_active and gear in decay)
         load = obs.load_torque
+        if brake is not None:
+            load -= brake.torque
         if hold.active:
             load = hold.value(self._road_load(ww))
             if not braking:  # released (or the signal lost): the observer restarts from it
@@ -328,7 +357,7 @@ class Estimator:
                 # from the prefiltered speeds too (else the lag pulls T_L below the road load)
                 obs.output_speed, obs.wheel_speed = wcr, ww
         if adapt is not None:  # the reported T_L (the hold's through a brake): its grade
-            adapt.observe_load(load, ww, ok and not clamped)
+            adapt.observe_load(load, ww, ok and not clamped, brake is not None)
         gear_now = self._last_gear
         var = self._load_var[gear_now] + self._excess_var
         if self._lag_mean == self._lag_mean:  # not NaN
