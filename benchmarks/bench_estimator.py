@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import statistics
 import timeit
 from collections.abc import Callable
@@ -138,9 +139,20 @@ def main() -> None:
         k = armed_counter[0] = (armed_counter[0] + 1) % 100
         armed_values(*ramp[k])
 
+    # braking on every tick with the pressure signal: the brake torque as a known input and its
+    # gain's least squares (docs/adaptation.md, Brakes), the brake path's worst case
+    braked = Estimator(no_steps, StaticConverterModel(params.converter))
+    braked_values = braked.step_values
+    pressures = [5.0 + 0.1 * (k % 50) for k in range(100)]
+    braked_counter = [0]
+
+    def braked_step_values() -> None:
+        k = braked_counter[0] = (braked_counter[0] + 1) % 100
+        braked_values(*values, math.nan, 1.0, pressures[k])
+
     n, r = args.number, args.repeat
     for warm in (plain, numpy_step, estimator_step, estimator_step_values, adapted_step_values,
-                 armed_step_values):
+                 armed_step_values, braked_step_values):
         timeit.timeit(warm, number=n)
     rows = [
         ("plain (observer + 4 prefilters)", per_call_us(plain, n, r)),
@@ -149,6 +161,7 @@ def main() -> None:
         ("estimator.step_values (replay's)", per_call_us(estimator_step_values, n, r)),
         ("step_values with adaptation", per_call_us(adapted_step_values, n, r)),
         ("step_values, load-step test armed", per_call_us(armed_step_values, n, r)),
+        ("step_values, braking with pressure", per_call_us(braked_step_values, n, r)),
     ]
     print(f"{'variant':36s} {'us/step':>9s}")
     for name, us in rows:

@@ -46,10 +46,10 @@ def _pressure(t: float, brakes: list[float]) -> float:
     return 0.0
 
 
-def _drive(params: EstimatorParameters, brakes: list[float], seconds: float
-           ) -> tuple[Estimator, np.ndarray]:
+def _drive(params: EstimatorParameters, brakes: list[float], seconds: float,
+           plant_params: EstimatorParameters = PARAMS) -> tuple[Estimator, np.ndarray]:
     """The estimator on the braked plant; rows of (t, pressure, reported T_L, road load)."""
-    plant = LinearPlant(PARAMS, GEAR)
+    plant = LinearPlant(plant_params, GEAR)
     v = PARAMS.vehicle
     drag = v.tire_radius * v.aero_drag_coefficient
 
@@ -89,11 +89,25 @@ def test_the_step_answer_is_the_observers_own_on_the_plant() -> None:
 
 
 @pytest.mark.parametrize("start", [0.7, 1.3])
-def test_the_gain_is_learned_from_the_brakes(start: float) -> None:
-    """Six applications starting 30 % off: the gain ends within 2 % of the plant's."""
-    est, _ = _drive(_params(start * TRUE_GAIN), [3.0 + 4.0 * i for i in range(6)], 28.0)
+def test_the_gain_is_learned_from_one_brake(start: float) -> None:
+    """Starting 30 % off, one application (its onset against the drive before it, and its
+    release) takes the gain to within 1 % of the plant's."""
+    est, _ = _drive(_params(start * TRUE_GAIN), [3.0], 6.0)
     assert est.brake_torque is not None
-    assert est.brake_torque.gain == pytest.approx(TRUE_GAIN, rel=0.02)
+    assert est.brake_torque.gain == pytest.approx(TRUE_GAIN, rel=0.01)
+
+
+def test_what_is_learned_is_the_deceleration_per_bar() -> None:
+    """On a car 20 % heavier than the observer's I_v the speeds show g / I_v,true per bar: the
+    rate learned is that, and the gain the observer applies is that times its own I_v (what it
+    sees of the brake), so it carries over when the mass estimate moves I_v."""
+    v = PARAMS.vehicle
+    heavy = replace(PARAMS, vehicle=replace(v, wheel_inertia=1.2 * v.wheel_inertia))
+    est, _ = _drive(_params(TRUE_GAIN), [3.0, 7.0], 10.0, plant_params=heavy)
+    brake = est.brake_torque
+    assert brake is not None
+    assert brake.rate == pytest.approx(TRUE_GAIN / heavy.vehicle.wheel_inertia, rel=0.02)
+    assert brake.gain == pytest.approx(TRUE_GAIN / 1.2, rel=0.02)
 
 
 def test_with_the_gain_learned_t_l_stays_at_the_road_load_through_a_brake() -> None:

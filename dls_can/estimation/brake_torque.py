@@ -5,8 +5,9 @@ pressure on the bus (ESC_Motion's master-cylinder pressure) the brake torque is 
 ``T_b = g p``, g [N m/bar] the brakes' gain at the wheels. The estimator then treats it as a
 known input (docs/adaptation.md, "Brakes"):
 
-* each tick the observer's T_L state moves by ``g_hat (p_k - p_k-1)`` before its update (the
-  brake's change enters at once instead of through the observer's lag), and the reported T_L is
+* each tick, after the observer's update, its T_L state moves by ``g_hat (p_k - p_k-1)`` (this
+  tick's pressure acts over the coming tick, whose speeds will show it: the brake's change enters
+  at once instead of through the observer's lag), and the reported T_L is
   the state less ``g_hat p_k``: the road load, which keeps being tracked through the brake (the
   grade changes under long brakes: the real trip's 14 s brake at 257-271 s goes from -2.7 % to
   +1.4 %), so no hold is needed;
@@ -14,23 +15,26 @@ known input (docs/adaptation.md, "Brakes"):
 
 Why learn g: it is the pads' friction coefficient times geometry, and the friction coefficient
 moves by +-25 % with temperature, wear and water; a fixed gain 20 % off left 0.22-0.26 s of
-recovery after each release on the bench and the same error in T_L through the brake. g is
-identifiable from the brakes themselves: the observer is linear, so with a gain error the
-observer's T_L state is ``road + g_hat (p - p~) + g p~``, where ``p~`` is the pressure passed
-through the observer's own answer to a load step (``1 - F[j][3]`` of
+recovery after each release on the bench and the same error in T_L through the brake. It is
+identifiable from the brakes themselves: the observer is linear, so with a gain error its T_L
+state is ``road + g_hat (p - p~) + g_obs p~``, where ``p~`` is the pressure passed through the
+observer's own answer to a load step (``1 - F[j][3]`` of
 :func:`~dls_can.estimation.load_step.step_signatures`, per gear). So
-``y = T_L,state - g_hat (p - p~) - r_t C_a V|V|`` is ``road + g p~``, and over a window of
-:attr:`BrakeTorque.window` ticks (the length of the step answer, ~1 s) the road load hardly moves
-while the pressure does (a brake applied or released): the increments of y against those of
-``p~`` give g by least squares, whatever g_hat was. A scalar recursive least squares with
-exponential forgetting (``[brakes] gain_memory`` seconds of informative samples) keeps it current.
-Increments are taken only over windows of one fixed gear with valid inputs (a shift holds the
-observer's T_L), and g_hat moves only while no brake torque is in the window, so the
-superposition above holds.
+``y = T_L,state - g_hat (p - p~) - r_t C_a V|V|`` is ``road + g_obs p~`` whatever g_hat was, and
+over a window of :attr:`BrakeTorque.window` ticks (the answer's length, ~0.9 s) the road load
+hardly moves while the pressure does (a brake applied or released): the increments of y against
+those of ``p~`` give g_obs by least squares. A scalar recursive least squares with exponential
+forgetting (``[brakes] gain_memory`` seconds of informative ticks) keeps it current. Increments
+count only over windows of one fixed gear with valid inputs (a shift holds the observer's T_L),
+and g_hat moves only once the last brake has left the window, so the superposition holds.
 
-What the gain absorbs: a mass error of the observer's I_v reads the brake's deceleration as
-load, proportional to the brake torque, so the learned gain is the one that makes the observer
-see no load change from the brake, which is what the report needs.
+What the speeds measure is the brake's deceleration: an observer whose I_v is off reads
+``g_obs = g I_v,model / I_v,true`` of the brake as load. So the rate learned is
+``g / I_v,true`` [rad/s^2/bar] (the regressor is I_v,model p~), and the gain applied is that
+rate times the observer's I_v now: when the adaptation stage moves the mass (and I_v with it)
+after a brake, the gain follows, and a brake learned while the mass was still settling does not
+leave its error in the later ones (brake-release with the stage on: recovery 0.12 s learning g,
+0.0 s learning the rate).
 """
 
 from __future__ import annotations
@@ -62,22 +66,29 @@ def step_answer(load_error: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
 
 
 class BrakeTorque:
-    """The brake torque ``g_hat p`` and its learned gain; :meth:`tick` once per estimator tick."""
+    """The brake torque ``g_hat p`` and its learned gain; :meth:`change` and :meth:`learn` once
+    per estimator tick with a pressure signal."""
 
-    __slots__ = ("gain", "_nominal", "_impulse", "window", "_p", "_y", "_pf", "_clean",
-                 "_lam", "_sxx", "_sxy", "_aero", "_r", "pressure", "samples", "_idle")
+    __slots__ = ("rate", "_nominal", "_impulse", "window", "_p", "_y", "_x", "_clean",
+                 "_lam", "_sxx", "_sxy", "_aero", "_r", "pressure", "torque", "inertia",
+                 "samples", "_idle")
 
-    gain: float
+    rate: float
     window: int
     pressure: float
+    torque: float
+    inertia: float
     samples: int
 
-    def __init__(self, gain: float, answers: dict[int, npt.NDArray[np.float64]],
+    def __init__(self, gain: float, inertia: float, answers: dict[int, npt.NDArray[np.float64]],
                  memory_ticks: float, tire_radius: float, aero_drag_coefficient: float) -> None:
-        """``gain`` the configured g [N m/bar] (the start, and the prior); ``answers`` per gear
-        the observer's answer to a unit load step (:func:`step_answer`); ``memory_ticks`` how
-        many informative ticks the least squares remembers."""
-        self._nominal = gain
+        """``gain`` the configured g [N m/bar] at the observer's nominal ``inertia`` I_v
+        [kg m^2] (the start, and the prior); ``answers`` per gear the observer's answer to a unit
+        load step (:func:`step_answer`); ``memory_ticks`` how many informative ticks the least
+        squares remembers."""
+        #: What is learned: the brake's deceleration per bar, g / I_v [rad/s^2/bar].
+        self.rate = gain / inertia
+        self._nominal = self.rate
         n = max(a.size for a in answers.values())
         #: Per gear: the impulse response of the answer, newest pressure first, n taps.
         self._impulse = {}
@@ -90,7 +101,7 @@ class BrakeTorque:
         self._lam = math.exp(-1.0 / memory_ticks)
         self._r = tire_radius
         self._aero = tire_radius * aero_drag_coefficient
-        self.gain = gain
+        self.inertia = inertia
         self._sxx = self._sxy = 0.0
         self.samples = 0
         self.reset()
@@ -101,10 +112,16 @@ class BrakeTorque:
         n = self.window
         self._p = np.zeros(n)  # the last n pressures, oldest first
         self._y: list[float] = [math.nan] * n  # ring of y
-        self._pf: list[float] = [math.nan] * n  # ring of p~
+        self._x: list[float] = [math.nan] * n  # ring of I_v p~
         self._clean = 0
-        self._idle = 0
+        self._idle = n + 1  # no brake in the window
         self.pressure = 0.0
+        self.torque = 0.0
+
+    @property
+    def gain(self) -> float:
+        """g_hat [N m/bar] at the observer's inertia now."""
+        return self.rate * self.inertia
 
     @property
     def active(self) -> bool:
@@ -112,56 +129,59 @@ class BrakeTorque:
         window ago)."""
         return self._idle <= self.window
 
-    def change(self, pressure: float, braking: bool) -> float:
+    def change(self, pressure: float, braking: bool, inertia: float) -> float:
         """The brake torque's change [N m] to add to the observer's T_L state this tick, with
         ``pressure`` [bar] now, taken only while ``braking`` (the sensor's noise around 0 bar is
-        no torque; NaN or negative: none)."""
+        no torque; NaN or negative: none), and ``inertia`` the observer's I_v [kg m^2] now."""
         p = pressure if braking and pressure > 0.0 else 0.0  # NaN compares False
-        delta = self.gain * (p - self.pressure)
         self.pressure = p
+        self.inertia = inertia
+        torque = self.rate * inertia * p
+        delta = torque - self.torque
+        self.torque = torque
         return delta
-
-    @property
-    def torque(self) -> float:
-        """The modelled brake torque ``g_hat p`` [N m] now."""
-        return self.gain * self.pressure
 
     def learn(self, state_load: float, wheel_speed: float, gear: int, fixed: bool) -> None:
         """After the observer's update: take this tick's sample (``state_load`` its T_L state
-        [N m], ``fixed`` one designed gear, no shift and valid inputs), and move the gain while
-        no brake torque is in the window."""
-        buf = self._p
-        buf[:-1] = buf[1:]
-        buf[-1] = self.pressure
-        k = self._idle
-        self._idle = k + 1 if self.pressure == 0.0 else 0
+        [N m], ``fixed`` one designed gear, no shift and valid inputs), and move the gain once
+        the last brake has left the window.
+
+        Samples are kept between brakes too (they are what a brake's onset is compared with),
+        but only the ticks with a brake in the window count in the least squares; between
+        brakes the pressures are all zero and p~ is 0, so a tick costs a few float operations."""
+        p = self.pressure
         n = self.window
-        if self._idle > n:  # no brake in the observer's memory: the gain may move
-            if self._sxx > 0.0:
-                self._update_gain()
-            self._clean = 0
-            return
+        idle = self._idle + 1 if p == 0.0 else 0
+        self._idle = idle
+        braked = idle <= n  # a brake's pressure in the window
+        if braked:
+            buf = self._p
+            buf[:-1] = buf[1:]
+            buf[-1] = p
+        elif idle == n + 1 and self._sxx > 0.0:  # the brake has left the window
+            self._update_rate()
         impulse = self._impulse.get(gear)
         if not fixed or impulse is None:
             self._clean = 0
             return
-        filtered = float(np.dot(impulse, buf))
+        x = self.inertia * float(np.dot(impulse, self._p)) if braked else 0.0
         v = self._r * wheel_speed
-        y = state_load - self.gain * (self.pressure - filtered) - self._aero * v * abs(v)
+        y = state_load - self.torque + self.rate * x - self._aero * v * abs(v)
         slot = self.samples % n
-        y_old, pf_old = self._y[slot], self._pf[slot]
-        self._y[slot], self._pf[slot] = y, filtered
+        y_old, x_old = self._y[slot], self._x[slot]
+        self._y[slot], self._x[slot] = y, x
         self.samples += 1
         self._clean += 1
-        if self._clean > n:  # the window n ticks back was clean too
-            dx, dy = filtered - pf_old, y - y_old
+        if braked and self._clean > n:  # the window n ticks back was clean too
+            dx, dy = x - x_old, y - y_old
             lam = self._lam
             self._sxx = lam * self._sxx + dx * dx
             self._sxy = lam * self._sxy + dx * dy
 
-    def _update_gain(self) -> None:
-        """g_hat from the least squares, the configured gain as its prior (:data:`PRIOR_WEIGHT`)."""
-        prior = PRIOR_WEIGHT * self.window
-        g = (prior * self._nominal + self._sxy) / (prior + self._sxx)
+    def _update_rate(self) -> None:
+        """The rate from the least squares, the configured one as its prior
+        (:data:`PRIOR_WEIGHT` bar^2 a tick of the window, times I_v^2 as the regressor is)."""
+        prior = PRIOR_WEIGHT * self.window * self.inertia**2
+        rate = (prior * self._nominal + self._sxy) / (prior + self._sxx)
         low, high = GAIN_RANGE
-        self.gain = min(max(g, low * self._nominal), high * self._nominal)
+        self.rate = min(max(rate, low * self._nominal), high * self._nominal)

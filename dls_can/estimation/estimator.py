@@ -171,7 +171,10 @@ class Estimator:
         self._hold = brakes.hold_load_torque
         #: The brake torque from the pressure, with its gain learned (``[brakes]
         #: pressure_gain``), None when off; used on ticks with a pressure signal.
-        self.brake_torque = (BrakeTorque(brakes.pressure_gain, self._brake_answers(design),
+        self._inertia = params.vehicle.wheel_inertia
+        self._mass = params.vehicle.mass
+        self.brake_torque = (BrakeTorque(brakes.pressure_gain, self._inertia,
+                                         self._brake_answers(design),
                                          brakes.gain_memory / dt, params.vehicle.tire_radius,
                                          params.vehicle.aero_drag_coefficient)
                              if brakes.hold_load_torque and brakes.pressure_gain > 0.0 else None)
@@ -343,7 +346,10 @@ class Estimator:
         if brake is not None:
             # after the update: this tick's pressure acts over the coming tick (its speeds do
             # not show it yet), so the observer's prediction takes it from here
-            obs.load_torque += brake.change(brake_pressure, bool(braking))
+            inertia = self._inertia  # the observer's I_v, which follows the estimated mass
+            if adapt is not None:
+                inertia += (adapt.mass - self._mass) * self._r2
+            obs.load_torque += brake.change(brake_pressure, bool(braking), inertia)
             brake.learn(obs.load_torque, ww, gear, ok and not shift_active and gear in decay)
         load = obs.load_torque
         if brake is not None:
