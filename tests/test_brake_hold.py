@@ -1,4 +1,5 @@
-"""Brakes with a brake signal: the bench's ESC sensors and bridge, and T_L held through a brake.
+"""Brakes with a brake signal: the bench's ESC sensors and bridge, and T_L through a brake (the
+brake torque from the pressure, or held).
 
 Oracles: the sensor model's closed form (a_x = V' + g sin(theta) + bias, p = T_b / gain), cantools
 for the ESC_Motion frames the bridge sends, and the nonlinear bench for the hold (its true load
@@ -118,11 +119,15 @@ def _recovery(path: Path, model: str, params: EstimatorParameters) -> dict:
                           params=params).summary()
 
 
-def test_first_release_recovers_within_0_3_s_with_the_brake_signal(tmp_path: Path) -> None:
-    """brake-release to 15 s (the 600 N m application, released at 12 s): with the hold T_L is
-    within 5 % of the brake torque (30 N m) at once; the paper's observer takes ~0.35 s."""
+@pytest.mark.parametrize("pressure_gain", [80.0, 0.0])
+def test_first_release_recovers_within_0_3_s_with_the_brake_signal(tmp_path: Path,
+                                                                   pressure_gain: float) -> None:
+    """brake-release to 15 s (the 600 N m application, released at 12 s): with the brake torque
+    from the pressure (the default) or the hold (``pressure_gain = 0``) T_L is within 5 % of the
+    brake torque (30 N m) at once; the paper's observer takes ~0.35 s."""
     path = _short(tmp_path, "brake-release", 15.0)
-    params = with_adaptation(load_parameters(), False)
+    shipped = with_adaptation(load_parameters(), False)
+    params = replace(shipped, brakes=replace(shipped.brakes, pressure_gain=pressure_gain))
     held = _recovery(path, "truth", params)
     assert held["brake_recovery_s"] is not None and held["brake_recovery_s"] <= 0.3, held
     plain = _recovery(path, "truth", _no_hold(params))

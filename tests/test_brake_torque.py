@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from dls_can.core.parameters import EstimatorParameters
+from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.estimation.brake_torque import step_answer
 from dls_can.estimation.estimator import Estimator, estimator_design
 from dls_can.estimation.load_step import step_signatures
+from dls_can.runtime.tick_factory import with_adaptation
 from tests.helpers.closed_loops import DT, PARAMS, STATIC, U, plant_sample, reduction
 from tests.helpers.linear_plant import LinearPlant
 
@@ -130,3 +132,38 @@ def test_without_a_pressure_the_hold_is_used() -> None:
     assert est.brake_torque is None
     est = Estimator(_params(80.0), STATIC)
     assert est.brake_torque is not None and math.isclose(est.brake_torque.gain, 80.0)
+
+
+def _hill_under_a_brake(tmp_path: Path, pressure_gain: float) -> tuple[float, float]:
+    """The bench: 80 km/h in 3rd at constant throttle, a 300 N m brake from 8 to 18 s, under which
+    the road climbs from 0 to 4 % (10-16 s); the adaptation stage on, no accelerometer. Returns
+    (estimated, true) grade [%] at the brake's end."""
+    from dls_can.signals.signal_map import build_signal_map
+    from virtual_bench.bench_runner import run_in_process
+    from virtual_bench.scenario import Scenario
+
+    path = tmp_path / "hill-under-brake.toml"
+    path.write_text(
+        'name = "hill-under-brake"\ndescription = "a climb under a long brake"\n'
+        "duration = 18.0\nseed = 3\n[initial]\nsteady = true\n[driver]\nthrottle_pct = 25.0\n"
+        "brake_nm = { steps = [[0.0, 0.0], [8.0, 300.0]], transition = 0.2 }\n"
+        "[road]\ngrade_pct = { steps = [[0.0, 0.0], [10.0, 4.0]], transition = 6.0 }\n",
+        encoding="utf-8")
+    shipped = with_adaptation(load_parameters(), True)
+    params = replace(shipped, brakes=replace(shipped.brakes, pressure_gain=pressure_gain))
+    no_imu = build_signal_map({"inputs": {"longitudinal_acceleration": False}}, base_dir=None,
+                              source="no IMU")
+    cols = run_in_process(Scenario.from_file(path), torque_model="truth", params=params,
+                          signal_map=no_imu).columns
+    end = np.flatnonzero(cols["t"] <= 17.9)[-1]
+    return float(cols["grade_est"][end]), 100.0 * float(cols["grade"][end])  # a fraction (tan)
+
+
+def test_without_an_accelerometer_the_grade_is_followed_under_a_brake(tmp_path: Path) -> None:
+    """With the brake torque from the pressure the road load, and its grade, are tracked through
+    the brake; the hold (``pressure_gain = 0``) freezes the grade at the brake's onset."""
+    estimate, truth = _hill_under_a_brake(tmp_path, 80.0)
+    assert truth == pytest.approx(4.0, abs=0.05)
+    assert estimate == pytest.approx(truth, abs=0.5)
+    held, _ = _hill_under_a_brake(tmp_path, 0.0)
+    assert abs(held - truth) > 3.0

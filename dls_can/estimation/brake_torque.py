@@ -69,7 +69,7 @@ class BrakeTorque:
     """The brake torque ``g_hat p`` and its learned gain; :meth:`change` and :meth:`learn` once
     per estimator tick with a pressure signal."""
 
-    __slots__ = ("rate", "_nominal", "_impulse", "window", "_p", "_y", "_x", "_clean",
+    __slots__ = ("rate", "_nominal", "_impulse", "window", "_p", "_head", "_y", "_x", "_clean",
                  "_lam", "_sxx", "_sxy", "_aero", "_r", "pressure", "torque", "inertia",
                  "samples", "_idle")
 
@@ -110,9 +110,11 @@ class BrakeTorque:
         """Forget the pressures (the gain and what the least squares learned are kept: they
         belong to the brakes, not to the drive)."""
         n = self.window
-        self._p = np.zeros(n)  # the last n pressures, oldest first
+        #: the last n pressures, twice over: ``_p[_head + 1:_head + 1 + n]``, oldest first
+        self._p = np.zeros(2 * n)
+        self._head = n - 1
         self._y: list[float] = [math.nan] * n  # ring of y
-        self._x: list[float] = [math.nan] * n  # ring of I_v p~
+        self._x: list[float] = [0.0] * n  # ring of I_v p~
         self._clean = 0
         self._idle = n + 1  # no brake in the window
         self.pressure = 0.0
@@ -155,24 +157,31 @@ class BrakeTorque:
         self._idle = idle
         braked = idle <= n  # a brake's pressure in the window
         if braked:
-            buf = self._p
-            buf[:-1] = buf[1:]
-            buf[-1] = p
-        elif idle == n + 1 and self._sxx > 0.0:  # the brake has left the window
-            self._update_rate()
-        impulse = self._impulse.get(gear)
-        if not fixed or impulse is None:
+            # the last n pressures as a view of a ring written twice (no shifting)
+            head = self._head = (self._head + 1) % n
+            ring = self._p
+            ring[head] = ring[head + n] = p
+        elif idle == n + 1:  # the brake has left the window: p~ is 0 from here
+            self._x = [0.0] * n
+            if self._sxx > 0.0:
+                self._update_rate()
+        if not fixed or gear not in self._impulse:
             self._clean = 0
             return
-        x = self.inertia * float(np.dot(impulse, self._p)) if braked else 0.0
         v = self._r * wheel_speed
-        y = state_load - self.torque + self.rate * x - self._aero * v * abs(v)
+        y = state_load - self._aero * v * abs(v)
         slot = self.samples % n
-        y_old, x_old = self._y[slot], self._x[slot]
-        self._y[slot], self._x[slot] = y, x
         self.samples += 1
         self._clean += 1
-        if braked and self._clean > n:  # the window n ticks back was clean too
+        if not braked:
+            self._y[slot] = y
+            return
+        head = self._head
+        x = self.inertia * float(np.dot(self._impulse[gear], self._p[head + 1:head + 1 + n]))
+        y += self.rate * x - self.torque
+        y_old, x_old = self._y[slot], self._x[slot]
+        self._y[slot], self._x[slot] = y, x
+        if self._clean > n:  # the window n ticks back was clean too
             dx, dy = x - x_old, y - y_old
             lam = self._lam
             self._sxx = lam * self._sxx + dx * dx
