@@ -78,12 +78,14 @@ StepValues = tuple[float, float, float, float, float, float, int, int]
 class EstimatorDesign:
     """What an estimator computes once from its parameters (read only, shared): the per-gear
     observer designs, the shift observer, the four speed prefilters (engine, turbine, output,
-    wheel) and per gear the observer's T_L variance under the prefiltered speeds' noise."""
+    wheel), per gear the observer's T_L variance under the prefiltered speeds' noise, and per
+    gear its T_L answer to a unit load step (what the brake gain is learned through)."""
 
     gears: dict[int, GearDesign]
     shift: ShiftDesign
     filters: tuple[SpeedFilterDesign, SpeedFilterDesign, SpeedFilterDesign, SpeedFilterDesign]
     load_variance: dict[int, float]
+    load_answers: dict[int, np.ndarray]
 
 
 #: Designs by repr(parameters), as mass_schedule's grid: replay and the fleet build one estimator
@@ -110,7 +112,10 @@ def estimator_design(params: EstimatorParameters) -> EstimatorDesign:
         g: float(steady_state_covariance(d.Ad, d.C, d.L, np.zeros_like(d.Q), speed_noise)[3, 3])
         for g, d in gears.items()
     }
-    found = EstimatorDesign(gears, design_shift_observer(params), filters, variance)
+    ticks = round(3.0 / dt)  # the slowest gear's error mode is gone well within 3 s
+    answers = {g: step_answer(step_signatures(d, filters[2], filters[3], ticks)[1][:, 3])
+               for g, d in gears.items()}
+    found = EstimatorDesign(gears, design_shift_observer(params), filters, variance, answers)
     if len(_DESIGNS) >= _DESIGNS_SIZE:
         _DESIGNS.pop(next(iter(_DESIGNS)))
     _DESIGNS[key] = found
@@ -169,12 +174,12 @@ class Estimator:
         self._r2 = params.vehicle.tire_radius**2
         brakes = params.brakes
         self._hold = brakes.hold_load_torque
-        #: The brake torque from the pressure, with its gain learned (``[brakes]
-        #: pressure_gain``), None when off; used on ticks with a pressure signal.
         self._inertia = params.vehicle.wheel_inertia
         self._mass = params.vehicle.mass
+        #: The brake torque from the pressure, with its gain learned (``[brakes]
+        #: pressure_gain``), None when off; used on ticks with a pressure signal.
         self.brake_torque = (BrakeTorque(brakes.pressure_gain, self._inertia,
-                                         self._brake_answers(design),
+                                         design.load_answers,
                                          brakes.gain_memory / dt, params.vehicle.tire_radius,
                                          params.vehicle.aero_drag_coefficient)
                              if brakes.hold_load_torque and brakes.pressure_gain > 0.0 else None)
@@ -183,13 +188,6 @@ class Estimator:
                                             params.load_step, dt)
                            if params.load_step.enabled else None)
         self.reset()
-
-    def _brake_answers(self, design: EstimatorDesign) -> dict[int, np.ndarray]:
-        """Per gear the observer's T_L answer to a unit load step (for the brake gain)."""
-        ticks = round(3.0 / self.dt)  # the slowest gear's error mode is gone well within 3 s
-        return {g: step_answer(step_signatures(d, design.filters[2], design.filters[3],
-                                               ticks)[1][:, 3])
-                for g, d in self.designs.items()}
 
     def reset(self) -> None:
         """Back to the start-up state (status INIT, nothing known)."""
@@ -332,6 +330,8 @@ class Estimator:
                 self._adapt(adapt, model_torque, gear, False, False, ww, accel, braking, measured)
         if not (math.isfinite(obs.load_torque) and math.isfinite(obs.shaft_torque)):
             obs.reset()
+            if self.brake_torque is not None:
+                self.brake_torque.reset()  # its torque is no longer in the observer's state
             self._good_ticks = 0
             status = _FAULT
         elif self._invalid_time > self._max_hold:

@@ -89,9 +89,10 @@ OPTIONAL_INPUTS = ("throttle", "longitudinal_acceleration", "brake_switch", "bra
 #: reads as not available).
 USED_OPTIONAL_INPUTS: dict[str, str] = {
     "longitudinal_acceleration": "adaptation: the grade from the accelerometer (a_x = V' + g sin)",
-    "brake_switch": "brakes: T_L held, adaptation frozen while the pedal is pressed",
+    "brake_switch": "brakes: adaptation frozen while the pedal is pressed; T_L held through "
+                    "the brake without a pressure",
     "brake_pressure": "brakes: braking above [brakes] pressure_threshold (with or without the "
-                      "switch)",
+                      "switch); the brake torque from it, with a learned gain, kept out of T_L",
 }
 
 #: Cycle times accepted [ms]: timeouts are derived from them, so NaN, inf or 0 would switch
