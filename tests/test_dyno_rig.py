@@ -102,8 +102,20 @@ def test_shipped_model_is_reproduced_by_its_documented_command(tmp_path: Path) -
     assert main(["train", "--data", str(sweep), "--out", str(tmp_path), "--seed", "1",
                  "--hidden", "12,4", "--restarts", "2", "--form", "slip",
                  "--weighting", "relative", "--lut-shape", "25,49,11"]) == 0
-    for name in ("turbine_torque.onnx", "turbine_torque_lut.npz"):
-        assert (tmp_path / name).read_bytes() == (shipped / name).read_bytes(), name
+    # the network bit for bit (numpy's training is deterministic); the table is that network
+    # evaluated by onnxruntime on a grid, whose kernels round differently by CPU (up to 3e-14
+    # N m apart between the host that made the shipped table and an AMD EPYC one): equal to
+    # float rounding, its grid exactly
+    name = "turbine_torque.onnx"
+    assert (tmp_path / name).read_bytes() == (shipped / name).read_bytes(), name
+    with np.load(tmp_path / "turbine_torque_lut.npz") as made, \
+            np.load(shipped / "turbine_torque_lut.npz") as kept:
+        assert sorted(made.files) == sorted(kept.files)
+        for key in made.files:
+            if key == "values":
+                np.testing.assert_allclose(made[key], kept[key], rtol=0.0, atol=1e-9)
+            else:
+                assert np.array_equal(made[key], kept[key]), key
 
 
 @pytest.mark.slow
