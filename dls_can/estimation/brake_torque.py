@@ -90,7 +90,8 @@ class BrakeTorque:
         self.rate = gain / inertia
         self._nominal = self.rate
         n = max(a.size for a in answers.values())
-        #: Per gear: the impulse response of the answer, newest pressure first, n taps.
+        #: Per gear: the impulse response of the answer, n taps, oldest pressure first (as the
+        #: window of pressures is kept).
         self._impulse = {}
         for g, a in answers.items():
             full = np.ones(n)
