@@ -11,7 +11,8 @@ Measures, in one run and on the same inputs (medians over ``--repeat`` runs):
   and :meth:`Estimator.step_values` (the same tick on plain values, as replay calls it), also
   with the adaptation stage on (docs/adaptation.md), and on a sawtooth that keeps the load-step
   test (docs/estimator.md section 3) armed on every tick: its worst case (on the real trip it is
-  armed on 10 % of the ticks).
+  armed on 10 % of the ticks), and braking on every tick with the brake pressure (the brake
+  torque as a known input and its gain's least squares, docs/adaptation.md "Brakes").
 
 It prints microseconds per step and the ratio numpy / plain. Goal: plain <= 5 us per step.
 

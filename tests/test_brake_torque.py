@@ -77,9 +77,10 @@ def _drive(params: EstimatorParameters, brakes: list[float], seconds: float,
     return est, np.array(rows)
 
 
-def test_the_step_answer_is_the_observers_own_on_the_plant() -> None:
+def test_the_step_answer_is_cut_where_it_has_settled() -> None:
     """The answer the gain is learned through: the observer's T_L after a unit load step
-    settles to 1 and is cut where it stays within 1 % of it."""
+    (1 - F[:, 3], which tests/test_load_step.py checks against the RK4 plant) starts at 0 and
+    is cut right after its last tick outside 1 % of the step."""
     design = estimator_design(PARAMS)
     F = step_signatures(design.gears[GEAR], design.filters[2], design.filters[3], 300)[1]
     answer = step_answer(F[:, 3])
@@ -126,8 +127,9 @@ def test_with_the_gain_learned_t_l_stays_at_the_road_load_through_a_brake() -> N
     assert plain_error.max() >= 0.9 * TRUE_GAIN * PEAK_BAR
 
 
-def test_without_a_pressure_the_hold_is_used() -> None:
-    """Pressure gain 0: the hold, as before the pressure model."""
+def test_pressure_gain_zero_turns_the_brake_torque_off() -> None:
+    """``pressure_gain = 0``: no brake torque model, so a brake signal gets the hold (its bench
+    figures: tests/test_brake_hold.py); a positive gain starts the model at that gain."""
     est = Estimator(_params(0.0), STATIC)
     assert est.brake_torque is None
     est = Estimator(_params(80.0), STATIC)

@@ -46,6 +46,7 @@ from dls_can.estimation.adaptation import Adaptation
 from dls_can.estimation.brake_hold import BrakeHold
 from dls_can.estimation.brake_torque import BrakeTorque, step_answer
 from dls_can.estimation.load_step import LoadStepDetector, step_signatures
+from dls_can.estimation.mass_schedule import wheels_inertia
 from dls_can.estimation.observer import GearScheduledObserver
 from dls_can.estimation.observer_design import (
     GearDesign,
@@ -175,7 +176,7 @@ class Estimator:
         brakes = params.brakes
         self._hold = brakes.hold_load_torque
         self._inertia = params.vehicle.wheel_inertia
-        self._mass = params.vehicle.mass
+        self._wheels = wheels_inertia(params)  # I_v less M r_t^2, as the mass schedule takes it
         #: The brake torque from the pressure, with its gain learned (``[brakes]
         #: pressure_gain``), None when off; used on ticks with a pressure signal.
         self.brake_torque = (BrakeTorque(brakes.pressure_gain, self._inertia,
@@ -346,9 +347,9 @@ class Estimator:
         if brake is not None:
             # after the update: this tick's pressure acts over the coming tick (its speeds do
             # not show it yet), so the observer's prediction takes it from here
-            inertia = self._inertia  # the observer's I_v, which follows the estimated mass
-            if adapt is not None:
-                inertia += (adapt.mass - self._mass) * self._r2
+            # the observer's I_v, which follows the estimated mass
+            inertia = (self._inertia if adapt is None
+                       else self._wheels + adapt.mass * self._r2)
             obs.load_torque += brake.change(brake_pressure, bool(braking), inertia)
             brake.learn(obs.load_torque, ww, gear, ok and not shift_active and gear in decay)
         load = obs.load_torque
