@@ -109,3 +109,38 @@ def test_decode_includes_estimate_frames(tmp_path: Path) -> None:
         rows = [r for r in csv.DictReader(handle) if r["message"] == "DLS_Estimate"]
     assert [r["load_torque[N m]"] for r in rows] == ["nan", "250.5"]
     assert [r["estimator_status"] for r in rows] == ["0.0", "1.0"]
+
+
+def test_decode_csv_text_is_what_csv_writer_writes() -> None:
+    """The pattern-template CSV (decode's fast path) against ``csv.writer`` over the cells of
+    ``write_rows`` (the Parquet path): same bytes, on frames with rejections, signals missing
+    from some frames of a message, NaN and negative values."""
+    import io
+
+    import numpy as np
+
+    from dls_can.cli.decode_logs import csv_text, write_rows
+    from dls_can.signals.batch.decoder import BatchResult
+    from dls_can.signals.signal_map import SignalMap
+
+    signal_map = SignalMap.default()
+    rng = np.random.default_rng(7)
+    specs = [*signal_map.input_messages.values()]
+    n = 400
+    which = rng.integers(0, len(specs), n)
+    ids = np.array([specs[k].frame_id for k in which], dtype=np.int64)
+    reason = np.where(rng.random(n) < 0.2, 1, 0).astype(np.int8)
+    index, values = {}, {}
+    for name, binding in signal_map.inputs.items():
+        carrying = [k for k, spec in enumerate(specs) if spec.name == binding.message]
+        rows = np.flatnonzero(np.isin(which, carrying) & (rng.random(n) < 0.8))
+        index[name] = rows
+        values[name] = np.where(rng.random(rows.size) < 0.1, np.nan,
+                                rng.normal(0.0, 300.0, rows.size))
+    result = BatchResult(1.7e9 + np.cumsum(rng.random(n) * 1e-3), ids, reason, index, values)
+    buffer = io.StringIO(newline="")
+    expected_count = write_rows(csv.writer(buffer), result, signal_map)
+    text, count = csv_text(result, signal_map)
+    assert count == expected_count == int((reason == 0).sum())
+    assert text == buffer.getvalue()
+    assert any(",," in line for line in text.splitlines())  # partial rows were exercised

@@ -48,7 +48,7 @@ LOG_STEM = "dls-can-"
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``daemon`` subcommand."""
-    from dls_can.logs.frame_log import RECORDABLE_SUFFIXES
+    from dls_can.logs.log_formats import RECORDABLE_SUFFIXES
 
     parser = subparsers.add_parser(
         "daemon", help=HELP, description=__doc__,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import io
 import sys
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -64,6 +65,71 @@ def write_rows(writer: Any, result: BatchResult, signal_map: SignalMap) -> int:
     writer.writerows(zip(times, map(frame_ids.__getitem__, keys),
                          map(messages.__getitem__, keys), *columns, strict=True))
     return int(accepted.size)
+
+
+def csv_text(result: BatchResult, signal_map: SignalMap) -> tuple[str, int]:
+    """The CSV lines :func:`write_rows` gives ``csv.writer`` (same cells, same quoting, CRLF),
+    built as text; returns (text, number of rows).
+
+    The rows of one message with the same signals present share every cell but the time and
+    the values, so each such pattern is one ``%`` template: a tenth of the CSV writer's
+    per-cell work, which was half the time of decoding a 1 MB BLF (issue 28's <= 1 s)."""
+    names = _columns(signal_map)
+    accepted = np.flatnonzero(result.accepted)
+    if accepted.size == 0:
+        return "", 0
+    position = np.full(result.reason.shape[0], -1, dtype=np.int64)
+    position[accepted] = np.arange(accepted.size)
+    present = np.zeros((len(names), accepted.size), dtype=bool)
+    cells: list[np.ndarray | None] = []
+    for c, name in enumerate(names):
+        rows = result.index.get(name)
+        if rows is None or not rows.size:
+            cells.append(None)
+            continue
+        column = np.empty(accepted.size, dtype=object)
+        column[position[rows]] = list(map(repr, result.values[name].tolist()))
+        present[c, position[rows]] = True
+        cells.append(column)
+    specs = {spec.key: spec for spec in [*signal_map.input_messages.values(),
+                                         signal_map.output_message]}
+    keys = result.keys[accepted]
+    which, first = _patterns(keys, present)
+    times = np.array(list(map("{:.6f}".format, result.timestamps[accepted].tolist())),
+                     dtype=object)
+    lines = np.empty(accepted.size, dtype=object)
+    order = np.argsort(which, kind="stable")
+    bounds = np.searchsorted(which[order], np.arange(first.size + 1))
+    for p, row in enumerate(first.tolist()):
+        spec = specs[int(keys[row])]
+        columns = np.flatnonzero(present[:, row]).tolist()
+        prefix = _csv_cells([format_frame_id(spec.frame_id, spec.is_extended), spec.name])
+        template = "%s," + prefix.replace("%", "%%") + "".join(
+            ",%s" if present[c, row] else "," for c in range(len(names))) + "\r\n"
+        rows = order[bounds[p]:bounds[p + 1]]
+        arguments = zip(times[rows].tolist(), *(cells[c][rows].tolist() for c in columns),
+                        strict=True)
+        lines[rows] = [template % args for args in arguments]
+    return "".join(lines.tolist()), int(accepted.size)
+
+
+def _patterns(keys: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the number of its (message, signals present) pattern; and per pattern, its
+    first row. Integer codes, not ``np.unique(axis=1)``, whose sort of rows is 10x slower."""
+    code = np.unique(keys, return_inverse=True)[1].reshape(-1).astype(np.int64)
+    for c in range(present.shape[0]):
+        code = code * 2 + present[c]
+        if c % 16 == 15:  # renumber densely before the codes could overflow
+            code = np.unique(code, return_inverse=True)[1].reshape(-1).astype(np.int64)
+    _, first, which = np.unique(code, return_index=True, return_inverse=True)
+    return which.reshape(-1), first
+
+
+def _csv_cells(cells: list[str]) -> str:
+    """``cells`` joined as ``csv.writer`` writes them (quoted where they need it)."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="").writerow(cells)
+    return buffer.getvalue()
 
 
 class _Rows:
@@ -218,7 +284,11 @@ def decode_logs(args: argparse.Namespace) -> int:
                 return BatchDecoder(log_map, include_outputs=True)
 
             for columns, result in decode_chunks(make, _log_chunks(log, args.format)):
-                count = write_rows(writer, result, signal_map)
+                if sink.parquet:
+                    count = write_rows(writer, result, signal_map)
+                else:
+                    text, count = csv_text(result, signal_map)
+                    handle.write(text)
                 if args.out is None:
                     sys.stdout.flush()
                 rejected.update(result.rejected_counts())

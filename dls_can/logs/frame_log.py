@@ -40,11 +40,9 @@ from types import TracebackType
 import can
 
 from dls_can.errors import ConfigError
+from dls_can.logs.log_formats import RECORDABLE_SUFFIXES
 from dls_can.logs.log_parts import LogParts, RecordingHealth, flush_writer
 from dls_can.logs.mf4 import MF4_SUFFIX, require_asammdf
-
-#: Log formats a recorder may write, by suffix.
-RECORDABLE_SUFFIXES = (".blf", ".log", ".asc", ".csv", ".trc", MF4_SUFFIX)
 
 
 def partial_path(path: Path) -> Path:

@@ -17,6 +17,8 @@ MF4_SUFFIX = ".mf4"
 #: Readable log suffixes -> the format's name.
 SUPPORTED_SUFFIXES = {".blf": "BLF", ".asc": "ASC", ".log": "candump", ".csv": "CSV",
                       ".trc": "TRC", MF4_SUFFIX: "MF4"}
+#: Log formats a recorder may write, by suffix (every readable one).
+RECORDABLE_SUFFIXES = (".blf", ".log", ".asc", ".csv", ".trc", MF4_SUFFIX)
 #: The path that means standard input.
 STDIN = "-"
 #: ``--format`` names of a log on standard input: text formats first, then binary ones.

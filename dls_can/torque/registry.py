@@ -9,10 +9,12 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dls_can.errors import ConfigError
-from dls_can.torque.protocol import TorqueModel
+
+if TYPE_CHECKING:  # numpy is imported only when a model is made (not for ``--help``)
+    from dls_can.torque.protocol import TorqueModel
 
 #: The names :func:`make_torque_model` accepts.
 TORQUE_MODEL_NAMES: tuple[str, ...] = ("static", "nn", "lut")
