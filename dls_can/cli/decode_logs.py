@@ -81,16 +81,15 @@ def csv_text(result: BatchResult, signal_map: SignalMap) -> tuple[str, int]:
     position = np.full(result.reason.shape[0], -1, dtype=np.int64)
     position[accepted] = np.arange(accepted.size)
     present = np.zeros((len(names), accepted.size), dtype=bool)
-    cells: list[np.ndarray | None] = []
+    cells: dict[int, np.ndarray] = {}  # column -> its text cells (where present)
     for c, name in enumerate(names):
         rows = result.index.get(name)
         if rows is None or not rows.size:
-            cells.append(None)
             continue
         column = np.empty(accepted.size, dtype=object)
         column[position[rows]] = list(map(repr, result.values[name].tolist()))
         present[c, position[rows]] = True
-        cells.append(column)
+        cells[c] = column
     specs = {spec.key: spec for spec in [*signal_map.input_messages.values(),
                                          signal_map.output_message]}
     keys = result.keys[accepted]
