@@ -16,7 +16,8 @@ from pathlib import Path
 
 from dls_can.core.parameters import EstimatorParameters, load_parameters
 from dls_can.errors import ConfigError
-from dls_can.estimation.estimator import MAX_PLAUSIBLE_SPEED, estimator_design
+from dls_can.estimation.estimator import estimator_design
+from dls_can.estimation.input_stage import DEFAULT_ATF, MAX_PLAUSIBLE_SPEED
 from dls_can.estimation.observer.design import design_shift_observer
 from dls_can.estimation.observer.prefilter import SpeedFilterDesign
 from dls_can.signals.signal_map import SignalBinding, SignalMap
@@ -41,8 +42,8 @@ from firmware_model.q_formats import Affine, FixedFormats, affine, derive_format
 SPEED_INPUTS = ("engine_speed", "turbine_speed", "output_speed", "wheel_speed")
 #: Largest raw table the gear and shift-flag lookups are built over (8-bit signals).
 MAX_ENUM_BITS = 8
-#: Initial ATF temperature before the first valid sample [degC], as the float estimator.
-INITIAL_ATF = 80.0
+#: Initial ATF temperature before the first valid sample [degC]: the float estimator's.
+INITIAL_ATF = DEFAULT_ATF
 
 
 @dataclass(frozen=True)

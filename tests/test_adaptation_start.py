@@ -77,7 +77,7 @@ def test_estimator_withholds_the_stage_until_the_prefilters_settle() -> None:
         # the converter near stall (engine 210 rad/s): in the torque model's range
         est.step_values(210.0, wt, wcr, ww, 80.0, 1, False, True, 0, accel, 0.0, 0.0)
         taken.append(stage._weight[1])  # the drive channels' weight: > 0 once a sample is in
-        accel_errors.append(abs(est._filters.accelerations[1] * r - accel))
+        accel_errors.append(abs(est.inputs.filters.accelerations[1] * r - accel))
     first = next(n for n, w in enumerate(taken) if w > 0.0)
     assert first == est.settle_updates  # update number settle_updates + 1 is the first taken
     assert all(b > a for a, b in zip(taken[first:], taken[first + 1:], strict=False))

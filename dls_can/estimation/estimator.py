@@ -49,6 +49,7 @@ from dls_can.estimation.adaptation.mass_schedule import wheels_inertia
 from dls_can.estimation.adaptation.stage import Adaptation
 from dls_can.estimation.brakes.hold import BrakeHold
 from dls_can.estimation.brakes.pressure_model import BrakeTorque, step_answer
+from dls_can.estimation.input_stage import InputStage
 from dls_can.estimation.observer.design import (
     GearDesign,
     ShiftDesign,
@@ -70,10 +71,6 @@ _LOW_SPEED = int(FaultReason.LOW_SPEED)
 _BRAKE_UNKNOWN = int(FaultReason.BRAKE_UNKNOWN)
 _INIT, _OK, _DEGRADED, _FAULT = (int(s) for s in (EstimatorStatus.INIT, EstimatorStatus.OK,
                                                   EstimatorStatus.DEGRADED, EstimatorStatus.FAULT))
-
-#: Speeds beyond this magnitude [rad/s] (95,000 rpm) are treated as invalid, not filtered: a
-#: sanity bound that keeps garbage from overflowing the filters, whatever the signal layer let by.
-MAX_PLAUSIBLE_SPEED = 1.0e4
 
 #: What :meth:`Estimator.step_values` returns: T_L, T_s, T_t, w_cr, w_w, T_L std [N m, rad/s],
 #: status and fault bits as ints.
@@ -146,6 +143,9 @@ class Estimator:
                      if params.observer.aero_feedforward else 0.0)
         self._observer = GearScheduledObserver(self.designs, design.shift, aero_gain)
         self._filters = EstimatorPrefilters(*design.filters)
+        #: Speeds' plausibility, prefilters and the held ATF temperature (replay runs a copy
+        #: ahead of the ticks for the torque model's batch call).
+        self.inputs = InputStage(self._filters, dt, params.observer.max_hold_time)
         #: Per gear: the observer's T_L variance under the prefiltered speeds' noise [N m^2].
         self.load_variance = dict(design.load_variance)
         self._load_var = self.load_variance
@@ -175,7 +175,6 @@ class Estimator:
         self._final_drive = driveline.final_drive_speed_ratio
         self._flat_load = (vehicle.mass * GRAVITY * vehicle.tire_radius
                            * params.adaptation.rolling_resistance)
-        self._max_hold = params.observer.max_hold_time
         self._first_gear = min(self.designs)
         #: The second stage (mass, grade, kappa), None with ``[adaptation] enabled = false``.
         self.adaptation = Adaptation(params, kappa) if params.adaptation.enabled else None
@@ -208,15 +207,11 @@ class Estimator:
 
     def reset(self) -> None:
         """Back to the start-up state (status INIT, nothing known)."""
-        self._filters.reset()
+        self.inputs.reset()
         self._observer.reset()
         self._good_ticks = 0
-        self._filter_age = 0
-        self._invalid_time = 0.0
         self._excess_var = 0.0
-        self._atf = 80.0
         self._last_gear = self._first_gear
-        self._lost = False
         self._lag_mean = math.nan
         self._acc_mean = math.nan
         self._stopped = False
@@ -271,29 +266,11 @@ class Estimator:
         braking: bool | None = None
         if brake_switch == brake_switch or brake_pressure == brake_pressure:
             braking = brake_switch > 0.5 or brake_pressure > self._pressure_threshold
-        limit = MAX_PLAUSIBLE_SPEED
-        ok = (valid and abs(engine_speed) < limit and abs(turbine_speed) < limit
-              and abs(output_speed) < limit and abs(wheel_speed) < limit)  # False for NaN too
-        restart = False
-        if ok:
-            restart = self._lost
-            self._lost = False
-            self._invalid_time = 0.0
-            if math.isfinite(atf_temperature):
-                self._atf = atf_temperature
-            we, wt, wcr, ww = self._filters.update(engine_speed, turbine_speed, output_speed,
-                                                   wheel_speed)
-            self._filter_age += 1
-        else:
-            self._invalid_time += self.dt
-            if self._invalid_time > self._max_hold and not self._lost:
-                # Too long without data: extrapolating further is meaningless; start afresh
-                # from the next valid measurement, keeping T_L as the prior.
-                self._lost = True
-                self._filters.reset()
-                self._filter_age = 0
-            we, wt, wcr, ww = self._filters.predict()
-        torque, clamped = self.torque_model.turbine_torque(we, wt, self._atf)
+        inputs = self.inputs
+        # (after a loss of the inputs the observer restarts from them, keeping T_L as the prior)
+        ok, restart, we, wt, wcr, ww = inputs.advance(engine_speed, turbine_speed, output_speed,
+                                                      wheel_speed, atf_temperature, valid)
+        torque, clamped = self.torque_model.turbine_torque(we, wt, inputs.atf)
         adapt = self.adaptation
         model_torque = torque
         if adapt is not None:
@@ -327,7 +304,7 @@ class Estimator:
         if not ok:
             if valid or not faults:  # a non-finite speed, or invalid without a reason
                 faults |= _INVALID
-            if gear in decay and not shift_active and not self._lost:
+            if gear in decay and not shift_active and not inputs.lost:
                 obs.predict(gear)
             self._excess_var += self._hold_var
         elif shift_active or gear not in decay:
@@ -352,7 +329,7 @@ class Estimator:
         if adapt is not None:
             fixed = ok and not shift_active and gear in decay
             measured = wheel_speed if ok else math.nan
-            if self._filter_age > self.settle_updates:
+            if inputs.filter_age > self.settle_updates:
                 self._adapt(adapt, model_torque, gear, fixed, ok and not clamped, ww, accel,
                             braking, measured)
             else:  # the prefilters' start-up: their accelerations are not yet the car's (the
@@ -366,7 +343,7 @@ class Estimator:
                 self.brake_torque.reset()  # its torque is no longer in the observer's state
             self._good_ticks = 0
             status = _FAULT
-        elif self._invalid_time > self._max_hold:
+        elif inputs.invalid_time > inputs.max_hold:
             self._good_ticks = 0
             status = _FAULT
         elif self._good_ticks < self.convergence_ticks:
@@ -410,7 +387,7 @@ class Estimator:
             self._lag_mean = load
         band = self._band
         if band is not None and torque == torque:
-            spread = band(we, wt, self._atf, torque) * self.reduction[gear_now]
+            spread = band(we, wt, self.inputs.atf, torque) * self.reduction[gear_now]
             var += spread * spread
         if adapt is not None:
             # the observer's I_v follows the estimated mass: an error dM of it reads as

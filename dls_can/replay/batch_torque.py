@@ -20,12 +20,11 @@ order, well inside 1e-9 N m; ``tests/test_replay_batch_torque.py``).
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Iterator
 
 import numpy as np
 
-from dls_can.estimation.estimator import MAX_PLAUSIBLE_SPEED, Estimator
+from dls_can.estimation.estimator import Estimator
 from dls_can.signals.batch.sampler import SampleColumns
 from dls_can.torque.protocol import FloatArray, TorqueModel, uses_temperature
 
@@ -35,13 +34,10 @@ __all__ = ["PrecomputedTorque", "model_inputs", "precomputed_torque"]
 def model_inputs(estimator: Estimator, columns: SampleColumns
                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The (w_e, w_t, ATF) the estimator will pass its torque model at each tick of
-    ``columns``, from a copy of its prefilters and input-validity state (the estimator itself is
-    not changed): ``Estimator.step_values``'s input stage, tick by tick."""
-    filters = copy.deepcopy(estimator._filters)
-    lost, invalid_time, atf = estimator._lost, estimator._invalid_time, estimator._atf
-    dt, max_hold = estimator.dt, estimator._max_hold
-    limit = MAX_PLAUSIBLE_SPEED
-    update, predict, isfinite = filters.update, filters.predict, math.isfinite
+    ``columns``: a copy of its input stage (:class:`~dls_can.estimation.input_stage.InputStage`,
+    the one the tick runs) advanced tick by tick; the estimator itself is not changed."""
+    stage = copy.deepcopy(estimator.inputs)
+    advance = stage.advance
     n = len(columns.valid)
     engine = np.empty(n)
     turbine = np.empty(n)
@@ -49,20 +45,8 @@ def model_inputs(estimator: Estimator, columns: SampleColumns
     rows = zip(columns.engine_speed, columns.turbine_speed, columns.output_speed,
                columns.wheel_speed, columns.atf_temperature, columns.valid, strict=True)
     for i, (we, wt, wcr, ww, t_atf, valid) in enumerate(rows):
-        if (valid and abs(we) < limit and abs(wt) < limit and abs(wcr) < limit
-                and abs(ww) < limit):
-            lost = False
-            invalid_time = 0.0
-            if isfinite(t_atf):
-                atf = t_atf
-            engine[i], turbine[i], _, _ = update(we, wt, wcr, ww)
-        else:
-            invalid_time += dt
-            if invalid_time > max_hold and not lost:
-                lost = True
-                filters.reset()
-            engine[i], turbine[i], _, _ = predict()
-        temperature[i] = atf
+        _, _, engine[i], turbine[i], _, _ = advance(we, wt, wcr, ww, t_atf, valid)
+        temperature[i] = stage.atf
     return engine, turbine, temperature
 
 
