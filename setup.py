@@ -1,4 +1,5 @@
-"""The optional compiled part: the simulator's hot modules built with mypyc from their own source.
+"""The optional compiled part: the estimator's tick and the simulator's hot modules, built with
+mypyc from their own source.
 
 Everything else (metadata, dependencies, packages) is in pyproject.toml. The list of modules is
 ``dls_can.speedups.COMPILED_MODULES`` (read from the file, not imported). Each module becomes a

@@ -1,7 +1,8 @@
 """Which implementation of the hot modules runs: the compiled one (mypyc) or the Python reference.
 
-The simulator's per-step modules (:data:`COMPILED_MODULES`) are compiled with mypyc when the
-package is built where a C compiler is (the wheels for Linux x86-64 and aarch64 are; see
+The estimator's tick and the simulator's per-step modules (:data:`COMPILED_MODULES`) are compiled
+with mypyc when the package is built where a C compiler is (the Linux x86-64 and aarch64 wheels
+are; see
 docs/architecture.md, "Compiled speed"). A compiled module is a C extension built from the very
 same ``.py`` file, which stays beside it and stays the reference: the arithmetic is the same IEEE
 double operations in the same order (built with ``-ffp-contract=off`` so no fused multiply-add
@@ -18,8 +19,9 @@ The pure-Python path runs instead, with the same results and more slowly, when
 
 It is all or nothing: compiled modules call each other natively, so a mix would not be either
 implementation. :func:`activate` decides once per process, before the first of these modules
-is imported (``virtual_bench/__init__.py`` calls it), and for the pure path puts a finder in
-front of ``sys.meta_path`` that loads each listed module from its ``.py``. ``python -m
+is imported (``dls_can/estimation/__init__.py`` and ``virtual_bench/__init__.py`` call it),
+and for the pure path puts a finder in front of ``sys.meta_path`` that loads each listed
+module from its ``.py``. ``python -m
 dls_can.speedups`` (and ``dls-can --version``) says which path runs and why.
 
 This module imports only the standard library: ``setup.py`` reads :data:`COMPILED_MODULES`
@@ -54,6 +56,21 @@ __all__ = [
 
 #: The modules compiled together, dotted names (their sources are the reference).
 COMPILED_MODULES: tuple[str, ...] = (
+    # the estimator's tick (replay, the bench, the fleet and the daemon all drive it)
+    "dls_can.estimation.adaptation.ekf",
+    "dls_can.estimation.adaptation.event",
+    "dls_can.estimation.adaptation.excitation",
+    "dls_can.estimation.adaptation.kinematic_grade",
+    "dls_can.estimation.adaptation.mass_schedule",
+    "dls_can.estimation.adaptation.stage",
+    "dls_can.estimation.brakes.hold",
+    "dls_can.estimation.brakes.pressure_model",
+    "dls_can.estimation.estimator",
+    "dls_can.estimation.input_stage",
+    "dls_can.estimation.observer.gear_scheduled",
+    "dls_can.estimation.observer.load_step",
+    "dls_can.estimation.observer.prefilter",
+    # the simulator's 1 ms plant step, its driver and sensors
     "virtual_bench.driver",
     "virtual_bench.driver_events",
     "virtual_bench.esc_sensors",

@@ -11,6 +11,7 @@ Run: ``python docs/gen_api.py`` (rewrites docs/api.md), ``--check`` (exit 1 if i
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
 import inspect
 import re
@@ -35,9 +36,29 @@ def markdown(text: str) -> str:
     return text.replace("``", "`")
 
 
+def _source(module_name: str) -> str:
+    """A module's source text, read from its ``.py`` file: a module compiled with mypyc
+    (dls_can/speedups.py) is a C extension whose source ``inspect`` cannot find."""
+    from dls_can.speedups import source_path
+
+    path = source_path(module_name)
+    if path is None or not path.is_file():
+        return inspect.getsource(importlib.import_module(module_name))
+    return path.read_text(encoding="utf-8")
+
+
+def _definition(module_name: str, name: str) -> ast.AST | None:
+    """The top-level ``class`` or ``def`` of ``name`` in a module's source."""
+    for node in ast.parse(_source(module_name)).body:
+        if (isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                and node.name == name):
+            return node
+    return None
+
+
 def _comment_doc(module_name: str, name: str) -> str:
     """The ``#:`` comment lines right above ``name = ...`` (or ``name: T = ...``) in a module."""
-    lines = inspect.getsource(importlib.import_module(module_name)).splitlines()
+    lines = _source(module_name).splitlines()
     for index, line in enumerate(lines):
         head = line.split("=", 1)[0].split(":", 1)[0].strip()
         if head == name and not line.startswith((" ", "\t")) and "=" in line:
@@ -55,8 +76,11 @@ def one_line(package: str, name: str) -> str:
     module = importlib.import_module(package)
     obj = getattr(module, name)
     defining = module._EXPORTS[name]
-    if inspect.isclass(obj) or inspect.isfunction(obj):
-        doc = inspect.getdoc(obj) or ""
+    node = _definition(defining, name)
+    if inspect.isclass(obj) or inspect.isfunction(obj) or node is not None:
+        # the source's docstring: a compiled class or function carries none at run time
+        doc = inspect.cleandoc(ast.get_docstring(node) or "") if node is not None else (
+            inspect.getdoc(obj) or "")
         return doc.strip().splitlines()[0] if doc.strip() else ""
     text = _comment_doc(defining, name)
     return text.split(". ")[0].rstrip(".") + "." if text else ""
@@ -65,7 +89,7 @@ def one_line(package: str, name: str) -> str:
 def _kind(obj: object) -> str:
     if inspect.isclass(obj):
         return "class"
-    if inspect.isfunction(obj):
+    if inspect.isfunction(obj) or inspect.isbuiltin(obj):  # (a compiled function is builtin)
         return "function"
     return "constant"
 

@@ -63,7 +63,7 @@ def test_mass_and_grade_from_the_drive_equation(mass: float) -> None:
         u = drive_torque(mass, acc, gr, v, wheels) + 5.0 * rng.standard_normal()
         d = wheels * acc / R_T + R_T * C_A * v * abs(v)
         flt.predict(0.1, abs(v) * 0.1)
-        flt.update_drive(u, d, R_T * (acc + GRAVITY * MU), 10.0**2, abs(acc) > 0.25)
+        flt.update_drive(u, d, R_T * (acc + GRAVITY * MU), 10.0**2, bool(abs(acc) > 0.25))
         if k > 1000:
             grade_err.append(flt.grade_sine - gr / math.sqrt(1 + gr * gr))
     assert flt.mass == pytest.approx(mass, rel=0.01)
@@ -79,7 +79,7 @@ def test_kappa_with_the_mass_known() -> None:
         u = wheel_torque / kappa  # the model says 1/kappa times the torque the car gets
         d = 4.0 * acc / R_T + R_T * C_A * v * abs(v)
         flt.predict(0.1, abs(v) * 0.1)
-        flt.update_drive(u, d, R_T * (acc + GRAVITY * MU), 10.0**2, abs(acc) > 0.25)
+        flt.update_drive(u, d, R_T * (acc + GRAVITY * MU), 10.0**2, bool(abs(acc) > 0.25))
     assert flt.kappa == pytest.approx(kappa, abs=0.005)
     assert flt.mass == 1250.0  # held exactly: zero variance
 

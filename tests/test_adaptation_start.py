@@ -246,8 +246,6 @@ def test_the_stated_uncertainty_carries_the_mass_estimates() -> None:
     of T_L while the car accelerates: the stated T_L variance with the stage on must be the one
     without the mass's uncertainty plus (std(M) r_t^2 w_w')^2, closed form, with w_w' the
     wheel acceleration through the observer's lag."""
-    import copy
-
     params = load_parameters()
     params = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
                                                                         enabled=True))
@@ -261,11 +259,13 @@ def test_the_stated_uncertainty_carries_the_mass_estimates() -> None:
         wcr = ww / d.final_drive_speed_ratio
         wt = wcr / d.gears[2].speed_ratio
         rows.append((max(1.3 * wt, 150.0), wt, wcr, ww, 80.0, 2, False, True, 0))
+    # a twin fed the same ticks is in the same state (the compiled Estimator does not deepcopy)
+    certain = Estimator(params, StaticConverterModel(params.converter))
     for row in rows[:-1]:
         est.step_values(*row)  # type: ignore[arg-type]
+        certain.step_values(*row)  # type: ignore[arg-type]
     stage = est.adaptation
     assert stage is not None and stage._count != stage._every - 1  # next tick: no EKF update
-    certain = copy.deepcopy(est)
     assert certain.adaptation is not None
     certain.adaptation.filter.P[0][0] = 0.0
     stage.filter.P[0][0] = 80.0**2

@@ -42,7 +42,7 @@ LAUNCH_S = 4.0
 
 
 def _restarts(obj: object, ticks: list[int], now: list[int]) -> None:
-    """Record the tick index of every call of ``obj._restart_from_stop``."""
+    """Record the tick index of every call of the fixed model's ``_restart_from_stop``."""
     inner = obj._restart_from_stop  # type: ignore[attr-defined]
 
     def watched(*args: object) -> None:
@@ -62,11 +62,13 @@ def _side_by_side(frames_of, params=PARAMS):  # type: ignore[no-untyped-def]
     fx: list[int] = []
     fl: list[int] = []
     _restarts(fixed.model, fx, now)
-    _restarts(float_.estimator, fl, now)
+    estimator = float_.estimator  # (compiled: its methods cannot be wrapped; it counts them)
     diff = []
     for t, frames in frames_of:
         a = fixed(frames, t)
+        before = estimator.restarts_after_stop
         b = float_(frames, t)
+        fl += [now[0]] * (estimator.restarts_after_stop - before)
         diff.append(abs(a.estimate.load_torque
                         - message.decode(b.payload)["DLS_LoadTorque"]))
         now[0] += 1

@@ -115,7 +115,8 @@ def test_decode_interrupted_keeps_the_old_csv(log: Path, tmp_path: Path,
     def broken(*args: object) -> int:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(decode, "write_rows", broken)
+    monkeypatch.setattr(decode, "write_rows", broken)  # the Parquet path's rows
+    monkeypatch.setattr(decode, "csv_text", broken)  # the CSV path's text
     assert main(["decode", str(log), "--out", str(out)]) == 1  # an OutputError, no traceback
     assert out.read_text() == "old\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.blf", "out.csv"]

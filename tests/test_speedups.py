@@ -83,6 +83,45 @@ def test_compiled_and_pure_paths_give_the_same_trajectories_bit_for_bit() -> Non
         assert not differ, f"{spec}: the compiled path departs from the source in {differ}"
 
 
+#: (scenario, seconds, torque model, adaptation on) for the estimator's tick: a launch and
+#: shifts with the stage on (the mass, grade and kappa moving; the load-step test armed), a
+#: drawn drive with the network and the table, and the stop and pull-away of the real trip.
+TICK_RUNS = (("upshift-1-2", 20.0, "truth", True), ("population:1001", 40.0, "nn", True),
+             ("population:1001", 40.0, "lut", False), ("real-trip", 60.0, "truth", False))
+#: The estimate's columns the digests cover (each tick's T_L, T_s, T_t, std, status, faults
+#: and the stage's mass, grade and kappa).
+TICK_COLUMNS = ("tl_est", "ts_est", "tt_est", "tl_std", "status", "faults", "mass_est",
+                "grade_est", "kappa_est")
+
+
+def tick_digests(spec: str, seconds: float, model: str, adapt: bool) -> dict[str, str]:
+    """SHA-256 of each estimate column of a bench run (simulated time, frames handed over)."""
+    from dls_can.core.parameters import load_parameters
+    from virtual_bench.bench_runner import run_in_process
+
+    params = load_parameters()
+    params = dataclasses.replace(params, adaptation=dataclasses.replace(params.adaptation,
+                                                                        enabled=adapt))
+    result = run_in_process(_scenario(spec, seconds), torque_model=model, params=params,
+                            transport="direct")
+    return {name: hashlib.sha256(np.ascontiguousarray(result.columns[name], dtype=np.float64)
+                                 .tobytes()).hexdigest() for name in TICK_COLUMNS}
+
+
+def test_the_compiled_tick_equals_its_python_source_bit_for_bit() -> None:
+    here = speedups.status()
+    if not here.compiled:
+        pytest.skip(f"the compiled modules do not run here: {here.reason}")
+    code = ("import json; from tests.test_speedups import TICK_RUNS, tick_digests; "
+            "from dls_can.speedups import status; assert not status().compiled; "
+            "print(json.dumps([tick_digests(*run) for run in TICK_RUNS]))")
+    pure = _in_subprocess(code, pure=True)
+    for run, reference in zip(TICK_RUNS, pure, strict=True):
+        compiled = tick_digests(*run)
+        differ = [name for name in TICK_COLUMNS if compiled[name] != reference[name]]
+        assert not differ, f"{run}: the compiled tick departs from the source in {differ}"
+
+
 def test_the_environment_variable_forces_the_pure_path() -> None:
     report = _in_subprocess("from dls_can.speedups import main; main(['--json'])", pure=True)
     assert report["compiled"] is False

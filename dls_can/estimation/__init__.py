@@ -14,6 +14,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from dls_can._lazy import lazy_exports
+from dls_can.speedups import activate as _activate_speedups
+
+# Before any of the tick's modules is imported: the compiled ones, or the Python reference
+# (dls_can/speedups.py: not built, out of date, or DLS_CAN_PURE_PYTHON set).
+_activate_speedups()
 
 if TYPE_CHECKING:
     from dls_can.estimation.estimator import Estimator as Estimator

@@ -215,6 +215,8 @@ class Estimator:
         self._lag_mean = math.nan
         self._acc_mean = math.nan
         self._stopped = False
+        #: Restarts of the observer after a stop since the start (``restart_after_stop``).
+        self.restarts_after_stop = 0
         self._moving_load = math.nan
         self.brake_hold.reset()
         if self.brake_torque is not None:
@@ -416,6 +418,7 @@ class Estimator:
         stage's grade and mass if it runs, else the last T_L reported while moving, else the
         flat road's rolling load), plus the brake torque the pressure model carries in the
         state."""
+        self.restarts_after_stop += 1
         if self.adaptation is not None:
             load = self._road_load(wheel_speed)
         elif math.isfinite(self._moving_load):

@@ -54,6 +54,14 @@ class InputStage:
         #: Prefilter updates since start or since the inputs were lost.
         self.filter_age = 0
 
+    def copy(self) -> InputStage:
+        """An independent twin in the same state (replay advances one over a log ahead)."""
+        twin = InputStage(self.filters.copy(), self.dt, self.max_hold)
+        twin.filters = self.filters.copy()  # (the constructor's reset cleared the first one)
+        twin.atf, twin.lost = self.atf, self.lost
+        twin.invalid_time, twin.filter_age = self.invalid_time, self.filter_age
+        return twin
+
     def advance(self, engine_speed: float, turbine_speed: float, output_speed: float,
                 wheel_speed: float, atf_temperature: float, valid: bool) -> StageOutput:
         """One tick's measured inputs in; (usable, restarted, w_e, w_t, w_cr, w_w) out."""

@@ -19,7 +19,6 @@ order, well inside 1e-9 N m; ``tests/test_replay_batch_torque.py``).
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Iterator
 
 import numpy as np
@@ -36,7 +35,7 @@ def model_inputs(estimator: Estimator, columns: SampleColumns
     """The (w_e, w_t, ATF) the estimator will pass its torque model at each tick of
     ``columns``: a copy of its input stage (:class:`~dls_can.estimation.input_stage.InputStage`,
     the one the tick runs) advanced tick by tick; the estimator itself is not changed."""
-    stage = copy.deepcopy(estimator.inputs)
+    stage = estimator.inputs.copy()
     advance = stage.advance
     n = len(columns.valid)
     engine = np.empty(n)

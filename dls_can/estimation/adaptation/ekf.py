@@ -86,11 +86,16 @@ class AdaptationFilter:
 
     def copy(self) -> AdaptationFilter:
         """An independent copy (state and covariance)."""
-        twin = object.__new__(AdaptationFilter)
-        for name in self.__slots__:
-            setattr(twin, name, getattr(self, name))
+        # built through __init__ (a compiled class cannot be made with object.__new__ and has
+        # no __slots__ to loop over), then every attribute overwritten
+        twin = AdaptationFilter(mass=1.0, mass_std=0.0, kappa=1.0, kappa_std=0.0,
+                                learn_mass=True, mass_drift=0.0, kappa_drift=0.0,
+                                grade_change=0.0, accelerometer_bias_std=0.0, tire_radius=1.0)
         twin.x = list(self.x)
         twin.P = [list(row) for row in self.P]
+        twin._q_mass, twin._q_kappa, twin._q_grade = self._q_mass, self._q_kappa, self._q_grade
+        twin._c, twin.slow_learned = self._c, self.slow_learned
+        twin._e_var, twin._e_time = self._e_var, self._e_time
         return twin
 
     def take(self, other: AdaptationFilter, share: float = 1.0) -> None:

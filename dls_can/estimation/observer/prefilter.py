@@ -103,7 +103,7 @@ class EstimatorPrefilters:
         If the four designs have different periods.
     """
 
-    __slots__ = ("_dt", "_gains", "_state", "initialised")
+    __slots__ = ("_designs", "_dt", "_gains", "_state", "initialised")
 
     def __init__(self, engine: SpeedFilterDesign, turbine: SpeedFilterDesign,
                  output: SpeedFilterDesign, wheel: SpeedFilterDesign) -> None:
@@ -111,9 +111,18 @@ class EstimatorPrefilters:
         if len({d.dt for d in designs}) != 1:
             raise ConfigError(f"Expected one period for the four prefilters, but got "
                               f"{[d.dt for d in designs]}")
+        self._designs = designs
         self._dt = engine.dt
         self._gains = tuple(g for d in designs for g in (d.gain_speed, d.gain_acceleration))
         self.reset()
+
+    def copy(self) -> EstimatorPrefilters:
+        """An independent twin in the same state (``copy.deepcopy`` cannot copy the class
+        where it is compiled: docs/architecture.md, "Compiled speed")."""
+        twin = EstimatorPrefilters(*self._designs)
+        twin._state = self._state
+        twin.initialised = self.initialised
+        return twin
 
     def reset(self) -> None:
         """Forget the state; the next measurements initialise the filters."""
