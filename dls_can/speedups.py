@@ -1,12 +1,12 @@
 """Which implementation of the hot modules runs: the compiled one (mypyc) or the Python reference.
 
-The estimator's tick and the simulator's per-step modules (:data:`COMPILED_MODULES`) are compiled
-with mypyc when the package is built where a C compiler is (the Linux x86-64 and aarch64 wheels
-are; see
-docs/architecture.md, "Compiled speed"). A compiled module is a C extension built from the very
-same ``.py`` file, which stays beside it and stays the reference: the arithmetic is the same IEEE
-double operations in the same order (built with ``-ffp-contract=off`` so no fused multiply-add
-changes a rounding), so both give the same results bit for bit (``tests/test_speedups.py``).
+The estimator's tick and the simulator's per-step modules (:data:`COMPILED_MODULES`) are
+compiled with mypyc when the package is built where a C compiler is (the Linux x86-64 and
+aarch64 wheels are; see docs/architecture.md, "Compiled speed"). A compiled module is a C
+extension built from the very same ``.py`` file, which stays beside it and stays the reference:
+the arithmetic is the same IEEE double operations in the same order (built with
+``-ffp-contract=off`` so no fused multiply-add changes a rounding), so both give the same results
+bit for bit (``tests/test_speedups.py``).
 
 The pure-Python path runs instead, with the same results and more slowly, when
 
@@ -21,8 +21,8 @@ It is all or nothing: compiled modules call each other natively, so a mix would 
 implementation. :func:`activate` decides once per process, before the first of these modules
 is imported (``dls_can/estimation/__init__.py`` and ``virtual_bench/__init__.py`` call it),
 and for the pure path puts a finder in front of ``sys.meta_path`` that loads each listed
-module from its ``.py``. ``python -m
-dls_can.speedups`` (and ``dls-can --version``) says which path runs and why.
+module from its ``.py``. ``python -m dls_can.speedups`` (and ``dls-can --version``) says which
+path runs and why.
 
 This module imports only the standard library: ``setup.py`` reads :data:`COMPILED_MODULES`
 from it without importing the package.

@@ -140,7 +140,9 @@ def test_without_the_variable_the_build_decides() -> None:
         assert suffixes == {".py"} and report["reason"], report
 
 
-def test_a_source_changed_since_the_build_runs_the_pure_path() -> None:
+def test_a_source_changed_since_the_build_runs_the_pure_path(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(ENV_PURE, raising=False)  # the sources decide here, not the variable
     sources = {m: speedups.source_path(m) for m in COMPILED_MODULES}
     manifest = {"modules": {m: speedups.source_digest(p) for m, p in sources.items()
                             if p is not None}}
