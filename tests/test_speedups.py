@@ -149,9 +149,12 @@ def test_a_source_changed_since_the_build_runs_the_pure_path(
     assert speedups._why_not_compiled(manifest) in (
         None, *[f"the compiled {m} is missing (the C build failed or was removed)"
                 for m in COMPILED_MODULES[:1]])
-    edited = dict(manifest["modules"], **{"virtual_bench.simulator": "0" * 64})
+    # the first module (checked before any extension is looked for, so this holds where the
+    # package was installed without the compiled part too)
+    first = COMPILED_MODULES[0]
+    edited = dict(manifest["modules"], **{first: "0" * 64})
     reason = speedups._why_not_compiled({"modules": edited})
-    assert reason is not None and "virtual_bench.simulator changed since the build" in reason
+    assert reason is not None and f"{first} changed since the build" in reason
     assert "different" not in (speedups._why_not_compiled({}) or "different")
     fewer = {m: d for m, d in manifest["modules"].items() if m != "virtual_bench.tcu"}
     assert "module list differs" in (speedups._why_not_compiled({"modules": fewer}) or "")
