@@ -47,13 +47,20 @@ def _complete_recording(path: Path) -> bytes:
     return path.read_bytes()
 
 
+def _sigint_as_a_terminal_gives_it() -> None:
+    """In the child before it runs: SIGINT at its default. A shell starts a background job
+    with SIGINT ignored (`.ci/run &`), Python keeps an ignored SIGINT ignored, and the
+    benches below then never see the Ctrl-C these tests send."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt_when_recording(args: list[str], folder: Path, temporaries: int,
                               *, group: bool) -> subprocess.CompletedProcess[str]:
     """Start ``dls-can ARGS`` in ``folder``; SIGINT it once ``temporaries`` temporary recordings
     hold 40 kB each (to the process group, as a terminal's Ctrl-C, or to the main process)."""
     proc = subprocess.Popen([sys.executable, "-m", "dls_can", *args], cwd=folder,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_sigint_as_a_terminal_gives_it)
     try:
         deadline = time.monotonic() + 60
         while proc.poll() is None and time.monotonic() < deadline:

@@ -273,3 +273,16 @@ def test_a_dbc_listed_twice_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"Expected each `dbc` file once, but 'powertrain.dbc' "
                                           r"is listed twice"):
         SignalMap.from_toml(path)
+
+
+@pytest.mark.parametrize("entry", ["0", "[]", '"fast"'])
+def test_a_message_entry_that_is_no_table_is_a_named_error(tmp_path: Path, entry: str) -> None:
+    """What the TOML fuzzer found (a TypeError and an AttributeError before): a ``[messages]``
+    entry that is not a table of the message's settings."""
+    path = _user_car_with(tmp_path, "[messages.TCM_Temps]\ne2e = false",
+                          f"[messages]\nTCM_Temps = {entry}")
+    with pytest.raises(ConfigError) as raised:
+        SignalMap.from_toml(path)
+    message = str(raised.value)
+    assert "map.toml" in message and "[messages.TCM_Temps]" in message, message
+    assert "Expected a table" in message, message

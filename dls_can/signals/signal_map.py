@@ -514,8 +514,11 @@ def build_signal_map(config: Mapping[str, Any], *, base_dir: Path | None, source
     vehicle = _vehicle(config, tire_radius_m)
     decoder = _decoder(config, vehicle)
     message_cfg = _table(config, "messages")
-    for name in message_cfg:
+    for name, entry in message_cfg.items():
         _find_message(db, name, f"[messages.{name}]")
+        if not isinstance(entry, dict):
+            raise ConfigError(f"[messages.{name}]: Expected a table of the message's settings, "
+                              f"but got {type(entry).__name__} {entry!r}")
     out_message, out_signal = DEFAULT_BINDINGS["load_torque"]
     if not _table(config, "outputs") and not db.has(out_message, out_signal):
         notes.append(db.add_shipped_outputs())
