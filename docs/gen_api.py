@@ -47,7 +47,8 @@ def _source(module_name: str) -> str:
     return path.read_text(encoding="utf-8")
 
 
-def _definition(module_name: str, name: str) -> ast.AST | None:
+def _definition(module_name: str, name: str
+                ) -> ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef | None:
     """The top-level ``class`` or ``def`` of ``name`` in a module's source."""
     for node in ast.parse(_source(module_name)).body:
         if (isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
@@ -79,8 +80,7 @@ def one_line(package: str, name: str) -> str:
     node = _definition(defining, name)
     if inspect.isclass(obj) or inspect.isfunction(obj) or node is not None:
         # the source's docstring: a compiled class or function carries none at run time
-        doc = inspect.cleandoc(ast.get_docstring(node) or "") if node is not None else (
-            inspect.getdoc(obj) or "")
+        doc = (ast.get_docstring(node) if node is not None else inspect.getdoc(obj)) or ""
         return doc.strip().splitlines()[0] if doc.strip() else ""
     text = _comment_doc(defining, name)
     return text.split(". ")[0].rstrip(".") + "." if text else ""
